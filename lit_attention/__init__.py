@@ -1,0 +1,3 @@
+"""lit-attention: behavioural cloning with visual attention for robot control."""
+
+__version__ = "0.1.0"

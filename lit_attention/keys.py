@@ -1,0 +1,52 @@
+"""Dict keys shared by simulator observations, dataset arrays and training batches.
+
+Every observation (from :mod:`lit_attention.sim.env`) and every batch (from ``datamodules``)
+is a plain ``dict`` whose keys are defined here, once. Shape conventions:
+
+- images from the simulator and the cache: ``uint8`` ``(H, W, 3)`` (or ``(N, H, W, 3)``);
+- network inputs: ``float32`` ``(B, C, H, W)`` in ``[-1, 1]``;
+- actions: ``float32`` ``(6,)`` = ``[vx, vy, vz, rx, ry, rz]`` in the world frame
+  (m/s and rad/s, applied for one 50 ms step);
+- poses: ``float32`` ``(6,)`` = ``[x, y, z, roll, pitch, yaw]``;
+- pixels: ``float32`` ``(2,)`` = ``(x, y)`` in image pixels of the stored image, where pixel
+  ``(i, j)`` covers ``[i, i + 1) x [j, j + 1)``.
+"""
+
+from typing import Final
+
+IMAGE: Final = "image"
+"""Raw camera image, uint8 (H, W, 3)."""
+ACTION: Final = "action"
+"""Expert (or predicted) action, float32 (6,)."""
+TARGET_PIXEL: Final = "target_pixel"
+"""Projection of the target object's centre, float32 (2,) as (x, y) pixels (privileged)."""
+RELATIVE_POSE: Final = "relative_pose"
+"""Target object pose in the camera frame, float32 (6,) (privileged)."""
+CAMERA_POSE: Final = "camera_pose"
+"""Camera pose in the world frame, float32 (6,)."""
+DEMO_INDEX: Final = "demo_index"
+"""Index of the demonstration a sample belongs to, int32."""
+STEP_INDEX: Final = "step_index"
+"""Index of the sample inside its demonstration, int32."""
+IS_BACKTRACK: Final = "is_backtrack"
+"""Whether the sample was recorded after the push past the target, bool."""
+
+# Network-side keys (batches built by the datamodules and by ``Policy.act``).
+INPUT: Final = "input"
+"""Preprocessed network input, float32 (B, C, H, W) in [-1, 1]."""
+CROP_BOX: Final = "crop_box"
+"""Crop window as (x0, y0, x1, y1) pixels of the full image, float32 (B, 4)."""
+MASK: Final = "mask"
+"""Valid-step mask for padded sequences, bool (B, T)."""
+
+# Names of the per-sample arrays stored in a dataset cache, in manifest order.
+SAMPLE_ARRAYS: Final = (
+    IMAGE,
+    ACTION,
+    DEMO_INDEX,
+    STEP_INDEX,
+    IS_BACKTRACK,
+    RELATIVE_POSE,
+    TARGET_PIXEL,
+    CAMERA_POSE,
+)
