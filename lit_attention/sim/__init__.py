@@ -1,0 +1,1 @@
+"""Simulation layer: NumPy + PyBullet only (never torch or Lightning)."""

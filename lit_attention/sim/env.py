@@ -1,0 +1,140 @@
+"""Closed-loop episode API shared by the demonstrator and by rollouts.
+
+``env.reset(spec)`` rebuilds the episode's distractors and puts the camera at its start pose;
+``env.step(action)`` teleports the camera by one 50 ms step and renders the next observation.
+Observations are dicts keyed by :mod:`lit_attention.keys`: the uint8 image plus the privileged
+target pixel and relative pose (only hard-attention and relative baselines may read those).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from lit_attention import keys
+from lit_attention.sim.bullet import BulletWorld, box_mesh, prism_mesh
+from lit_attention.sim.camera_robot import CameraIntrinsics, CameraRobot
+from lit_attention.sim.scenes import (
+    FLOOR_Z,
+    TABLE_SIZE,
+    TARGET_EULER,
+    EpisodeSpec,
+    PlacedDistractor,
+    SceneSpec,
+    floor_texture,
+    get_scene,
+    table_texture,
+    target_texture,
+)
+
+SUCCESS_DISTANCE = 0.03
+"""An episode succeeds when the final distance to the target point is below 3 cm (thesis)."""
+EPISODE_STEPS = 29
+"""Rollout length for Scenes 1-5: the mean number of expert steps to the target (thesis)."""
+
+_MESH_SEGMENTS = {"cylinder": (32, 1.0), "cone": (32, 0.0), "hexagonal_prism": (6, 1.0)}
+
+
+class ReachingEnv:
+    """A PyBullet reaching scene seen through the kinematic camera robot."""
+
+    def __init__(
+        self,
+        scene: str | SceneSpec,
+        intrinsics: CameraIntrinsics | None = None,
+        supersample: int = 1,
+    ):
+        self.scene = get_scene(scene) if isinstance(scene, str) else scene
+        self.intrinsics = intrinsics or CameraIntrinsics()
+        self.world = BulletWorld(self.intrinsics, supersample=supersample)
+        base = self.scene.base_pose
+        self.camera = CameraRobot(base[:3], base[3:])
+        self.target_body = self._build_static_scene()
+        self._distractor_bodies: list[int] = []
+        self.steps = 0
+
+    # --- scene --------------------------------------------------------------------------
+    def _build_static_scene(self) -> int:
+        world = self.world
+        floor = world.load_texture(floor_texture())
+        world.add_box((6.0, 6.0, 0.02), (0.0, 0.0, FLOOR_Z - 0.01), texture=floor)
+        table = world.load_texture(table_texture(self.scene))
+        world.add_box(TABLE_SIZE, (0.0, 0.0, -TABLE_SIZE[2] / 2), texture=table)
+        texture = world.load_texture(target_texture(self.scene))
+        return self._add_shape(
+            self.scene.target_shape, self.scene.target_size, self.scene.target_centre, 0.0,
+            texture=texture,
+        )
+
+    def _add_shape(self, shape, size, position, yaw, rgba=(1, 1, 1, 1), texture=None) -> int:
+        if shape in ("cube", "cuboid"):
+            if texture is None:
+                return self.world.add_box(size, position, yaw, rgba)
+            return self.world.add_mesh(box_mesh(size), position, yaw, rgba, texture)
+        if shape == "sphere":
+            return self.world.add_sphere(size[0], position, yaw, rgba, texture)
+        segments, top_scale = _MESH_SEGMENTS[shape]
+        mesh = prism_mesh(segments, size, top_scale)
+        return self.world.add_mesh(mesh, position, yaw, rgba, texture)
+
+    def _place_distractors(self, distractors: tuple[PlacedDistractor, ...]) -> None:
+        for body in self._distractor_bodies:
+            self.world.remove(body)
+        self._distractor_bodies = [
+            self._add_shape(d.shape, d.size, d.position, d.yaw, rgba=(*d.colour, 1.0))
+            for d in distractors
+        ]
+
+    # --- episode API --------------------------------------------------------------------
+    @property
+    def target_point(self) -> np.ndarray:
+        return self.scene.target_point
+
+    def distance(self) -> float:
+        """Distance from the camera to the target point (m)."""
+        return float(np.linalg.norm(self.target_point - self.camera.position))
+
+    def reset(self, spec: EpisodeSpec, render: bool = True) -> dict[str, Any]:
+        """Start an episode: place its distractors and the camera at base pose + offset."""
+        self._place_distractors(spec.distractors)
+        start = self.scene.base_pose + np.asarray(spec.start_offset, dtype=np.float64)
+        self.camera.teleport(start[:3], start[3:])
+        self.steps = 0
+        return self.observe(render)
+
+    def step(self, action: np.ndarray, render: bool = True) -> tuple[dict[str, Any], dict]:
+        """Apply one action for 50 ms; returns the next observation and ``info``."""
+        self.camera.apply(action)
+        self.steps += 1
+        return self.observe(render), {"distance": self.distance(), "step": self.steps}
+
+    def observe(self, render: bool = True) -> dict[str, Any]:
+        """The current observation; ``render=False`` skips the image (labels only)."""
+        obs: dict[str, Any] = {
+            keys.TARGET_PIXEL: self.target_pixel().astype(np.float32),
+            keys.RELATIVE_POSE: self.camera.relative_pose(
+                self.scene.target_centre, TARGET_EULER
+            ).astype(np.float32),
+            keys.CAMERA_POSE: self.camera.pose.astype(np.float32),
+        }
+        if render:
+            obs[keys.IMAGE] = self.world.render(self.camera)
+        return obs
+
+    def target_pixel(self) -> np.ndarray:
+        """Projection of the target object's centre into the current image, ``(x, y)``."""
+        return self.intrinsics.project(self.camera.to_camera_frame(self.scene.target_centre))
+
+    def render_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
+        """Image and body-id mask of the current view (for checks and visualisations)."""
+        return self.world.render(self.camera, segmentation=True)
+
+    def close(self) -> None:
+        self.world.close()
+
+    def __enter__(self) -> ReachingEnv:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

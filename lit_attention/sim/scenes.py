@@ -1,0 +1,325 @@
+"""Scene 1-5 specifications, procedural textures, start offsets and distractor sampling.
+
+The thesis scenes (section 4.3) differ in the target primitive, its asymmetric texture, the
+table texture and a fixed set of 3, 3, 11, 7 and 8 distractors. The CoppeliaSim originals are
+not available, so the textures are drawn procedurally here (deterministically) and the fixed
+distractor attributes are written out below. Everything an episode needs to be replayed
+exactly lives in an :class:`EpisodeSpec`, which is JSON-serialisable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+import cv2
+import numpy as np
+
+Shape = Literal["cuboid", "sphere", "cylinder", "cone"]
+DISTRACTOR_SHAPES: tuple[str, ...] = ("cuboid", "sphere", "cylinder", "cone")
+DISTRACTOR_MODES: tuple[str, ...] = ("none", "scene", "random")
+
+TABLE_SIZE = (1.2, 1.0, 0.04)
+"""Table top extent (m); the target sits at its centre, the top surface at z = 0."""
+FLOOR_Z = -0.75
+"""Floor height (m): a table-height drop, visible around the table from the start poses."""
+TARGET_POINT_HEIGHT = 0.05
+"""The target point is 5 cm above the target object's centre (original code)."""
+TARGET_EULER = np.zeros(3)
+"""Target orientation: looking straight down (the zero orientation of the camera)."""
+BASE_HEIGHT = 1.0
+"""Height of the base start pose above the target point (m). Chosen so the expert needs about
+29 steps on average to first arrival, as in the thesis datasets (section 4.3.2)."""
+
+START_XY_RANGE = 0.4  # x, y ~ U(-0.4, 0.4) m (original code)
+START_Z_RANGE = 0.3  # z ~ U(-0.3, 0.3) m (original code)
+START_TILT_RANGE = np.pi / 15  # roll, pitch ~ U(-pi/15, pi/15) (original code)
+START_YAW_STD = np.pi / 5  # yaw ~ N(0, pi/5) (original code)
+
+RANDOM_DISTRACTORS = 3  # random distractors added per episode (original code)
+RANDOM_SIZE_RANGE = (0.02, 0.2)  # size per axis, m (original code)
+CLEARANCE = 0.05  # xy clearance beyond max(size) from the target and other objects (original)
+_MAX_PLACEMENT_TRIES = 10_000
+
+
+@dataclass(frozen=True)
+class Distractor:
+    """Fixed attributes of a distractor; ``size`` is the full extent along x, y, z (m)."""
+
+    shape: str
+    size: tuple[float, float, float]
+    colour: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class PlacedDistractor:
+    """A distractor with its placement: all that is needed to rebuild it exactly."""
+
+    shape: str
+    size: tuple[float, float, float]
+    colour: tuple[float, float, float]
+    position: tuple[float, float, float]
+    yaw: float
+
+    def to_dict(self) -> dict:
+        return {
+            "shape": self.shape,
+            "size": list(self.size),
+            "colour": list(self.colour),
+            "position": list(self.position),
+            "yaw": self.yaw,
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> PlacedDistractor:
+        return cls(
+            shape=str(data["shape"]),
+            size=tuple(float(v) for v in data["size"]),
+            colour=tuple(float(v) for v in data["colour"]),
+            position=tuple(float(v) for v in data["position"]),
+            yaw=float(data["yaw"]),
+        )
+
+
+@dataclass(frozen=True)
+class EpisodeSpec:
+    """One episode: the start offset from the base pose and every distractor placement."""
+
+    start_offset: tuple[float, float, float, float, float, float]
+    distractors: tuple[PlacedDistractor, ...] = field(default_factory=tuple)
+
+    def to_dict(self) -> dict:
+        return {
+            "start_offset": list(self.start_offset),
+            "distractors": [d.to_dict() for d in self.distractors],
+        }
+
+    @classmethod
+    def from_dict(cls, data: dict) -> EpisodeSpec:
+        return cls(
+            start_offset=tuple(float(v) for v in data["start_offset"]),
+            distractors=tuple(PlacedDistractor.from_dict(d) for d in data["distractors"]),
+        )
+
+
+@dataclass(frozen=True)
+class SceneSpec:
+    """What makes a scene: the target primitive, its texture, the table and the distractors."""
+
+    name: str
+    target_shape: str  # "cube", "sphere", "cylinder", "cone" or "hexagonal_prism"
+    target_size: tuple[float, float, float]
+    target_colours: tuple[tuple[int, int, int], tuple[int, int, int], tuple[int, int, int]]
+    table_colour: tuple[int, int, int]
+    table_pattern: str  # "wood", "checker" or "speckle"
+    distractors: tuple[Distractor, ...]
+
+    @property
+    def target_centre(self) -> np.ndarray:
+        return np.array([0.0, 0.0, self.target_size[2] / 2.0])
+
+    @property
+    def target_point(self) -> np.ndarray:
+        return self.target_centre + np.array([0.0, 0.0, TARGET_POINT_HEIGHT])
+
+    @property
+    def base_pose(self) -> np.ndarray:
+        """Camera pose above the target looking down, before the start offset."""
+        return np.concatenate([self.target_point + np.array([0, 0, BASE_HEIGHT]), TARGET_EULER])
+
+
+D = Distractor
+SCENES: dict[str, SceneSpec] = {
+    "scene1": SceneSpec(
+        "scene1", "cube", (0.05, 0.05, 0.05),
+        ((200, 30, 30), (250, 230, 60), (20, 20, 120)), (150, 100, 60), "wood",
+        (
+            D("cone", (0.112, 0.102, 0.058), (0.3, 0.87, 0.01)),
+            D("cylinder", (0.106, 0.104, 0.077), (0.3, 0.28, 0.25)),
+            D("cone", (0.08, 0.084, 0.12), (0.79, 0.62, 0.99)),
+        ),
+    ),
+    "scene2": SceneSpec(
+        "scene2", "sphere", (0.055, 0.055, 0.055),
+        ((30, 140, 40), (240, 240, 240), (120, 20, 120)), (110, 110, 120), "checker",
+        (
+            D("sphere", (0.057, 0.057, 0.057), (0.04, 0.04, 0.51)),
+            D("cone", (0.113, 0.09, 0.081), (0.5, 0.25, 0.01)),
+            D("sphere", (0.055, 0.055, 0.055), (0.37, 0.0, 0.83)),
+        ),
+    ),
+    "scene3": SceneSpec(
+        "scene3", "cylinder", (0.05, 0.05, 0.05),
+        ((30, 60, 200), (250, 160, 20), (240, 240, 240)), (170, 140, 100), "speckle",
+        (
+            D("cylinder", (0.061, 0.11, 0.081), (0.85, 0.64, 0.74)),
+            D("cuboid", (0.047, 0.083, 0.081), (0.87, 0.36, 0.6)),
+            D("cuboid", (0.071, 0.066, 0.052), (0.82, 0.38, 0.98)),
+            D("cuboid", (0.087, 0.088, 0.091), (0.68, 0.15, 0.44)),
+            D("sphere", (0.072, 0.072, 0.072), (0.22, 0.67, 0.3)),
+            D("cuboid", (0.11, 0.093, 0.051), (0.85, 0.94, 0.9)),
+            D("cone", (0.052, 0.055, 0.114), (0.55, 0.18, 0.88)),
+            D("cylinder", (0.091, 0.086, 0.07), (0.41, 0.24, 0.04)),
+            D("cone", (0.077, 0.084, 0.066), (0.75, 0.03, 0.37)),
+            D("cone", (0.042, 0.05, 0.117), (0.66, 0.43, 0.52)),
+            D("sphere", (0.068, 0.068, 0.068), (0.36, 0.52, 0.77)),
+        ),
+    ),
+    "scene4": SceneSpec(
+        "scene4", "cone", (0.06, 0.06, 0.05),
+        ((240, 120, 20), (20, 20, 20), (60, 200, 220)), (90, 60, 40), "wood",
+        (
+            D("cone", (0.113, 0.052, 0.115), (0.01, 0.75, 0.81)),
+            D("cylinder", (0.074, 0.105, 0.041), (0.63, 0.79, 0.51)),
+            D("cuboid", (0.098, 0.058, 0.056), (0.36, 0.18, 0.35)),
+            D("sphere", (0.086, 0.086, 0.086), (0.95, 0.44, 0.98)),
+            D("cone", (0.081, 0.082, 0.112), (0.74, 0.58, 0.43)),
+            D("cone", (0.073, 0.114, 0.045), (0.43, 0.52, 0.95)),
+            D("cone", (0.06, 0.104, 0.094), (0.72, 0.63, 0.97)),
+        ),
+    ),
+    "scene5": SceneSpec(
+        "scene5", "hexagonal_prism", (0.055, 0.055, 0.04),
+        ((230, 230, 30), (200, 20, 120), (20, 120, 60)), (200, 200, 190), "checker",
+        (
+            D("sphere", (0.072, 0.072, 0.072), (0.21, 0.92, 0.84)),
+            D("sphere", (0.049, 0.049, 0.049), (0.59, 0.66, 0.31)),
+            D("cuboid", (0.077, 0.09, 0.091), (0.18, 0.06, 0.41)),
+            D("cone", (0.101, 0.105, 0.098), (0.11, 0.91, 0.8)),
+            D("cylinder", (0.082, 0.113, 0.044), (0.03, 0.02, 0.25)),
+            D("cone", (0.06, 0.055, 0.085), (0.04, 0.59, 0.17)),
+            D("cuboid", (0.042, 0.065, 0.115), (0.54, 0.81, 0.66)),
+            D("cylinder", (0.089, 0.055, 0.086), (0.04, 0.8, 0.96)),
+        ),
+    ),
+}
+del D
+
+
+def get_scene(name: str) -> SceneSpec:
+    """The scene called ``name``; a one-line error lists the known ones otherwise."""
+    try:
+        return SCENES[name]
+    except KeyError:
+        raise ValueError(f"unknown scene {name!r}; choose one of {', '.join(SCENES)}") from None
+
+
+# --- textures -----------------------------------------------------------------------------
+def target_texture(scene: SceneSpec, size: int = 64) -> np.ndarray:
+    """An asymmetric target texture: a corner triangle, a side bar and a dot break every
+    symmetry, so a rotated camera can tell how it is rotated (thesis section 4.3.1)."""
+    base, accent, mark = scene.target_colours
+    image = np.empty((size, size, 3), np.uint8)
+    image[:] = base
+    triangle = np.array([[0, 0], [size * 3 // 5, 0], [0, size * 3 // 5]], np.int32)
+    cv2.fillPoly(image, [triangle], accent)
+    cv2.rectangle(image, (size * 4 // 5, size // 5), (size - 1, size - 1), mark, thickness=-1)
+    cv2.circle(image, (size * 2 // 5, size * 3 // 4), size // 9, accent, thickness=-1)
+    return image
+
+
+def table_texture(scene: SceneSpec, size: int = 256) -> np.ndarray:
+    """A procedural table top: wood grain, checker or speckle around the scene's colour."""
+    rng = np.random.default_rng(sum(map(ord, scene.name)))
+    colour = np.asarray(scene.table_colour, np.float32)
+    y, x = np.mgrid[0:size, 0:size].astype(np.float32)
+    if scene.table_pattern == "wood":
+        phase = rng.uniform(0, 2 * np.pi)
+        shade = 0.8 + 0.2 * np.sin(x / 5.0 + 2.0 * np.sin(y / 37.0) + phase)
+    elif scene.table_pattern == "checker":
+        shade = np.where(((x // 32) + (y // 32)) % 2 == 0, 1.0, 0.75)
+    else:
+        shade = 0.75 + 0.25 * rng.random((size, size), dtype=np.float32)
+    return np.clip(shade[..., None] * colour, 0, 255).astype(np.uint8)
+
+
+def floor_texture(size: int = 256) -> np.ndarray:
+    """Grey floor tiles, so the floor is recognisable around the table."""
+    y, x = np.mgrid[0:size, 0:size]
+    tiles = np.where(((x // 16) + (y // 16)) % 2 == 0, 105, 70).astype(np.uint8)
+    grout = (x % 16 == 0) | (y % 16 == 0)
+    tiles[grout] = 40
+    return np.repeat(tiles[..., None], 3, axis=-1)
+
+
+# --- sampling -----------------------------------------------------------------------------
+def sample_start_offset(rng: np.random.Generator) -> tuple[float, ...]:
+    """Start offset ``[dx, dy, dz, droll, dpitch, dyaw]`` from the original code's ranges."""
+    xy = rng.uniform(-START_XY_RANGE, START_XY_RANGE, 2)
+    z = rng.uniform(-START_Z_RANGE, START_Z_RANGE)
+    tilt = rng.uniform(-START_TILT_RANGE, START_TILT_RANGE, 2)
+    yaw = rng.normal(0.0, START_YAW_STD)
+    return tuple(float(v) for v in (*xy, z, *tilt, yaw))
+
+
+def sample_random_distractor(rng: np.random.Generator) -> Distractor:
+    """A random distractor: shape, per-axis size (one value for a sphere) and colour."""
+    shape = DISTRACTOR_SHAPES[int(rng.integers(len(DISTRACTOR_SHAPES)))]
+    size = rng.uniform(*RANDOM_SIZE_RANGE, 3)
+    if shape == "sphere":
+        size[:] = size[0]
+    colour = rng.uniform(0.0, 1.0, 3)
+    return Distractor(shape, tuple(float(v) for v in size), tuple(float(v) for v in colour))
+
+
+def place_distractors(
+    distractors: list[Distractor],
+    scene: SceneSpec,
+    rng: np.random.Generator,
+    occupied_xy: tuple[tuple[float, float], ...] = (),
+) -> tuple[PlacedDistractor, ...]:
+    """Rejection-sample xy positions on the table, each at least ``max(size) + 5 cm`` (in xy)
+    from the target, from ``occupied_xy`` and from the distractors placed before it;
+    yaw ~ U(0, 2 pi). Distractors rest on the table."""
+    occupied = [scene.target_centre[:2], *(np.asarray(xy) for xy in occupied_xy)]
+    placed = []
+    half_x, half_y = TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2
+    for distractor in distractors:
+        reach = max(distractor.size) / 2
+        clearance = max(distractor.size) + CLEARANCE
+        for _ in range(_MAX_PLACEMENT_TRIES):
+            xy = rng.uniform([-half_x + reach, -half_y + reach], [half_x - reach, half_y - reach])
+            if all(np.linalg.norm(xy - other) >= clearance for other in occupied):
+                break
+        else:
+            raise RuntimeError(f"could not place {len(distractors)} distractors on the table")
+        occupied.append(xy)
+        yaw = float(rng.uniform(0.0, 2.0 * np.pi))
+        position = (float(xy[0]), float(xy[1]), distractor.size[2] / 2.0)
+        placed.append(
+            PlacedDistractor(distractor.shape, distractor.size, distractor.colour, position, yaw)
+        )
+    return tuple(placed)
+
+
+def sample_distractors(
+    scene: SceneSpec, mode: str, rng: np.random.Generator
+) -> tuple[PlacedDistractor, ...]:
+    """Distractors of one episode for ``mode`` in ``none``, ``scene`` or ``random``."""
+    if mode not in DISTRACTOR_MODES:
+        raise ValueError(f"unknown distractor mode {mode!r}; choose one of {DISTRACTOR_MODES}")
+    if mode == "none":
+        return ()
+    chosen = list(scene.distractors)
+    if mode == "random":
+        chosen += [sample_random_distractor(rng) for _ in range(RANDOM_DISTRACTORS)]
+    return place_distractors(chosen, scene, rng)
+
+
+def sample_episode(
+    scene: SceneSpec, mode: str, rng: np.random.Generator, zero_offset: bool = False
+) -> EpisodeSpec:
+    """A start offset (zero for the first demonstration, as in the original) + distractors."""
+    offset = (0.0,) * 6 if zero_offset else sample_start_offset(rng)
+    return EpisodeSpec(offset, sample_distractors(scene, mode, rng))
+
+
+def add_random_distractors(
+    spec: EpisodeSpec, scene: SceneSpec, rng: np.random.Generator
+) -> EpisodeSpec:
+    """The same episode with three random distractors injected around the existing ones
+    (test-time robustness, thesis section 9.1.2)."""
+    extra = [sample_random_distractor(rng) for _ in range(RANDOM_DISTRACTORS)]
+    existing = tuple(d.position[:2] for d in spec.distractors)
+    placed = place_distractors(extra, scene, rng, occupied_xy=existing)
+    return EpisodeSpec(spec.start_offset, spec.distractors + placed)
