@@ -7,6 +7,7 @@ and the rollouts that test on it see pixels made by the same renderer.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import tempfile
 from dataclasses import dataclass
@@ -35,9 +36,7 @@ class Mesh:
     normals: np.ndarray  # (V, 3)
 
 
-def prism_mesh(
-    segments: int, size: tuple[float, float, float], top_scale: float = 1.0
-) -> Mesh:
+def prism_mesh(segments: int, size: tuple[float, float, float], top_scale: float = 1.0) -> Mesh:
     """A prism or cone with an elliptical base, centred on its bounding box.
 
     ``segments=32`` with ``top_scale=1`` is a cylinder, ``top_scale=0`` a cone and
@@ -71,7 +70,11 @@ def prism_mesh(
     for z, direction, scale in caps:
         centre = add([0.0, 0.0, z], [0.5, 0.5], [0.0, 0.0, direction])
         rim = [
-            add([scale * rx * cx, scale * ry * cy, z], [0.5 + cx / 2, 0.5 + cy / 2], [0, 0, direction])
+            add(
+                [scale * rx * cx, scale * ry * cy, z],
+                [0.5 + cx / 2, 0.5 + cy / 2],
+                [0, 0, direction],
+            )
             for cx, cy in ring
         ]
         for a, b in zip(rim[:-1], rim[1:], strict=True):
@@ -137,7 +140,9 @@ class BulletWorld:
         cv2.imwrite(path, np.ascontiguousarray(image[:, :, ::-1]))
         return pybullet.loadTexture(path, physicsClientId=self.client)
 
-    def add_box(self, size, position, yaw=0.0, rgba=(1, 1, 1, 1), texture: int | None = None) -> int:
+    def add_box(
+        self, size, position, yaw=0.0, rgba=(1, 1, 1, 1), texture: int | None = None
+    ) -> int:
         shape = pybullet.createVisualShape(
             pybullet.GEOM_BOX,
             halfExtents=[s / 2.0 for s in size],
@@ -180,7 +185,11 @@ class BulletWorld:
         )
         if texture is not None:
             pybullet.changeVisualShape(
-                body, -1, textureUniqueId=texture, rgbaColor=[1, 1, 1, 1], physicsClientId=self.client
+                body,
+                -1,
+                textureUniqueId=texture,
+                rgbaColor=[1, 1, 1, 1],
+                physicsClientId=self.client,
             )
         return body
 
@@ -231,7 +240,5 @@ class BulletWorld:
         self._texture_dir.cleanup()
 
     def __del__(self):
-        try:
+        with contextlib.suppress(Exception):  # interpreter shutdown may have torn pybullet down
             self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown may have torn pybullet down
-            pass

@@ -63,7 +63,10 @@ class ReachingEnv:
         world.add_box(TABLE_SIZE, (0.0, 0.0, -TABLE_SIZE[2] / 2), texture=table)
         texture = world.load_texture(target_texture(self.scene))
         return self._add_shape(
-            self.scene.target_shape, self.scene.target_size, self.scene.target_centre, 0.0,
+            self.scene.target_shape,
+            self.scene.target_size,
+            self.scene.target_centre,
+            0.0,
             texture=texture,
         )
 
