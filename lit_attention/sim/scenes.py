@@ -39,7 +39,8 @@ START_YAW_STD = np.pi / 5  # yaw ~ N(0, pi/5) (original code)
 RANDOM_DISTRACTORS = 3  # random distractors added per episode (original code)
 RANDOM_SIZE_RANGE = (0.02, 0.2)  # size per axis, m (original code)
 CLEARANCE = 0.05  # xy clearance beyond max(size) from the target and other objects (original)
-_MAX_PLACEMENT_TRIES = 10_000
+_MAX_PLACEMENT_TRIES = 500  # per object, before the whole layout is re-sampled
+_MAX_LAYOUT_TRIES = 200
 
 
 @dataclass(frozen=True)
@@ -290,7 +291,18 @@ def place_distractors(
 ) -> tuple[PlacedDistractor, ...]:
     """Rejection-sample xy positions on the table, each at least ``max(size) + 5 cm`` (in xy)
     from the target, from ``occupied_xy`` and from the distractors placed before it;
-    yaw ~ U(0, 2 pi). Distractors rest on the table."""
+    yaw ~ U(0, 2 pi). Distractors rest on the table. A crowded table is re-sampled as a whole."""
+    for _ in range(_MAX_LAYOUT_TRIES):
+        placed = _try_layout(distractors, scene, rng, occupied_xy)
+        if placed is not None:
+            return placed
+    raise RuntimeError(
+        f"could not fit {len(distractors)} distractors on the {TABLE_SIZE[0]}x{TABLE_SIZE[1]} m "
+        "table with the required clearance"
+    )
+
+
+def _try_layout(distractors, scene, rng, occupied_xy) -> tuple[PlacedDistractor, ...] | None:
     occupied = [scene.target_centre[:2], *(np.asarray(xy) for xy in occupied_xy)]
     placed = []
     half_x, half_y = TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2
@@ -302,7 +314,7 @@ def place_distractors(
             if all(np.linalg.norm(xy - other) >= clearance for other in occupied):
                 break
         else:
-            raise RuntimeError(f"could not place {len(distractors)} distractors on the table")
+            return None
         occupied.append(xy)
         yaw = float(rng.uniform(0.0, 2.0 * np.pi))
         position = (float(xy[0]), float(xy[1]), distractor.size[2] / 2.0)

@@ -1,0 +1,72 @@
+"""Benchmark: images per second of `generate` against a bare render loop, as ratios.
+
+The bare loop renders, in this process, exactly the frames the generator recorded (same scene,
+size, camera poses and distractor layouts) and does nothing else. Budgets: one worker at least
+0.8x the bare render rate, two workers at least 1.6x one worker.
+
+    python bench/generate.py [--demos 150] [--scene scene1] [--width 128 --height 96]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lit_attention import keys
+from lit_attention.data.cache import open_dataset
+from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.sim.env import ReachingEnv
+
+
+def bare_render_rate(config: GenerationConfig, root: Path) -> float:
+    """Frames per second of rendering alone, over exactly the camera poses (and distractor
+    layouts) of a generated dataset: the floor that generation overhead is measured against."""
+    dataset = open_dataset(root, verify=False)
+    poses = np.asarray(dataset.arrays[keys.CAMERA_POSE], dtype=np.float64)
+    with ReachingEnv(config.scene, config.intrinsics, config.supersample) as env:
+        elapsed = 0.0
+        for spec, demo in zip(dataset.demos, dataset.demo_slices(), strict=True):
+            env.reset(spec, render=False)
+            start = time.perf_counter()
+            for pose in poses[demo]:
+                env.camera.teleport(pose[:3], pose[3:])
+                env.world.render(env.camera)
+            elapsed += time.perf_counter() - start
+    return len(poses) / elapsed
+
+
+def generate_rate(config: GenerationConfig, root: Path, workers: int) -> float:
+    start = time.perf_counter()
+    generate_dataset(config, root, workers=workers, overwrite=True)
+    elapsed = time.perf_counter() - start
+    return len(open_dataset(root, verify=False)) / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--scene", default="scene1")
+    parser.add_argument("--distractors", default="scene")
+    parser.add_argument("--demos", type=int, default=150)
+    parser.add_argument("--width", type=int, default=128)
+    parser.add_argument("--height", type=int, default=96)
+    args = parser.parse_args()
+    config = GenerationConfig(
+        scene=args.scene, distractors=args.distractors, demos=args.demos, test_trajectories=100,
+        width=args.width, height=args.height,
+    )  # fmt: skip
+    with tempfile.TemporaryDirectory() as tmp:
+        root = Path(tmp) / "bench"
+        one = generate_rate(config, root, workers=1)
+        two = generate_rate(config, root, workers=2)
+        bare = bare_render_rate(config, root)
+    print(f"bare render loop : {bare:8.1f} images/s")
+    print(f"generate 1 worker: {one:8.1f} images/s  ratio to bare  {one / bare:.2f} (budget 0.80)")
+    print(f"generate 2 workers:{two:8.1f} images/s  ratio to 1 wkr {two / one:.2f} (budget 1.60)")
+
+
+if __name__ == "__main__":
+    main()

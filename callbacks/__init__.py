@@ -1,0 +1,1 @@
+"""Lightning callbacks: closed-loop rollout evaluation and attention image logging."""

@@ -1,0 +1,1 @@
+"""LightningDataModules over dataset caches (frames, crops, sequences, meta splits)."""

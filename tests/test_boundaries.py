@@ -1,0 +1,43 @@
+"""The dependency rules of DESIGN section 2, checked on the import statements."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+FORBIDDEN = {
+    "lit_attention/sim": ("torch", "lightning", "pytorch_lightning", "lit_attention.nn"),
+    "lit_attention/data": ("torch", "lightning", "pytorch_lightning"),
+    "lit_attention/nn": ("lightning", "pytorch_lightning", "lit_attention.sim", "datamodules"),
+    "lit_attention/models": ("lit_attention.sim", "datamodules", "callbacks", "pybullet"),
+}
+
+
+def _imports(path: Path) -> set[str]:
+    names = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            names.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            names.add(node.module)
+    return names
+
+
+@pytest.mark.parametrize("package", sorted(FORBIDDEN))
+def test_package_respects_import_boundaries(package):
+    for path in sorted((ROOT / package).rglob("*.py")):
+        for name in _imports(path):
+            for banned in FORBIDDEN[package]:
+                assert not (name == banned or name.startswith(banned + ".")), (
+                    f"{path.relative_to(ROOT)} imports {name}"
+                )
+
+
+def test_only_bullet_module_imports_pybullet():
+    for path in sorted((ROOT / "lit_attention").rglob("*.py")):
+        if path.name != "bullet.py":
+            assert "pybullet" not in _imports(path), path
