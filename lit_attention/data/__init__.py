@@ -1,0 +1,1 @@
+"""Dataset cache: format, generation, reading, inspection (NumPy + the simulator)."""

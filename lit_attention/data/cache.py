@@ -1,0 +1,235 @@
+"""The HDF5-free dataset cache: NumPy arrays, a JSON manifest, atomic writes, a validating reader.
+
+A dataset is a directory::
+
+    manifest.json           format version, generator parameters, seeds, resolution,
+                            camera intrinsics, renderer, counts, per-array shape/dtype/sha256
+    images.npy ...          one .npy file per per-sample array (memory-mappable)
+    demos.json              the episode spec of every demonstration (start offset, distractors)
+    test_trajectories.json  the held-out test episodes, replayed exactly by every method
+
+Everything is written inside ``NAME.partial/`` and renamed into place only when complete.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lit_attention import keys
+from lit_attention.sim.scenes import EpisodeSpec
+
+FORMAT_VERSION = 1
+MANIFEST = "manifest.json"
+DEMOS = "demos.json"
+TEST_TRAJECTORIES = "test_trajectories.json"
+ARRAY_FILES: dict[str, str] = {
+    keys.IMAGE: "images.npy",
+    keys.ACTION: "actions.npy",
+    keys.DEMO_INDEX: "demo_index.npy",
+    keys.STEP_INDEX: "step_index.npy",
+    keys.IS_BACKTRACK: "is_backtrack.npy",
+    keys.RELATIVE_POSE: "relative_pose.npy",
+    keys.TARGET_PIXEL: "target_pixel.npy",
+    keys.CAMERA_POSE: "camera_pose.npy",
+}
+
+
+class DatasetError(ValueError):
+    """A dataset cache is missing, damaged or does not match what was asked for."""
+
+
+def partial_path(root: Path) -> Path:
+    """Where an unfinished dataset for ``root`` is built."""
+    return root.with_name(root.name + ".partial")
+
+
+# --- atomic writes ------------------------------------------------------------------------
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so readers see either the old file or the whole new one."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            handle.write(data)
+            handle.flush()
+            os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_json(path: Path, payload: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(payload, indent=2, sort_keys=True) + "\n").encode())
+
+
+def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Save arrays to an uncompressed ``.npz`` atomically (used for per-demo shards)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as handle:
+            np.savez(handle, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as handle:
+        while block := handle.read(chunk):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+# --- writing ------------------------------------------------------------------------------
+def write_arrays(directory: Path, arrays: dict[str, np.ndarray]) -> dict[str, dict]:
+    """Save every per-sample array as ``.npy``; returns their manifest entries."""
+    missing = set(ARRAY_FILES) - set(arrays)
+    if missing:
+        raise ValueError(f"missing arrays {sorted(missing)}")
+    entries = {}
+    for key, filename in ARRAY_FILES.items():
+        array = np.ascontiguousarray(arrays[key])
+        path = directory / filename
+        tmp = path.with_name(f".{filename}.tmp")
+        with open(tmp, "wb") as handle:
+            np.save(handle, array, allow_pickle=False)
+        os.replace(tmp, path)
+        entries[key] = {
+            "file": filename,
+            "shape": list(array.shape),
+            "dtype": array.dtype.str,
+            "sha256": sha256_file(path),
+        }
+    return entries
+
+
+def publish(partial: Path, root: Path) -> None:
+    """Move a finished ``partial`` directory to ``root``, replacing an old dataset only now."""
+    if root.exists():
+        old = root.with_name(root.name + ".old")
+        if old.exists():
+            shutil.rmtree(old)
+        os.replace(root, old)
+        os.replace(partial, root)
+        shutil.rmtree(old)
+    else:
+        os.replace(partial, root)
+
+
+# --- reading ------------------------------------------------------------------------------
+@dataclass
+class Dataset:
+    """A validated dataset cache; ``arrays`` are memory-mapped, read-only."""
+
+    root: Path
+    manifest: dict[str, Any]
+    arrays: dict[str, np.ndarray]
+    demos: list[EpisodeSpec]
+    test_trajectories: list[EpisodeSpec]
+
+    def __len__(self) -> int:
+        return int(self.manifest["counts"]["samples"])
+
+    @property
+    def num_demos(self) -> int:
+        return int(self.manifest["counts"]["demos"])
+
+    @property
+    def scene(self) -> str:
+        return str(self.manifest["generator"]["scene"])
+
+    @property
+    def image_size(self) -> tuple[int, int]:
+        """``(width, height)`` of the stored images."""
+        camera = self.manifest["camera"]
+        return int(camera["width"]), int(camera["height"])
+
+    def demo_slices(self) -> list[slice]:
+        """Sample ranges of each demonstration (samples are stored demo by demo)."""
+        demo_index = np.asarray(self.arrays[keys.DEMO_INDEX])
+        bounds = np.flatnonzero(np.diff(demo_index)) + 1
+        starts = np.concatenate([[0], bounds])
+        ends = np.concatenate([bounds, [len(demo_index)]])
+        return [slice(int(a), int(b)) for a, b in zip(starts, ends, strict=True)]
+
+
+def _regenerate_hint(root: Path) -> str:
+    return f"regenerate it with `lit-attention generate ... --out {root} --overwrite`"
+
+
+def open_dataset(root: str | Path, verify: bool = True) -> Dataset:
+    """Open and validate a dataset cache; raises :class:`DatasetError` saying what is wrong.
+
+    ``verify`` recomputes every array's sha256 against the manifest (about a second for a
+    5,000-image dataset); shapes and dtypes are always checked.
+    """
+    root = Path(root)
+    hint = _regenerate_hint(root)
+    if not root.is_dir():
+        if partial_path(root).is_dir():
+            raise DatasetError(
+                f"dataset {root} is unfinished ({partial_path(root)} exists); "
+                "finish it with `lit-attention generate ... --resume`"
+            )
+        raise DatasetError(f"no dataset at {root}; create it with `lit-attention generate`")
+    try:
+        manifest = json.loads((root / MANIFEST).read_text())
+    except FileNotFoundError:
+        raise DatasetError(f"{root} has no {MANIFEST}; {hint}") from None
+    except json.JSONDecodeError as error:
+        raise DatasetError(f"{root / MANIFEST} is not valid JSON ({error}); {hint}") from None
+    if manifest.get("format_version") != FORMAT_VERSION:
+        raise DatasetError(
+            f"{root} has format version {manifest.get('format_version')!r}, this version of "
+            f"lit-attention reads {FORMAT_VERSION}; {hint}"
+        )
+    arrays = {key: _open_array(root, key, manifest, verify, hint) for key in ARRAY_FILES}
+    lengths = {len(array) for array in arrays.values()}
+    if lengths != {manifest["counts"]["samples"]}:
+        raise DatasetError(f"{root} arrays disagree on the number of samples {lengths}; {hint}")
+    demos = _read_specs(root / DEMOS, hint)
+    tests = _read_specs(root / TEST_TRAJECTORIES, hint)
+    return Dataset(root, manifest, arrays, demos, tests)
+
+
+def _open_array(root: Path, key: str, manifest: dict, verify: bool, hint: str) -> np.ndarray:
+    entry = manifest.get("arrays", {}).get(key)
+    if entry is None:
+        raise DatasetError(f"{root / MANIFEST} does not list array {key!r}; {hint}")
+    path = root / entry["file"]
+    if not path.is_file():
+        raise DatasetError(f"{path} is missing; {hint}")
+    try:
+        array = np.load(path, mmap_mode="r", allow_pickle=False)
+    except (ValueError, OSError) as error:
+        raise DatasetError(f"{path} is damaged or truncated ({error}); {hint}") from None
+    if list(array.shape) != entry["shape"] or array.dtype.str != entry["dtype"]:
+        raise DatasetError(
+            f"{path} has shape {list(array.shape)} {array.dtype.str}, the manifest says "
+            f"{entry['shape']} {entry['dtype']}; {hint}"
+        )
+    if verify and sha256_file(path) != entry["sha256"]:
+        raise DatasetError(f"{path} does not match its checksum in the manifest; {hint}")
+    return array
+
+
+def _read_specs(path: Path, hint: str) -> list[EpisodeSpec]:
+    try:
+        return [EpisodeSpec.from_dict(item) for item in json.loads(path.read_text())]
+    except FileNotFoundError:
+        raise DatasetError(f"{path} is missing; {hint}") from None
+    except (json.JSONDecodeError, KeyError, TypeError) as error:
+        raise DatasetError(f"{path} is damaged ({error}); {hint}") from None

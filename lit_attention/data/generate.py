@@ -1,0 +1,282 @@
+"""Generate a demonstration dataset: resumable, parallel, byte-reproducible.
+
+Every demonstration ``i`` draws its randomness from ``SeedSequence(seed, spawn_key=(i,))`` and
+is written as its own shard (``NAME.partial/shards/demo_00042.npz``, atomically), so the result
+does not depend on the number of workers or on interruptions: a resumed run skips the shards
+that exist and ends byte-identical to an uninterrupted one. Test trajectories come from their
+own seed the same way.
+"""
+
+from __future__ import annotations
+
+import json
+import multiprocessing
+import os
+import shutil
+from collections.abc import Callable, Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+
+from lit_attention import __version__, keys
+from lit_attention.data.cache import (
+    ARRAY_FILES,
+    DEMOS,
+    FORMAT_VERSION,
+    MANIFEST,
+    TEST_TRAJECTORIES,
+    DatasetError,
+    atomic_save_npz,
+    atomic_write_json,
+    partial_path,
+    publish,
+    write_arrays,
+)
+from lit_attention.sim.bullet import RENDERER
+from lit_attention.sim.camera_robot import CameraIntrinsics
+from lit_attention.sim.env import ReachingEnv
+from lit_attention.sim.expert import demonstrate
+from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, EpisodeSpec, get_scene, sample_episode
+
+PARAMS = "params.json"
+SHARDS = "shards"
+DEFAULT_TEST_SEED = 2019  # test trajectories of the original code came from seed 2019
+
+
+@dataclass(frozen=True)
+class GenerationConfig:
+    """Everything that determines a dataset's content."""
+
+    scene: str = "scene1"
+    distractors: str = "scene"
+    demos: int = 150
+    test_trajectories: int = 100
+    seed: int = 0
+    test_seed: int = DEFAULT_TEST_SEED
+    width: int = 128
+    height: int = 96
+    fov_deg: float = 60.0
+    supersample: int = 1
+
+    def validate(self) -> None:
+        """Raise ``ValueError`` with a one-line message for the first bad value."""
+        get_scene(self.scene)
+        if self.distractors not in DISTRACTOR_MODES:
+            raise ValueError(
+                f"unknown distractor mode {self.distractors!r}; choose one of "
+                f"{', '.join(DISTRACTOR_MODES)}"
+            )
+        if self.demos < 1:
+            raise ValueError(f"--demos must be at least 1, got {self.demos}")
+        if self.test_trajectories < 0:
+            raise ValueError(f"--test-trajectories must be >= 0, got {self.test_trajectories}")
+        if not (16 <= self.width <= 1024 and 16 <= self.height <= 1024):
+            raise ValueError(f"image size {self.width}x{self.height} must be 16..1024 per side")
+        if not 1 <= self.supersample <= 4:
+            raise ValueError(f"--supersample must be 1..4, got {self.supersample}")
+        if self.seed < 0 or self.test_seed < 0:
+            raise ValueError(f"seeds must be >= 0, got {self.seed} and {self.test_seed}")
+
+    @property
+    def intrinsics(self) -> CameraIntrinsics:
+        return CameraIntrinsics(self.width, self.height, self.fov_deg)
+
+
+def episode_rng(seed: int, index: int) -> np.random.Generator:
+    """The random stream of episode ``index``: independent of workers and of resumption."""
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+
+
+def demo_spec(config: GenerationConfig, index: int) -> tuple[EpisodeSpec, np.random.Generator]:
+    """Episode spec of demonstration ``index`` (the first has no start offset) and the rest of
+    its random stream (used for the backtrack push)."""
+    rng = episode_rng(config.seed, index)
+    spec = sample_episode(get_scene(config.scene), config.distractors, rng, zero_offset=index == 0)
+    return spec, rng
+
+
+def test_trajectories(config: GenerationConfig) -> list[EpisodeSpec]:
+    """The dataset's held-out test episodes, drawn from ``test_seed``."""
+    scene = get_scene(config.scene)
+    return [
+        sample_episode(scene, config.distractors, episode_rng(config.test_seed, j))
+        for j in range(config.test_trajectories)
+    ]
+
+
+# --- worker side --------------------------------------------------------------------------
+_WORKER: dict = {}
+
+
+def _init_worker(config: GenerationConfig, shard_dir: str) -> None:
+    _WORKER["config"] = config
+    _WORKER["shard_dir"] = Path(shard_dir)
+    _WORKER["env"] = ReachingEnv(config.scene, config.intrinsics, config.supersample)
+
+
+def _shard_path(shard_dir: Path, index: int) -> Path:
+    return shard_dir / f"demo_{index:05d}.npz"
+
+
+def _generate_demo(index: int) -> tuple[int, int]:
+    config: GenerationConfig = _WORKER["config"]
+    spec, rng = demo_spec(config, index)
+    demo = demonstrate(_WORKER["env"], spec, rng)
+    arrays = demo.arrays()
+    arrays["steps_to_arrival"] = np.int32(demo.steps_to_arrival)
+    atomic_save_npz(_shard_path(_WORKER["shard_dir"], index), arrays)
+    return index, len(demo.samples)
+
+
+def _run_inline(config: GenerationConfig, shard_dir: Path, pending: list[int]) -> Iterator:
+    _init_worker(config, str(shard_dir))
+    try:
+        yield from map(_generate_demo, pending)
+    finally:
+        _WORKER.pop("env").close()
+
+
+def _run_pool(config: GenerationConfig, shard_dir: Path, pending: list[int], workers: int):
+    context = multiprocessing.get_context("spawn")  # pybullet clients must not be forked
+    with context.Pool(workers, _init_worker, (config, str(shard_dir))) as pool:
+        yield from pool.imap_unordered(_generate_demo, pending)
+
+
+# --- driver -------------------------------------------------------------------------------
+def _check_destination(root: Path, overwrite: bool, resume: bool) -> Path:
+    partial = partial_path(root)
+    if overwrite and resume:
+        raise ValueError("--overwrite and --resume exclude each other; pass one of them")
+    if root.exists() and not root.is_dir():
+        raise ValueError(f"--out {root} exists and is not a directory")
+    if root.exists() and not (overwrite or resume):
+        raise ValueError(f"dataset {root} already exists; pass --overwrite to replace it")
+    if partial.exists() and not (overwrite or resume):
+        raise ValueError(
+            f"an interrupted generation exists at {partial}; pass --resume to continue it "
+            "or --overwrite to start again"
+        )
+    parent = root.resolve().parent
+    probe = parent
+    while not probe.exists():
+        probe = probe.parent
+    if not os.access(probe, os.W_OK) or not probe.is_dir():
+        raise ValueError(f"--out {root} is not writable (no write permission in {probe})")
+    return partial
+
+
+def generate_dataset(
+    config: GenerationConfig,
+    out: str | Path,
+    workers: int = 1,
+    overwrite: bool = False,
+    resume: bool = False,
+    progress: Callable[[int, int], None] | None = None,
+) -> Path:
+    """Generate (or finish) the dataset ``out``; returns its path.
+
+    ``progress(done, total)`` is called after every demonstration. With ``resume`` an
+    existing complete dataset with the same parameters is left as it is.
+    """
+    config.validate()
+    if workers < 1:
+        raise ValueError(f"--workers must be at least 1, got {workers}")
+    root = Path(out)
+    partial = _check_destination(root, overwrite, resume)
+    if resume and root.is_dir() and not partial.exists():
+        _check_same_params(json.loads((root / MANIFEST).read_text())["generator"], config, root)
+        return root
+    if overwrite and partial.exists():
+        shutil.rmtree(partial)
+    shard_dir = partial / SHARDS
+    shard_dir.mkdir(parents=True, exist_ok=True)
+    params_path = partial / PARAMS
+    if params_path.exists():
+        _check_same_params(json.loads(params_path.read_text()), config, partial)
+    else:
+        atomic_write_json(params_path, asdict(config))
+
+    if not (partial / MANIFEST).exists():  # a run killed after finalising only publishes
+        _generate_shards(config, shard_dir, workers, progress)
+        _finalise(config, partial)
+    publish(partial, root)
+    shutil.rmtree(root / SHARDS, ignore_errors=True)
+    (root / PARAMS).unlink(missing_ok=True)
+    return root
+
+
+def _generate_shards(
+    config: GenerationConfig,
+    shard_dir: Path,
+    workers: int,
+    progress: Callable[[int, int], None] | None,
+) -> None:
+    pending = [i for i in range(config.demos) if not _shard_path(shard_dir, i).exists()]
+    done = config.demos - len(pending)
+    if progress:
+        progress(done, config.demos)
+    if not pending:
+        return
+    if workers == 1:
+        runner = _run_inline(config, shard_dir, pending)
+    else:
+        runner = _run_pool(config, shard_dir, pending, min(workers, len(pending)))
+    for _ in runner:
+        done += 1
+        if progress:
+            progress(done, config.demos)
+
+
+def _check_same_params(stored: dict, config: GenerationConfig, where: Path) -> None:
+    wanted = asdict(config)
+    differing = [f"{k}={stored.get(k)!r} (asked {v!r})" for k, v in wanted.items() if stored.get(k) != v]
+    if differing:
+        raise ValueError(
+            f"{where} was generated with other parameters: {', '.join(differing)}; "
+            "pass --overwrite to start again"
+        )
+
+
+def _finalise(config: GenerationConfig, partial: Path) -> None:
+    """Concatenate the shards into the cache arrays and write the manifest last."""
+    shard_dir = partial / SHARDS
+    parts: dict[str, list[np.ndarray]] = {key: [] for key in ARRAY_FILES}
+    steps_to_arrival = []
+    for index in range(config.demos):
+        try:
+            with np.load(_shard_path(shard_dir, index), allow_pickle=False) as shard:
+                for key in ARRAY_FILES:
+                    if key != keys.DEMO_INDEX:
+                        parts[key].append(shard[key])
+                count = len(shard[keys.ACTION])
+                steps_to_arrival.append(int(shard["steps_to_arrival"]))
+        except (OSError, ValueError, KeyError) as error:
+            raise DatasetError(
+                f"shard {index} in {shard_dir} is damaged ({error}); delete it and --resume"
+            ) from None
+        parts[keys.DEMO_INDEX].append(np.full(count, index, dtype=np.int32))
+    arrays = {key: np.concatenate(chunks) for key, chunks in parts.items()}
+    entries = write_arrays(partial, arrays)
+    demos = [demo_spec(config, i)[0].to_dict() for i in range(config.demos)]
+    atomic_write_json(partial / DEMOS, demos)
+    atomic_write_json(partial / TEST_TRAJECTORIES, [t.to_dict() for t in test_trajectories(config)])
+    manifest = {
+        "format_version": FORMAT_VERSION,
+        "lit_attention_version": __version__,
+        "generator": asdict(config),
+        "camera": config.intrinsics.to_dict(),
+        "renderer": {"name": RENDERER, "shadows": True, "supersample": config.supersample},
+        "counts": {
+            "demos": config.demos,
+            "samples": int(len(arrays[keys.ACTION])),
+            "backtrack_samples": int(arrays[keys.IS_BACKTRACK].sum()),
+            "test_trajectories": config.test_trajectories,
+            "mean_steps_to_arrival": float(np.mean(steps_to_arrival)),
+        },
+        "arrays": entries,
+    }
+    atomic_write_json(partial / MANIFEST, manifest)  # written last: marks the data complete
+
+
+__all__ = ["GenerationConfig", "generate_dataset", "test_trajectories", "SCENES"]
