@@ -1,7 +1,9 @@
 """The ``lit-attention`` command: the one place where the packages are wired together.
 
-Subcommands: ``generate`` and ``inspect`` (datasets). Bad input ends with a one-line
-``error: ...`` on stderr and exit status 2, leaving whatever is on disk untouched.
+Subcommands: ``generate`` and ``inspect`` (datasets), ``fit``, ``validate`` and ``test``
+(LightningCLI, also reachable as ``lightning fit ...``) and ``evaluate`` (closed-loop
+evaluation of a checkpoint). Bad input ends with a one-line ``error: ...`` on stderr and a
+non-zero exit status, leaving whatever is on disk untouched.
 """
 
 from __future__ import annotations
@@ -9,10 +11,14 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import DEFAULT_TEST_SEED, GenerationConfig, generate_dataset
+from lit_attention.sim.env import EPISODE_STEPS
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
+
+LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
 
 
 class UsageError(Exception):
@@ -64,6 +70,139 @@ def _inspect(args: argparse.Namespace) -> int:
     return 0
 
 
+# --- training (LightningCLI) -------------------------------------------------------------
+def _cli_class():
+    """The LightningCLI subclass (built lazily: importing Lightning costs seconds)."""
+    from lightning.pytorch.cli import LightningCLI
+
+    from callbacks.rollout import RolloutEvaluation
+
+    class LitAttentionCLI(LightningCLI):
+        """Saves the resolved config with each run and, after ``fit``, evaluates the best
+        checkpoint closed-loop when a ``RolloutEvaluation`` callback is configured."""
+
+        def after_fit(self) -> None:
+            rollout = next(
+                (c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)), None
+            )
+            if rollout is None or not self.trainer.is_global_zero:
+                return
+            best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
+            if not best:
+                return
+            out = Path(self.trainer.log_dir or ".") / "result.json"
+            summary = evaluate_checkpoint(
+                best, data=str(self.datamodule.root), trajectories=rollout.trajectories,
+                test_distractors=rollout.test_distractors, workers=rollout.workers,
+                steps=rollout.steps, out=str(out), progress=False,
+            )  # fmt: skip
+            print(
+                f"final success rate {summary['success_rate']:.3f} "
+                f"({summary['episodes_count']} episodes, best checkpoint {best}); "
+                f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; "
+                f"wrote {out}"
+            )
+
+    return LitAttentionCLI
+
+
+def cli_main(args: list[str] | None = None, run: bool = True):
+    """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``)."""
+    from datamodules.demonstrations import DemonstrationDataModule
+    from lit_attention.models.base import BasePolicy
+
+    return _cli_class()(
+        BasePolicy,
+        DemonstrationDataModule,
+        subclass_mode_model=True,
+        subclass_mode_data=True,
+        seed_everything_default=0,
+        save_config_kwargs={"overwrite": True},
+        args=args,
+        run=run,
+    )
+
+
+def load_policy(ckpt: str):
+    """Load any policy checkpoint: its class is recorded in the checkpoint."""
+    import importlib
+
+    import torch
+
+    from lit_attention.models.base import POLICY_CLASS_KEY
+
+    path = Path(ckpt)
+    if not path.is_file():
+        raise UsageError(f"checkpoint {ckpt} does not exist")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+        raise UsageError(f"{ckpt} is not a readable checkpoint ({error})") from None
+    class_path = checkpoint.get(POLICY_CLASS_KEY)
+    if not class_path:
+        raise UsageError(f"{ckpt} is not a lit-attention policy checkpoint (no {POLICY_CLASS_KEY})")
+    module_name, _, class_name = class_path.rpartition(".")
+    policy_class = getattr(importlib.import_module(module_name), class_name)
+    policy = policy_class.load_from_checkpoint(path, map_location="cpu")
+    return policy.eval(), checkpoint
+
+
+def evaluate_checkpoint(
+    ckpt: str,
+    data: str | None = None,
+    trajectories: int | None = None,
+    test_distractors: str = "dataset",
+    test_seed: int | None = None,
+    workers: int = 1,
+    steps: int = EPISODE_STEPS,
+    out: str = "result.json",
+    progress: bool = True,
+) -> dict:
+    """Closed-loop evaluation of a checkpoint; writes and returns the ``result.json`` payload."""
+    from tqdm import tqdm
+
+    from lit_attention.data.cache import atomic_write_json
+    from lit_attention.eval.metrics import summarise
+    from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
+
+    policy, checkpoint = load_policy(ckpt)
+    root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
+    if root is None:
+        raise UsageError(f"{ckpt} does not name its dataset; pass --data DIR")
+    dataset = open_dataset(root)
+    episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
+    bar = tqdm(total=len(episodes), unit="episode", desc="evaluate", disable=not progress)
+    with RolloutRunner(RolloutTask.from_dataset(dataset, steps), workers) as runner:
+        results = runner.run(policy, episodes, progress=bar.update)
+    bar.close()
+    summary = summarise(results)
+    summary.update(
+        checkpoint=str(ckpt), data=str(root), steps=steps, test_distractors=test_distractors,
+        test_seed=test_seed, policy=checkpoint.get("policy_class"),
+    )  # fmt: skip
+    atomic_write_json(Path(out), summary)
+    return summary
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    summary = evaluate_checkpoint(
+        args.ckpt,
+        data=args.data,
+        trajectories=args.trajectories,
+        test_distractors=args.test_distractors,
+        test_seed=args.test_seed,
+        workers=args.workers,
+        steps=args.steps,
+        out=args.out,
+        progress=not args.quiet,
+    )
+    print(
+        f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
+        f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -95,11 +234,54 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--json", action="store_true", help="print the summary as JSON")
     ins.add_argument("--no-verify", action="store_true", help="skip checksum verification")
     ins.set_defaults(func=_inspect)
+
+    ev = commands.add_parser("evaluate", help="closed-loop evaluation of a checkpoint")
+    ev.add_argument("--ckpt", required=True, help="checkpoint written by `fit`")
+    ev.add_argument("--data", help="dataset directory (default: the one the model trained on)")
+    ev.add_argument("--trajectories", type=int, help="number of test trajectories (default: all)")
+    ev.add_argument("--test-distractors", default="dataset", help="dataset, scene or random")
+    ev.add_argument("--test-seed", type=int, help="draw fresh test trajectories from this seed")
+    ev.add_argument("--workers", type=int, default=1, help="rollout processes")
+    ev.add_argument("--steps", type=int, default=EPISODE_STEPS, help="actions per episode")
+    ev.add_argument("--out", required=True, help="where to write result.json")
+    ev.add_argument("--quiet", action="store_true", help="no progress bar")
+    ev.set_defaults(func=_evaluate)
+
+    for name in LIGHTNING_COMMANDS:
+        commands.add_parser(name, help=f"LightningCLI {name} (see `lit-attention {name} --help`)")
     return parser
 
 
+def lightning_cli(args: Sequence[str] | None = None) -> None:
+    """The LightningCLI; ``args`` includes the subcommand (``None`` reads ``sys.argv``)."""
+    cli_main(None if args is None else list(args))
+
+
+def lightning_main() -> None:
+    """Entry point of the ``lightning`` console script: ``lightning fit --config X.yaml``."""
+    argv = sys.argv[1:]
+    if argv and argv[0] not in (*LIGHTNING_COMMANDS, "-h", "--help", "--version"):
+        sys.exit(
+            f"error: unknown subcommand {argv[0]!r}; choose one of {', '.join(LIGHTNING_COMMANDS)}"
+        )
+    _run_lightning(None)
+
+
+def _run_lightning(args: Sequence[str] | None) -> int:
+    try:
+        lightning_cli(args)
+    except (UsageError, DatasetError, ValueError) as error:
+        print(f"error: {error}", file=sys.stderr)
+        return 2
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
+    from_command_line = argv is None
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in LIGHTNING_COMMANDS:
+        # Let LightningCLI read sys.argv itself when it is ours: DDP relaunches the same argv.
+        return _run_lightning(None if from_command_line else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -37,7 +37,13 @@ from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import ReachingEnv
 from lit_attention.sim.expert import demonstrate
-from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, EpisodeSpec, get_scene, sample_episode
+from lit_attention.sim.scenes import (
+    DISTRACTOR_MODES,
+    SCENES,
+    EpisodeSpec,
+    get_scene,
+    sample_episode,
+)
 
 PARAMS = "params.json"
 SHARDS = "shards"
@@ -230,7 +236,9 @@ def _generate_shards(
 
 def _check_same_params(stored: dict, config: GenerationConfig, where: Path) -> None:
     wanted = asdict(config)
-    differing = [f"{k}={stored.get(k)!r} (asked {v!r})" for k, v in wanted.items() if stored.get(k) != v]
+    differing = [
+        f"{k}={stored.get(k)!r} (asked {v!r})" for k, v in wanted.items() if stored.get(k) != v
+    ]
     if differing:
         raise ValueError(
             f"{where} was generated with other parameters: {', '.join(differing)}; "

@@ -1,0 +1,117 @@
+"""``RolloutEvaluation``: closed-loop PyBullet evaluation during training.
+
+Every ``every_n_epochs`` validation epochs, rank 0 runs the datamodule's test trajectories
+with the policy being trained and logs ``rollout/success_rate``, ``rollout/final_distance``
+(and ``rollout/min_distance``), a success-versus-threshold figure and one recorded rollout
+(a filmstrip image plus an animated GIF next to the logs) with the crop box drawn. The other
+ranks receive the numbers by broadcast, so ``ModelCheckpoint(monitor="rollout/success_rate")``
+works under DDP too.
+"""
+
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Any
+
+import lightning as L
+import numpy as np
+from lightning.pytorch.utilities import rank_zero_info
+
+from lit_attention.eval.metrics import summarise
+from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
+from lit_attention.eval.visualise import annotate_frames, filmstrip, threshold_figure, write_gif
+from lit_attention.sim.env import EPISODE_STEPS
+
+
+class RolloutEvaluation(L.Callback):
+    """Closed-loop evaluation every few epochs.
+
+    Args:
+        every_n_epochs: run after every n-th validation epoch.
+        trajectories: number of test trajectories (``None``: all the dataset stores).
+        steps: actions per episode (thesis: 29 for Scenes 1-5).
+        workers: rollout processes (1 runs in the training process).
+        test_distractors: ``dataset``, ``scene`` or ``random`` (see ``lit_attention.eval``).
+        log_media: also log the threshold figure and an animated rollout.
+    """
+
+    def __init__(
+        self,
+        every_n_epochs: int = 1,
+        trajectories: int | None = None,
+        steps: int = EPISODE_STEPS,
+        workers: int = 1,
+        test_distractors: str = "dataset",
+        log_media: bool = True,
+    ):
+        if every_n_epochs < 1:
+            raise ValueError(f"every_n_epochs must be at least 1, got {every_n_epochs}")
+        self.every_n_epochs = every_n_epochs
+        self.trajectories = trajectories
+        self.steps = steps
+        self.workers = workers
+        self.test_distractors = test_distractors
+        self.log_media = log_media
+        self.runner: RolloutRunner | None = None
+        self.episodes = None
+        self.last_summary: dict[str, Any] | None = None
+        self.evaluations = 0
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        if not trainer.is_global_zero or self.runner is not None:
+            return
+        dataset = getattr(trainer.datamodule, "dataset", None)
+        if dataset is None:
+            raise ValueError("RolloutEvaluation needs a datamodule with a dataset cache")
+        self.episodes = test_episodes(dataset, self.trajectories, self.test_distractors)
+        self.runner = RolloutRunner(RolloutTask.from_dataset(dataset, self.steps), self.workers)
+
+    def teardown(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        if self.runner is not None:
+            self.runner.close()
+            self.runner = None
+
+    def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        if trainer.sanity_checking or (trainer.current_epoch + 1) % self.every_n_epochs:
+            return
+        metrics = None
+        if trainer.is_global_zero:
+            metrics = self._evaluate(trainer, pl_module)
+        metrics = trainer.strategy.broadcast(metrics, src=0)
+        for name, value in metrics.items():
+            pl_module.log(name, value, sync_dist=False, rank_zero_only=False)
+
+    def _evaluate(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, float]:
+        results = self.runner.run(pl_module, self.episodes)
+        summary = summarise(results)
+        self.last_summary = summary
+        self.evaluations += 1
+        rank_zero_info(
+            f"rollout epoch {trainer.current_epoch}: success {summary['success_rate']:.2f}, "
+            f"final distance {summary['mean_final_distance'] * 100:.1f} cm"
+        )
+        if self.log_media:
+            self._log_media(trainer, pl_module, summary)
+        return {
+            "rollout/success_rate": summary["success_rate"],
+            "rollout/final_distance": summary["mean_final_distance"],
+            "rollout/min_distance": summary["mean_min_distance"],
+        }
+
+    def _log_media(self, trainer: L.Trainer, pl_module: L.LightningModule, summary: dict) -> None:
+        experiment = getattr(trainer.logger, "experiment", None)
+        step = trainer.current_epoch
+        _, observations = self.runner.record(pl_module, self.episodes[0])
+        frames = annotate_frames(observations, getattr(pl_module, "input_spec", None))
+        if trainer.log_dir:
+            write_gif(Path(trainer.log_dir) / "rollouts" / f"epoch_{step:04d}.gif", frames)
+        if experiment is None or not hasattr(experiment, "add_figure"):
+            return
+        experiment.add_figure("rollout/threshold_curve", threshold_figure(summary), step)
+        experiment.add_image("rollout/episode", filmstrip(frames), step, dataformats="HWC")
+        if hasattr(experiment, "add_video"):
+            video = np.stack(frames)[None].transpose(0, 1, 4, 2, 3)  # (1, T, C, H, W)
+            # TensorBoard videos need moviepy; without it the GIF on disk is the animation.
+            with contextlib.suppress(ImportError):
+                experiment.add_video("rollout/animation", video, step, fps=5)

@@ -1,0 +1,55 @@
+"""Closed-loop metrics (thesis section 5.2.1): success within 3 cm after a fixed number of
+steps, final and minimum distance, and success over a range of thresholds."""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from lit_attention.sim.env import SUCCESS_DISTANCE
+
+THRESHOLDS_M = tuple(round(0.005 * k, 3) for k in range(1, 91))
+"""0.5 cm to 45 cm in 0.5 cm steps, the range of the thesis's threshold curves (figure 5.4)."""
+
+
+@dataclass(frozen=True)
+class EpisodeResult:
+    """One closed-loop episode."""
+
+    final_distance: float
+    min_distance: float
+    success: bool
+    steps: int
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+def episode_result(distances: list[float], threshold: float = SUCCESS_DISTANCE) -> EpisodeResult:
+    """Summarise the distances to the target point after every step of one episode."""
+    final = float(distances[-1])
+    return EpisodeResult(final, float(min(distances)), final < threshold, len(distances) - 1)
+
+
+def threshold_curve(final_distances: np.ndarray) -> dict[str, float]:
+    """Success rate at every threshold of :data:`THRESHOLDS_M` (keys in metres)."""
+    final_distances = np.asarray(final_distances, dtype=np.float64)
+    return {f"{t:.3f}": float(np.mean(final_distances < t)) for t in THRESHOLDS_M}
+
+
+def summarise(results: list[EpisodeResult]) -> dict:
+    """The ``result.json`` payload: rates, distances, the threshold curve and every episode."""
+    if not results:
+        raise ValueError("no episodes to summarise")
+    final = np.array([r.final_distance for r in results])
+    return {
+        "success_rate": float(np.mean([r.success for r in results])),
+        "mean_final_distance": float(final.mean()),
+        "std_final_distance": float(final.std()),
+        "mean_min_distance": float(np.mean([r.min_distance for r in results])),
+        "success_threshold_m": SUCCESS_DISTANCE,
+        "episodes_count": len(results),
+        "threshold_curve": threshold_curve(final),
+        "episodes": [r.to_dict() for r in results],
+    }

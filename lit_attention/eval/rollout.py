@@ -1,0 +1,241 @@
+"""Closed-loop rollouts of a policy in the simulator, inline or in a pool of processes.
+
+Only the policy protocol is used (``reset()`` / ``act(obs)``). To reach worker processes a
+policy travels as a :class:`PolicySnapshot` (its class path, hyperparameters and weights) and is
+rebuilt there on the CPU with one thread, so workers never compete for cores.
+"""
+
+from __future__ import annotations
+
+import importlib
+import multiprocessing
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+from lit_attention.data.cache import Dataset
+from lit_attention.data.generate import episode_rng
+from lit_attention.eval.metrics import EpisodeResult, episode_result
+from lit_attention.sim.camera_robot import CameraIntrinsics
+from lit_attention.sim.env import EPISODE_STEPS, ReachingEnv
+from lit_attention.sim.scenes import (
+    EpisodeSpec,
+    add_random_distractors,
+    get_scene,
+    sample_distractors,
+    sample_episode,
+)
+
+TEST_DISTRACTORS = ("dataset", "scene", "random")
+"""``dataset``: the episodes' own distractors; ``scene``: the scene's fixed distractors placed
+afresh; ``random``: the episodes' distractors plus three random ones each."""
+_INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
+_EPISODES_PER_TASK = 4
+
+
+@dataclass(frozen=True)
+class RolloutTask:
+    """Where episodes run: the scene and the camera of the dataset the policy was trained on."""
+
+    scene: str
+    intrinsics: CameraIntrinsics
+    steps: int = EPISODE_STEPS
+
+    @classmethod
+    def from_dataset(cls, dataset: Dataset, steps: int = EPISODE_STEPS) -> RolloutTask:
+        camera = dataset.manifest["camera"]
+        intrinsics = CameraIntrinsics(
+            int(camera["width"]), int(camera["height"]), float(camera["fov_deg"]),
+            float(camera["near"]), float(camera["far"]),
+        )  # fmt: skip
+        if steps < 1:
+            raise ValueError(f"steps must be at least 1, got {steps}")
+        return cls(dataset.scene, intrinsics, steps)
+
+
+def test_episodes(
+    dataset: Dataset,
+    trajectories: int | None = None,
+    test_distractors: str = "dataset",
+    test_seed: int | None = None,
+) -> list[EpisodeSpec]:
+    """The episodes to evaluate on.
+
+    By default the dataset's stored test trajectories; ``test_seed`` draws fresh ones (with
+    the dataset's distractor mode); ``trajectories`` keeps the first N; ``test_distractors``
+    then changes their distractors (see :data:`TEST_DISTRACTORS`).
+    """
+    if test_distractors not in TEST_DISTRACTORS:
+        raise ValueError(
+            f"unknown test distractors {test_distractors!r}; "
+            f"choose one of {', '.join(TEST_DISTRACTORS)}"
+        )
+    scene = get_scene(dataset.scene)
+    stored = dataset.test_trajectories
+    count = len(stored) if trajectories is None else trajectories
+    if count < 1:
+        raise ValueError(f"trajectories must be at least 1, got {count}")
+    if test_seed is None:
+        if count > len(stored):
+            raise ValueError(
+                f"the dataset stores {len(stored)} test trajectories, {count} were asked for; "
+                "pass --test-seed to draw new ones"
+            )
+        specs, seed = list(stored[:count]), int(dataset.manifest["generator"]["test_seed"])
+    else:
+        mode = dataset.manifest["generator"]["distractors"]
+        specs = [sample_episode(scene, mode, episode_rng(test_seed, j)) for j in range(count)]
+        seed = test_seed
+    rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
+    if test_distractors == "scene":
+        return [
+            EpisodeSpec(s.start_offset, sample_distractors(scene, "scene", rng))
+            for s, rng in zip(specs, rngs, strict=True)
+        ]
+    if test_distractors == "random":
+        return [add_random_distractors(s, scene, rng) for s, rng in zip(specs, rngs, strict=True)]
+    return specs
+
+
+def run_episode(
+    env: ReachingEnv,
+    policy: Any,
+    spec: EpisodeSpec,
+    steps: int = EPISODE_STEPS,
+    on_frame: Callable[[dict], None] | None = None,
+) -> EpisodeResult:
+    """Run ``steps`` actions of ``policy`` from ``spec``; ``on_frame`` sees every observation."""
+    obs = env.reset(spec)
+    policy.reset()
+    distances = [env.distance()]
+    for _ in range(steps):
+        if on_frame is not None:
+            on_frame(obs)
+        obs, info = env.step(policy.act(obs))
+        distances.append(info["distance"])
+    if on_frame is not None:
+        on_frame(obs)
+    return episode_result(distances)
+
+
+# --- policies across processes ------------------------------------------------------------
+@dataclass(frozen=True)
+class PolicySnapshot:
+    """Enough to rebuild a policy module elsewhere: class path, init kwargs, CPU weights."""
+
+    class_path: str
+    init_kwargs: dict
+    state_dict: dict
+
+    @classmethod
+    def of(cls, policy: Any) -> PolicySnapshot:
+        kind = type(policy)
+        state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+        # LightningCLI records private keys such as ``_class_path`` beside the init kwargs.
+        kwargs = {k: v for k, v in policy.hparams.items() if not k.startswith("_")}
+        return cls(f"{kind.__module__}.{kind.__qualname__}", kwargs, state)
+
+    def build(self) -> Any:
+        module_name, _, class_name = self.class_path.rpartition(".")
+        policy = getattr(importlib.import_module(module_name), class_name)(**self.init_kwargs)
+        policy.load_state_dict(self.state_dict)
+        return policy.eval()
+
+
+_WORKER: dict = {}
+
+
+def _init_worker(task: RolloutTask) -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    _WORKER["env"] = ReachingEnv(task.scene, task.intrinsics)
+    _WORKER["task"] = task
+
+
+def _run_chunk(args: tuple[PolicySnapshot, list[EpisodeSpec]]) -> list[EpisodeResult]:
+    snapshot, specs = args
+    policy = snapshot.build()
+    task: RolloutTask = _WORKER["task"]
+    return [run_episode(_WORKER["env"], policy, spec, task.steps) for spec in specs]
+
+
+class RolloutRunner:
+    """Runs episodes of a policy; with ``workers > 1`` in a persistent spawn pool.
+
+    The pool is created on first use and kept for later evaluations (a rollout callback calls
+    :meth:`run` every epoch); call :meth:`close` when done.
+    """
+
+    def __init__(self, task: RolloutTask, workers: int = 1):
+        if workers < 1:
+            raise ValueError(f"workers must be at least 1, got {workers}")
+        self.task = task
+        self.workers = workers
+        self._pool = None
+        self._env: ReachingEnv | None = None
+
+    def run(
+        self,
+        policy: Any,
+        episodes: Sequence[EpisodeSpec],
+        progress: Callable[[int], None] | None = None,
+    ) -> list[EpisodeResult]:
+        """Results of every episode, in order; ``progress(n)`` after each finished chunk."""
+        if self.workers == 1:
+            return list(self._run_inline(policy, episodes, progress))
+        if self._pool is None:
+            context = multiprocessing.get_context("spawn")  # pybullet and torch dislike fork
+            self._pool = context.Pool(self.workers, _init_worker, (self.task,))
+        snapshot = PolicySnapshot.of(policy)
+        chunks = [
+            (snapshot, list(episodes[i : i + _EPISODES_PER_TASK]))
+            for i in range(0, len(episodes), _EPISODES_PER_TASK)
+        ]
+        results: list[EpisodeResult] = []
+        for chunk in self._pool.imap(_run_chunk, chunks):
+            results += chunk
+            if progress:
+                progress(len(chunk))
+        return results
+
+    def _run_inline(self, policy, episodes, progress) -> Iterator[EpisodeResult]:
+        if self._env is None:
+            self._env = ReachingEnv(self.task.scene, self.task.intrinsics)
+        was_training = getattr(policy, "training", False)
+        try:
+            for spec in episodes:
+                yield run_episode(self._env, policy, spec, self.task.steps)
+                if progress:
+                    progress(1)
+        finally:
+            if was_training:
+                policy.train()
+
+    def record(self, policy: Any, spec: EpisodeSpec) -> tuple[EpisodeResult, list[dict]]:
+        """One episode run inline, with every observation kept (for animations)."""
+        if self._env is None:
+            self._env = ReachingEnv(self.task.scene, self.task.intrinsics)
+        frames: list[dict] = []
+        was_training = getattr(policy, "training", False)
+        try:
+            result = run_episode(self._env, policy, spec, self.task.steps, frames.append)
+        finally:
+            if was_training:
+                policy.train()
+        return result, frames
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.close()
+            self._pool.join()
+            self._pool = None
+        if self._env is not None:
+            self._env.close()
+            self._env = None
+
+    def __enter__(self) -> RolloutRunner:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

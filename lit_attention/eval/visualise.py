@@ -1,0 +1,71 @@
+"""Pictures of rollouts: frames with the crop box and target marked, filmstrips, GIFs and the
+success-versus-threshold figure."""
+
+from __future__ import annotations
+
+import io
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from lit_attention import keys
+from lit_attention.data.cache import atomic_write_bytes
+from lit_attention.data.inspect import draw_marker
+from lit_attention.preprocess import BASE_SIZE, InputSpec, crop_boxes
+
+SCALE = 2
+
+
+def annotate_frames(observations: list[dict], spec: InputSpec | None) -> list[np.ndarray]:
+    """Upscaled frames with the target pixel marked and, for crop policies, the crop box."""
+    frames = []
+    for obs in observations:
+        image = np.asarray(obs[keys.IMAGE])
+        frame = cv2.resize(image, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST)
+        pixel = np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64)
+        draw_marker(frame, pixel, scale=SCALE)
+        if spec is not None and spec.kind == "crop":
+            to_base = np.array([BASE_SIZE[0] / image.shape[1], BASE_SIZE[1] / image.shape[0]])
+            box = crop_boxes(pixel * to_base, (spec.width, spec.height), BASE_SIZE)[0]
+            x0, y0, x1, y1 = (box / np.tile(to_base, 2) * SCALE).astype(int)
+            cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), (255, 255, 0), 1)
+        frames.append(frame)
+    return frames
+
+
+def filmstrip(frames: list[np.ndarray], count: int = 8) -> np.ndarray:
+    """``count`` evenly spaced frames side by side."""
+    picks = np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int)
+    return np.concatenate([frames[i] for i in picks], axis=1)
+
+
+def write_gif(path: Path, frames: list[np.ndarray], duration_ms: int = 200) -> None:
+    """An animated GIF of the frames, written atomically."""
+    from PIL import Image
+
+    images = [Image.fromarray(frame) for frame in frames]
+    buffer = io.BytesIO()
+    images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
+                   duration=duration_ms, loop=0)  # fmt: skip
+    atomic_write_bytes(path, buffer.getvalue())
+
+
+def threshold_figure(summary: dict):
+    """Matplotlib figure of success rate against the distance threshold."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    curve = summary["threshold_curve"]
+    thresholds = [float(t) * 100 for t in curve]
+    figure, axis = plt.subplots(figsize=(5, 3.5))
+    axis.plot(thresholds, [100 * v for v in curve.values()])
+    axis.axvline(summary["success_threshold_m"] * 100, color="grey", linestyle=":")
+    axis.set_xlabel("distance threshold (cm)")
+    axis.set_ylabel("success rate (%)")
+    axis.set_ylim(0, 100)
+    axis.grid(alpha=0.3)
+    figure.tight_layout()
+    return figure

@@ -1,0 +1,57 @@
+"""Baselines of thesis section 5.2.2: the relative baseline and full-image networks."""
+
+from __future__ import annotations
+
+import torch
+
+from lit_attention import keys
+from lit_attention.models.base import LEARNING_RATE, BasePolicy
+from lit_attention.nn.backbone import ConvPolicyNet, MLPHead
+from lit_attention.preprocess import FULL_SIZES, InputSpec
+
+
+class RelativeBaseline(BasePolicy):
+    """MLP ``6 -> 64 -> 64 -> 6`` on the target pose in the camera frame (privileged; about
+    5K parameters, thesis table 9.6)."""
+
+    def __init__(
+        self, lr: float = LEARNING_RATE, weight_decay: float = 0.0, align_weight: float = 0.0
+    ):
+        super().__init__(lr, weight_decay, align_weight)
+        self.save_hyperparameters()
+        self.input_spec = InputSpec(kind="relative")
+        self.net = MLPHead(6)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.net(batch[keys.INPUT])
+
+
+class FullImagePolicy(BasePolicy):
+    """The shared CNN + MLP on the whole image resized to ``width x height``.
+
+    Args:
+        width: input width; the thesis uses 128, 64 and 32.
+        height: input height; 96, 48 and 24.
+        coord: append CoordConv maps (5 input channels).
+        lr: learning rate. weight_decay: AdamW weight decay. align_weight: alignment loss.
+    """
+
+    def __init__(
+        self,
+        width: int = 128,
+        height: int = 96,
+        coord: bool = False,
+        lr: float = LEARNING_RATE,
+        weight_decay: float = 0.0,
+        align_weight: float = 0.0,
+    ):
+        super().__init__(lr, weight_decay, align_weight)
+        if (width, height) not in FULL_SIZES:
+            sizes = ", ".join(f"{w}x{h}" for w, h in FULL_SIZES)
+            raise ValueError(f"full-image size {width}x{height} is not one of {sizes}")
+        self.save_hyperparameters()
+        self.input_spec = InputSpec(kind="full", width=width, height=height, coord=coord)
+        self.net = ConvPolicyNet(self.input_spec.channels, width, height)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.net(batch[keys.INPUT])
