@@ -3,24 +3,29 @@
 Every ``every_n_epochs`` validation epochs, rank 0 runs the datamodule's test trajectories
 with the policy being trained and logs ``rollout/success_rate``, ``rollout/final_distance``
 (and ``rollout/min_distance``), a success-versus-threshold figure and one recorded rollout
-(a filmstrip image plus an animated GIF next to the logs) with the crop box drawn. The other
-ranks receive the numbers by broadcast, so ``ModelCheckpoint(monitor="rollout/success_rate")``
-works under DDP too.
+with the crop box drawn (a filmstrip and an animated GIF, in TensorBoard and as a file next
+to the logs). The other ranks receive the numbers by broadcast, so
+``ModelCheckpoint(monitor="rollout/success_rate")`` works under DDP too.
 """
 
 from __future__ import annotations
 
-import contextlib
 from pathlib import Path
 from typing import Any
 
 import lightning as L
-import numpy as np
 from lightning.pytorch.utilities import rank_zero_info
 
+from lit_attention.data.cache import atomic_write_bytes
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
-from lit_attention.eval.visualise import annotate_frames, filmstrip, threshold_figure, write_gif
+from lit_attention.eval.visualise import (
+    add_animation,
+    annotate_frames,
+    filmstrip,
+    gif_bytes,
+    threshold_figure,
+)
 from lit_attention.sim.env import EPISODE_STEPS
 
 
@@ -100,18 +105,16 @@ class RolloutEvaluation(L.Callback):
         }
 
     def _log_media(self, trainer: L.Trainer, pl_module: L.LightningModule, summary: dict) -> None:
-        experiment = getattr(trainer.logger, "experiment", None)
         step = trainer.current_epoch
         _, observations = self.runner.record(pl_module, self.episodes[0])
         frames = annotate_frames(observations, getattr(pl_module, "input_spec", None))
+        experiment = getattr(trainer.logger, "experiment", None)
+        if hasattr(experiment, "add_figure"):  # a TensorBoard SummaryWriter
+            experiment.add_figure("rollout/threshold_curve", threshold_figure(summary), step)
+            experiment.add_image("rollout/episode", filmstrip(frames), step, dataformats="HWC")
+            encoded = add_animation(experiment, "rollout/animation", frames, step)
+        else:
+            encoded = gif_bytes(frames)
         if trainer.log_dir:
-            write_gif(Path(trainer.log_dir) / "rollouts" / f"epoch_{step:04d}.gif", frames)
-        if experiment is None or not hasattr(experiment, "add_figure"):
-            return
-        experiment.add_figure("rollout/threshold_curve", threshold_figure(summary), step)
-        experiment.add_image("rollout/episode", filmstrip(frames), step, dataformats="HWC")
-        if hasattr(experiment, "add_video"):
-            video = np.stack(frames)[None].transpose(0, 1, 4, 2, 3)  # (1, T, C, H, W)
-            # TensorBoard videos need moviepy; without it the GIF on disk is the animation.
-            with contextlib.suppress(ImportError):
-                experiment.add_video("rollout/animation", video, step, fps=5)
+            path = Path(trainer.log_dir) / "rollouts" / f"epoch_{step:04d}.gif"
+            atomic_write_bytes(path, encoded)

@@ -1,7 +1,7 @@
-# Hard attention, CoordConv encoding, 32x24 window (thesis table 5.1, "Attention Network Coord").
+# Hard attention, Coord encoding, 32x24 window (thesis table 5.1).
 # Training as in the original code: Adam 1e-4, batch 32, up to 250 epochs, early stopping on
-# val/loss with patience 10, best-validation weights kept. Other scenes: --data.root data/sceneK
-# --data.scene sceneK.
+# val/loss with patience 10, best-validation weights kept; closed-loop rollouts every 5 epochs.
+# Another scene: --data.root data/sceneK --data.scene sceneK.
 seed_everything: 0
 model:
   class_path: lit_attention.models.hard_attention.HardAttentionPolicy

@@ -54,19 +54,18 @@ def batch_loader(dataset: TensorDictDataset, batch_size: int, shuffle: bool) -> 
 
 
 def split_demos(num_demos: int, train_fraction: float) -> tuple[range, range, range]:
-    """Demo indices of the train, validation and test splits."""
+    """Demo indices of the train, validation and test splits (each at least one demo)."""
     if not 0.05 <= train_fraction <= TRAIN_BLOCK:
         raise ValueError(f"train_fraction {train_fraction} must be in 0.05..{TRAIN_BLOCK}")
     train_end = int(round(TRAIN_BLOCK * num_demos))
-    val_end = train_end + int(round(VAL_BLOCK * num_demos))
-    train_count = max(1, int(round(train_fraction * num_demos)))
-    if num_demos < 3 or val_end >= num_demos or train_end == 0:
-        raise ValueError(f"a dataset of {num_demos} demonstrations is too small to split 80/10/10")
-    return (
-        range(0, min(train_count, train_end)),
-        range(train_end, val_end),
-        range(val_end, num_demos),
-    )
+    val_end = train_end + max(1, int(round(VAL_BLOCK * num_demos)))
+    if train_end < 1 or val_end >= num_demos:
+        raise ValueError(
+            f"a dataset of {num_demos} demonstrations is too small to split 80/10/10 "
+            "(at least 5 are needed)"
+        )
+    train_count = min(train_end, max(1, int(round(train_fraction * num_demos))))
+    return range(0, train_count), range(train_end, val_end), range(val_end, num_demos)
 
 
 class DemonstrationDataModule(L.LightningDataModule):

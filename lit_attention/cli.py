@@ -267,11 +267,23 @@ def lightning_main() -> None:
     _run_lightning(None)
 
 
+def one_line(error: BaseException) -> str:
+    """The line of an error message that names the problem.
+
+    jsonargparse wraps a constructor's ``ValueError`` in a report over every type of a Union
+    ("Does not validate against any of the Union subtypes ... - <ours> - Expected NoneType");
+    the constructor's own message is the useful one.
+    """
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    causes = [line[2:] for line in lines if line.startswith("- ") and "NoneType" not in line]
+    return causes[0] if causes else (lines[0] if lines else type(error).__name__)
+
+
 def _run_lightning(args: Sequence[str] | None) -> int:
     try:
         lightning_cli(args)
     except (UsageError, DatasetError, ValueError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {one_line(error)}", file=sys.stderr)
         return 2
     return 0
 
@@ -287,7 +299,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return args.func(args)
     except (UsageError, DatasetError, ValueError, OSError) as error:
-        print(f"error: {error}", file=sys.stderr)
+        print(f"error: {one_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted; rerun with --resume to continue", file=sys.stderr)

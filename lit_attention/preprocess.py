@@ -131,7 +131,7 @@ def network_inputs(
     (N, 6)}`` plus ``keys.CROP_BOX`` (in 128x96 pixels) for crops.
     """
     if spec.kind == "relative":
-        return {keys.INPUT: np.asarray(relative_poses, dtype=np.float32).reshape(-1, 6)}
+        return {keys.INPUT: np.array(relative_poses, dtype=np.float32).reshape(-1, 6)}
     images = np.asarray(images)
     if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8:
         raise ValueError(f"images must be uint8 (N, H, W, 3), got {images.dtype} {images.shape}")

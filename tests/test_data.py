@@ -34,7 +34,7 @@ def _file_bytes(root: Path) -> dict[str, bytes]:
 def test_dataset_layout_and_contents(tiny_dataset):
     dataset = open_dataset(tiny_dataset)
     manifest = dataset.manifest
-    assert manifest["counts"]["demos"] == 4 and len(dataset.test_trajectories) == 3
+    assert manifest["counts"]["demos"] == 10 and len(dataset.test_trajectories) == 3
     assert manifest["renderer"]["name"] == "tiny_renderer" and manifest["renderer"]["shadows"]
     assert manifest["camera"]["width"] == 64 and manifest["camera"]["fov_deg"] == 60.0
     images = dataset.arrays[keys.IMAGE]
@@ -181,9 +181,9 @@ def test_inspect_prints_statistics_and_writes_preview(tmp_path, tiny_dataset, ca
     preview = tmp_path / "preview.png"
     assert main(["inspect", str(tiny_dataset), "--preview", str(preview), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.split("\npreview written")[0])
-    assert summary["demos"] == 4 and summary["samples"] > 4 * 25
+    assert summary["demos"] == 10 and summary["samples"] > 10 * 25
     assert set(summary["actions"]) == {"vx", "vy", "vz", "rx", "ry", "rz"}
     import cv2
 
     image = cv2.imread(str(preview))
-    assert image.shape == (2 * 48, 4 * 2 * 64, 3)  # 4 demos padded to one row of 4 at 2x
+    assert image.shape == (2 * 2 * 48, 4 * 2 * 64, 3)  # 8 demos in two rows of 4, at 2x

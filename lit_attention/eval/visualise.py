@@ -4,13 +4,11 @@ success-versus-threshold figure."""
 from __future__ import annotations
 
 import io
-from pathlib import Path
 
 import cv2
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.data.cache import atomic_write_bytes
 from lit_attention.data.inspect import draw_marker
 from lit_attention.preprocess import BASE_SIZE, InputSpec, crop_boxes
 
@@ -40,15 +38,28 @@ def filmstrip(frames: list[np.ndarray], count: int = 8) -> np.ndarray:
     return np.concatenate([frames[i] for i in picks], axis=1)
 
 
-def write_gif(path: Path, frames: list[np.ndarray], duration_ms: int = 200) -> None:
-    """An animated GIF of the frames, written atomically."""
+def gif_bytes(frames: list[np.ndarray], duration_ms: int = 200) -> bytes:
+    """The frames encoded as an animated GIF."""
     from PIL import Image
 
     images = [Image.fromarray(frame) for frame in frames]
     buffer = io.BytesIO()
     images[0].save(buffer, format="GIF", save_all=True, append_images=images[1:],
                    duration=duration_ms, loop=0)  # fmt: skip
-    atomic_write_bytes(path, buffer.getvalue())
+    return buffer.getvalue()
+
+
+def add_animation(writer, tag: str, frames: list[np.ndarray], step: int) -> bytes:
+    """Log an animated GIF to a TensorBoard ``SummaryWriter`` (shown in the Images tab, which
+    plays GIFs; ``add_video`` would need moviepy). Returns the GIF bytes."""
+    from tensorboard.compat.proto.summary_pb2 import Summary
+
+    encoded = gif_bytes(frames)
+    height, width = frames[0].shape[:2]
+    image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=encoded)
+    summary = Summary(value=[Summary.Value(tag=tag, image=image)])
+    writer._get_file_writer().add_summary(summary, step)
+    return encoded
 
 
 def threshold_figure(summary: dict):
