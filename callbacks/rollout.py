@@ -14,7 +14,6 @@ from pathlib import Path
 from typing import Any
 
 import lightning as L
-from lightning.pytorch.utilities import rank_zero_info
 
 from lit_attention.data.cache import atomic_write_bytes
 from lit_attention.eval.metrics import summarise
@@ -61,9 +60,11 @@ class RolloutEvaluation(L.Callback):
         self.runner: RolloutRunner | None = None
         self.episodes = None
         self.last_summary: dict[str, Any] | None = None
+        self.log_dir: str | None = None
         self.evaluations = 0
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        self.log_dir = trainer.log_dir  # a collective call under DDP: every rank asks
         if not trainer.is_global_zero or self.runner is not None:
             return
         dataset = getattr(trainer.datamodule, "dataset", None)
@@ -92,9 +93,10 @@ class RolloutEvaluation(L.Callback):
         summary = summarise(results)
         self.last_summary = summary
         self.evaluations += 1
-        rank_zero_info(
+        print(  # only rank 0 gets here
             f"rollout epoch {trainer.current_epoch}: success {summary['success_rate']:.2f}, "
-            f"final distance {summary['mean_final_distance'] * 100:.1f} cm"
+            f"final distance {summary['mean_final_distance'] * 100:.1f} cm",
+            flush=True,
         )
         if self.log_media:
             self._log_media(trainer, pl_module, summary)
@@ -115,6 +117,6 @@ class RolloutEvaluation(L.Callback):
             encoded = add_animation(experiment, "rollout/animation", frames, step)
         else:
             encoded = gif_bytes(frames)
-        if trainer.log_dir:
-            path = Path(trainer.log_dir) / "rollouts" / f"epoch_{step:04d}.gif"
+        if self.log_dir:
+            path = Path(self.log_dir) / "rollouts" / f"epoch_{step:04d}.gif"
             atomic_write_bytes(path, encoded)

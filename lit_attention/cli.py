@@ -81,16 +81,31 @@ def _cli_class():
         """Saves the resolved config with each run and, after ``fit``, evaluates the best
         checkpoint closed-loop when a ``RolloutEvaluation`` callback is configured."""
 
+        def _parse_ckpt_path(self) -> None:
+            # LightningCLI silently swaps the configured model for the checkpoint's; a
+            # checkpoint of another family is a mistake worth an error instead.
+            from lit_attention.models.base import family_mismatch, stored_policy_class
+
+            subcommand = self.config.get("subcommand")
+            ckpt = self.config[subcommand].get("ckpt_path") if subcommand else None
+            if ckpt and Path(ckpt).is_file():
+                wanted = self.config[subcommand].model.class_path
+                stored = stored_policy_class(ckpt)
+                if stored and stored != wanted:
+                    raise ValueError(family_mismatch(stored, wanted))
+            super()._parse_ckpt_path()
+
         def after_fit(self) -> None:
             rollout = next(
                 (c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)), None
             )
+            log_dir = self.trainer.log_dir  # a collective call under DDP: every rank asks
             if rollout is None or not self.trainer.is_global_zero:
                 return
             best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
             if not best:
                 return
-            out = Path(self.trainer.log_dir or ".") / "result.json"
+            out = Path(log_dir or ".") / "result.json"
             summary = evaluate_checkpoint(
                 best, data=str(self.datamodule.root), trajectories=rollout.trajectories,
                 test_distractors=rollout.test_distractors, workers=rollout.workers,
@@ -124,27 +139,16 @@ def cli_main(args: list[str] | None = None, run: bool = True):
 
 
 def load_policy(ckpt: str):
-    """Load any policy checkpoint: its class is recorded in the checkpoint."""
-    import importlib
+    """Load any policy checkpoint (its class is recorded in it) onto the CPU, in eval mode."""
+    from lit_attention.models.base import BasePolicy
 
-    import torch
-
-    from lit_attention.models.base import POLICY_CLASS_KEY
-
-    path = Path(ckpt)
-    if not path.is_file():
+    if not Path(ckpt).is_file():
         raise UsageError(f"checkpoint {ckpt} does not exist")
     try:
-        checkpoint = torch.load(path, map_location="cpu", weights_only=False)
-    except Exception as error:  # noqa: BLE001 - any unreadable file is the same user error
+        policy = BasePolicy.load_policy(ckpt)
+    except (RuntimeError, EOFError, OSError) as error:
         raise UsageError(f"{ckpt} is not a readable checkpoint ({error})") from None
-    class_path = checkpoint.get(POLICY_CLASS_KEY)
-    if not class_path:
-        raise UsageError(f"{ckpt} is not a lit-attention policy checkpoint (no {POLICY_CLASS_KEY})")
-    module_name, _, class_name = class_path.rpartition(".")
-    policy_class = getattr(importlib.import_module(module_name), class_name)
-    policy = policy_class.load_from_checkpoint(path, map_location="cpu")
-    return policy.eval(), checkpoint
+    return policy.eval()
 
 
 def evaluate_checkpoint(
@@ -159,13 +163,15 @@ def evaluate_checkpoint(
     progress: bool = True,
 ) -> dict:
     """Closed-loop evaluation of a checkpoint; writes and returns the ``result.json`` payload."""
+    import torch
     from tqdm import tqdm
 
     from lit_attention.data.cache import atomic_write_json
     from lit_attention.eval.metrics import summarise
     from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
 
-    policy, checkpoint = load_policy(ckpt)
+    policy = load_policy(ckpt)
+    checkpoint = torch.load(ckpt, map_location="cpu", weights_only=False)
     root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
     if root is None:
         raise UsageError(f"{ckpt} does not name its dataset; pass --data DIR")

@@ -57,8 +57,9 @@ def add_animation(writer, tag: str, frames: list[np.ndarray], step: int) -> byte
     encoded = gif_bytes(frames)
     height, width = frames[0].shape[:2]
     image = Summary.Image(height=height, width=width, colorspace=3, encoded_image_string=encoded)
-    summary = Summary(value=[Summary.Value(tag=tag, image=image)])
-    writer._get_file_writer().add_summary(summary, step)
+    file_writer = writer._get_file_writer()
+    if file_writer is not None:  # None for Lightning's DummyLogger (fast_dev_run)
+        file_writer.add_summary(Summary(value=[Summary.Value(tag=tag, image=image)]), step)
     return encoded
 
 

@@ -9,6 +9,8 @@ the DataModules.
 
 from __future__ import annotations
 
+import importlib
+from pathlib import Path
 from typing import Any, Protocol, runtime_checkable
 
 import lightning as L
@@ -47,9 +49,22 @@ def alignment_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tenso
     return torch.stack(losses).mean() if losses else predicted.sum() * 0.0
 
 
-def qualified_name(obj: object) -> str:
-    cls = type(obj)
+def qualified_name(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def family_mismatch(stored: str, wanted: str) -> str:
+    """The one-line error for a checkpoint of another model family."""
+    return (
+        f"checkpoint holds a {stored.rsplit('.', 1)[-1]} model, not a "
+        f"{wanted.rsplit('.', 1)[-1]}; load it with its own class or `lit-attention evaluate`"
+    )
+
+
+def stored_policy_class(checkpoint_path: str | Path) -> str | None:
+    """The policy class recorded in a checkpoint file (``None`` if it records none)."""
+    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
+    return checkpoint.get(POLICY_CLASS_KEY)
 
 
 class BasePolicy(L.LightningModule):
@@ -132,12 +147,22 @@ class BasePolicy(L.LightningModule):
 
     # --- checkpoints --------------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        checkpoint[POLICY_CLASS_KEY] = qualified_name(self)
+        checkpoint[POLICY_CLASS_KEY] = qualified_name(type(self))
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
         stored = checkpoint.get(POLICY_CLASS_KEY)
-        if stored is not None and stored != qualified_name(self):
-            raise ValueError(
-                f"checkpoint holds a {stored.rsplit('.', 1)[-1]} model, not a "
-                f"{type(self).__name__}; load it with its own class or `lit-attention evaluate`"
-            )
+        if stored is not None and stored != qualified_name(type(self)):
+            raise ValueError(family_mismatch(stored, qualified_name(type(self))))
+
+    @classmethod
+    def load_policy(cls, checkpoint_path: str | Path, map_location: Any = "cpu") -> BasePolicy:
+        """Load a policy checkpoint. On ``BasePolicy`` itself this loads whatever family the
+        checkpoint holds; on a subclass, a checkpoint of another family is refused."""
+        stored = stored_policy_class(checkpoint_path)
+        if stored is None:
+            raise ValueError(f"{checkpoint_path} is not a lit-attention policy checkpoint")
+        if cls is not BasePolicy and stored != qualified_name(cls):
+            raise ValueError(family_mismatch(stored, qualified_name(cls)))
+        module_name, _, class_name = stored.rpartition(".")
+        policy_class = getattr(importlib.import_module(module_name), class_name)
+        return policy_class.load_from_checkpoint(checkpoint_path, map_location=map_location)

@@ -1,0 +1,155 @@
+"""End to end: every config trains, rollouts and `evaluate` report, DDP, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lit_attention.cli import main
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIGS = sorted((ROOT / "configs").glob("*.yaml"))
+RESULT_KEYS = {"success_rate", "mean_final_distance", "threshold_curve", "episodes"}
+EPISODE_KEYS = {"final_distance", "min_distance", "success"}
+
+
+def tiny_config(source: Path, dataset: Path, tmp_path: Path, epochs_between_rollouts: int = 1):
+    """A copy of a config pointed at the tiny dataset, with cheap rollouts and logs in tmp."""
+    config = yaml.safe_load(source.read_text())
+    config["data"]["init_args"]["root"] = str(dataset)
+    trainer = config["trainer"]
+    trainer["logger"]["init_args"]["save_dir"] = str(tmp_path / "runs")
+    trainer["enable_progress_bar"] = False
+    for callback in trainer["callbacks"]:
+        if callback["class_path"].endswith("RolloutEvaluation"):
+            callback["init_args"].update(
+                trajectories=2, workers=1, every_n_epochs=epochs_between_rollouts
+            )
+    path = tmp_path / source.name
+    path.write_text(yaml.safe_dump(config))
+    return path
+
+
+def test_configs_cover_the_thesis_table():
+    names = {c.stem for c in CONFIGS}
+    assert "quickstart" in names and "relative_baseline" in names
+    assert len([n for n in names if n.startswith("full_")]) == 6
+    assert len([n for n in names if n.startswith("attention_") and "pe" not in n]) == 8
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
+def test_every_config_runs_fast_dev_run(config, tiny_dataset, tmp_path, capsys):
+    path = tiny_config(config, tiny_dataset, tmp_path)
+    assert main(["fit", "--config", str(path), "--trainer.fast_dev_run", "1"]) == 0
+    assert "rollout epoch 0" in capsys.readouterr().out
+
+
+@pytest.fixture(scope="module")
+def trained_run(tiny_dataset, tmp_path_factory):
+    """One epoch of CoordConv hard attention with a rollout; returns its log directory."""
+    tmp_path = tmp_path_factory.mktemp("run")
+    path = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    assert main(["fit", "--config", str(path), "--trainer.max_epochs", "1"]) == 0
+    (log_dir,) = (tmp_path / "runs" / "attention_coord_32x24").iterdir()
+    return log_dir
+
+
+def test_fit_saves_config_checkpoint_media_and_result(trained_run):
+    assert (trained_run / "config.yaml").is_file()
+    assert list((trained_run / "checkpoints").glob("best-*.ckpt"))
+    assert list((trained_run / "rollouts").glob("epoch_*.gif"))
+    result = json.loads((trained_run / "result.json").read_text())
+    assert set(result) >= RESULT_KEYS and len(result["episodes"]) == 2
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(trained_run))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {
+        "train/loss_epoch",
+        "val/loss",
+        "rollout/success_rate",
+        "rollout/final_distance",
+    } <= tags
+    assert {"rollout/episode", "rollout/animation"} <= set(events.Tags()["images"])
+
+
+@pytest.mark.parametrize(
+    "extra", [[], ["--test-distractors", "random"], ["--test-seed", "5", "--trajectories", "3"]]
+)
+def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys):
+    (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
+    out = tmp_path / "result.json"
+    args = ["evaluate", "--ckpt", str(ckpt), "--trajectories", "2", "--out", str(out), "--quiet"]
+    assert main(args + extra) == 0
+    result = json.loads(out.read_text())
+    assert set(result) >= RESULT_KEYS
+    assert 0.0 <= result["success_rate"] <= 1.0 and result["mean_final_distance"] > 0
+    assert len(result["episodes"]) == (3 if "--test-seed" in extra else 2)
+    assert all(set(e) >= EPISODE_KEYS for e in result["episodes"])
+    assert result["threshold_curve"]["0.450"] >= result["threshold_curve"]["0.030"]
+
+
+def test_checkpoint_of_another_family_is_refused(trained_run, tiny_dataset, tmp_path, capsys):
+    (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
+    path = tiny_config(ROOT / "configs/full_32x24.yaml", tiny_dataset, tmp_path)
+    code = main(
+        ["fit", "--config", str(path), "--trainer.max_epochs", "2", "--ckpt_path", str(ckpt)]
+    )
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert code != 0
+    assert error == (
+        "error: checkpoint holds a HardAttentionPolicy model, not a FullImagePolicy; "
+        "load it with its own class or `lit-attention evaluate`"
+    )
+
+
+def test_bad_training_input_is_one_line_error(tiny_dataset, tmp_path, capsys):
+    config = ROOT / "configs/attention_coord_32x24.yaml"
+    cases = [
+        (["--data.root", str(tmp_path / "nowhere"), "--data.scene", "scene9"], "scene9"),
+        (["--model.encoding", "foo"], "unknown encoding 'foo'"),
+        (["--model.window_width", "200"], "crop window 200x24 does not fit the 128x96 image"),
+    ]
+    for extra, fragment in cases:
+        path = tiny_config(config, tiny_dataset, tmp_path)
+        assert main(["fit", "--config", str(path), "--trainer.fast_dev_run", "1", *extra]) != 0
+        lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
+        assert len(lines) == 1 and fragment in lines[0], lines
+    assert not (tmp_path / "nowhere").exists()
+    assert main(["evaluate", "--ckpt", str(tmp_path / "none.ckpt"), "--out", "x.json"]) == 2
+    assert "does not exist" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_ddp_two_processes_roll_out_once_per_evaluation(tiny_dataset, tmp_path):
+    path = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    command = [
+        str(Path(sys.executable).with_name("lit-attention")), "fit", "--config", str(path),
+        "--trainer.max_epochs", "2", "--trainer.strategy", "ddp", "--trainer.devices", "2",
+        "--trainer.accelerator", "cpu",
+    ]  # fmt: skip
+    result = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert result.returncode == 0, result.stderr[-3000:]
+    rollouts = [line for line in result.stdout.splitlines() if line.startswith("rollout epoch")]
+    assert [line.split(":")[0] for line in rollouts] == ["rollout epoch 0", "rollout epoch 1"]
+    assert "final success rate" in result.stdout
+
+
+def test_load_policy_dispatches_and_refuses_other_families(trained_run):
+    from lit_attention.models.base import BasePolicy
+    from lit_attention.models.baselines import FullImagePolicy
+    from lit_attention.models.hard_attention import HardAttentionPolicy
+
+    (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
+    assert isinstance(BasePolicy.load_policy(ckpt), HardAttentionPolicy)
+    assert isinstance(HardAttentionPolicy.load_policy(ckpt), HardAttentionPolicy)
+    with pytest.raises(
+        ValueError, match="holds a HardAttentionPolicy model, not a FullImagePolicy"
+    ):
+        FullImagePolicy.load_policy(ckpt)
