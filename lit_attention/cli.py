@@ -209,6 +209,45 @@ def _evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _reproduce(args: argparse.Namespace) -> int:
+    """Train every config with every seed (skipping finished runs), then tabulate."""
+    import subprocess
+
+    from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
+    from lit_attention.eval.report import aggregate, load_results, markdown_table
+
+    out = Path(args.out)
+    configs = [Path(c) for c in args.config]
+    for config in configs:
+        if not config.is_file():
+            raise UsageError(f"config {config} does not exist")
+    rows = []
+    for config in configs:
+        run_dirs = []
+        for seed in args.seeds:
+            run_dir = out / config.stem / f"seed{seed}"
+            run_dirs.append(run_dir)
+            if (run_dir / "result.json").is_file():
+                print(f"{config.stem} seed {seed}: done already ({run_dir / 'result.json'})")
+                continue
+            print(f"{config.stem} seed {seed}: training ...", flush=True)
+            command = [
+                sys.executable, "-m", "lit_attention", "fit", "--config", str(config),
+                "--seed_everything", str(seed), "--trainer.enable_progress_bar", "false",
+                "--trainer.logger.init_args.save_dir", str(out),
+                "--trainer.logger.init_args.name", config.stem,
+                "--trainer.logger.init_args.version", f"seed{seed}", *args.extra,
+            ]  # fmt: skip
+            if subprocess.run(command).returncode != 0 or not (run_dir / "result.json").is_file():
+                raise UsageError(f"training {config} with seed {seed} failed; see the output above")
+        rows.append(aggregate(config.stem, load_results(run_dirs)))
+    table = markdown_table(rows)
+    atomic_write_bytes(out / "results.md", table.encode())
+    atomic_write_json(out / "results.json", rows)
+    print(table + f"wrote {out / 'results.md'}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -252,6 +291,15 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--out", required=True, help="where to write result.json")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_evaluate)
+
+    rep = commands.add_parser(
+        "reproduce", help="train configs over several seeds and tabulate mean +/- std"
+    )
+    rep.add_argument("--config", action="append", required=True, help="a config (repeatable)")
+    rep.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
+    rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
+    rep.set_defaults(func=_reproduce)
 
     for name in LIGHTNING_COMMANDS:
         commands.add_parser(name, help=f"LightningCLI {name} (see `lit-attention {name} --help`)")
