@@ -153,3 +153,34 @@ def test_load_policy_dispatches_and_refuses_other_families(trained_run):
         ValueError, match="holds a HardAttentionPolicy model, not a FullImagePolicy"
     ):
         FullImagePolicy.load_policy(ckpt)
+
+
+def test_checkpoint_can_monitor_rollout_success(tiny_dataset, tmp_path):
+    path = tiny_config(ROOT / "configs/attention_v2_32x24.yaml", tiny_dataset, tmp_path)
+    config = yaml.safe_load(path.read_text())
+    for callback in config["trainer"]["callbacks"]:
+        if callback["class_path"].endswith("ModelCheckpoint"):
+            callback["init_args"].update(monitor="rollout/success_rate", mode="max")
+    path.write_text(yaml.safe_dump(config))
+    assert main(["fit", "--config", str(path), "--trainer.max_epochs", "2"]) == 0
+    (log_dir,) = (tmp_path / "runs" / "attention_v2_32x24").iterdir()
+    (ckpt,) = (log_dir / "checkpoints").glob("best-*.ckpt")
+    import torch
+
+    callbacks = torch.load(ckpt, weights_only=False)["callbacks"]
+    (state,) = [v for k, v in callbacks.items() if k.startswith("ModelCheckpoint")]
+    assert state["monitor"] == "rollout/success_rate"
+
+
+@pytest.mark.slow
+def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsys):
+    path = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    out = tmp_path / "results"
+    args = ["reproduce", "--config", str(path), "--seeds", "0", "1", "--out", str(out),
+            "--", "--trainer.max_epochs", "1"]  # fmt: skip
+    assert main(args) == 0
+    rows = json.loads((out / "results.json").read_text())
+    assert rows[0]["name"] == "attention_coord_32x24" and rows[0]["runs"] == 2
+    assert "| attention_coord_32x24 | 2 |" in (out / "results.md").read_text()
+    assert main(args) == 0  # finished runs are not trained again
+    assert capsys.readouterr().out.count("done already") == 2
