@@ -37,6 +37,9 @@ class RolloutEvaluation(L.Callback):
         steps: actions per episode (thesis: 29 for Scenes 1-5).
         workers: rollout processes (1 runs in the training process).
         test_distractors: ``dataset``, ``scene`` or ``random`` (see ``lit_attention.eval``).
+        test_seed: draw fresh episodes from this seed instead of the dataset's test
+            trajectories: held-out *validation* episodes, so that a checkpoint chosen on
+            ``rollout/success_rate`` is not chosen on the test set.
         log_media: also log the threshold figure and an animated rollout.
     """
 
@@ -47,6 +50,7 @@ class RolloutEvaluation(L.Callback):
         steps: int = EPISODE_STEPS,
         workers: int = 1,
         test_distractors: str = "dataset",
+        test_seed: int | None = None,
         log_media: bool = True,
     ):
         if every_n_epochs < 1:
@@ -56,6 +60,7 @@ class RolloutEvaluation(L.Callback):
         self.steps = steps
         self.workers = workers
         self.test_distractors = test_distractors
+        self.test_seed = test_seed
         self.log_media = log_media
         self.runner: RolloutRunner | None = None
         self.episodes = None
@@ -70,7 +75,9 @@ class RolloutEvaluation(L.Callback):
         dataset = getattr(trainer.datamodule, "dataset", None)
         if dataset is None:
             raise ValueError("RolloutEvaluation needs a datamodule with a dataset cache")
-        self.episodes = test_episodes(dataset, self.trajectories, self.test_distractors)
+        self.episodes = test_episodes(
+            dataset, self.trajectories, self.test_distractors, self.test_seed
+        )
         self.runner = RolloutRunner(RolloutTask.from_dataset(dataset, self.steps), self.workers)
 
     def teardown(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:

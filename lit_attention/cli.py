@@ -79,7 +79,8 @@ def _cli_class():
 
     class LitAttentionCLI(LightningCLI):
         """Saves the resolved config with each run and, after ``fit``, evaluates the best
-        checkpoint closed-loop when a ``RolloutEvaluation`` callback is configured."""
+        checkpoint closed-loop on all the dataset's test trajectories when a
+        ``RolloutEvaluation`` callback is configured (writing ``result.json``)."""
 
         def _parse_ckpt_path(self) -> None:
             # LightningCLI silently swaps the configured model for the checkpoint's; a
@@ -107,7 +108,7 @@ def _cli_class():
                 return
             out = Path(log_dir or ".") / "result.json"
             summary = evaluate_checkpoint(
-                best, data=str(self.datamodule.root), trajectories=rollout.trajectories,
+                best, data=str(self.datamodule.root), trajectories=None,
                 test_distractors=rollout.test_distractors, workers=rollout.workers,
                 steps=rollout.steps, out=str(out), progress=False,
             )  # fmt: skip

@@ -64,14 +64,14 @@ def test_fit_saves_config_checkpoint_media_and_result(trained_run):
     assert list((trained_run / "checkpoints").glob("best-*.ckpt"))
     assert list((trained_run / "rollouts").glob("epoch_*.gif"))
     result = json.loads((trained_run / "result.json").read_text())
-    assert set(result) >= RESULT_KEYS and len(result["episodes"]) == 2
+    assert set(result) >= RESULT_KEYS and len(result["episodes"]) == 3  # every test episode
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(trained_run))
     events.Reload()
     tags = set(events.Tags()["scalars"])
     assert {
-        "train/loss_epoch",
+        "train/loss",
         "val/loss",
         "rollout/success_rate",
         "rollout/final_distance",

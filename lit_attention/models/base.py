@@ -91,6 +91,7 @@ class BasePolicy(L.LightningModule):
         self.lr = lr
         self.weight_decay = weight_decay
         self.align_weight = align_weight
+        self.on_train_epoch_start()
 
     # --- subclasses ---------------------------------------------------------------------
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:  # pragma: no cover
@@ -101,31 +102,49 @@ class BasePolicy(L.LightningModule):
         predicted = self(batch)
         target = batch[keys.ACTION]
         mse = F.mse_loss(predicted, target)
-        out = {"mse": mse, "loss": mse}
-        if self.align_weight > 0:
-            align = alignment_loss(predicted, target)
-            out["align"] = align
-            out["loss"] = mse + self.align_weight * align
-        return out
-
-    def _step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
-        losses = self.compute_loss(batch)
-        batch_size = len(batch[keys.ACTION])
-        on_step = stage == "train"
-        for name, value in losses.items():
-            tag = f"{stage}/{name}"
-            self.log(tag, value, batch_size=batch_size, on_step=on_step, on_epoch=True,
-                     prog_bar=name == "loss", sync_dist=not on_step)  # fmt: skip
-        return losses["loss"]
+        if self.align_weight == 0:
+            return {"loss": mse}  # logging fewer metrics keeps the training step lean
+        align = alignment_loss(predicted, target)
+        return {"loss": mse + self.align_weight * align, "mse": mse, "align": align}
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "train")
+        losses = self.compute_loss(batch)
+        # Sum the epoch's losses here and log once per epoch: per-step `self.log` calls cost
+        # about 8% of a small model's CPU training step (bench/train.py).
+        size = len(batch[keys.ACTION])
+        for name, value in losses.items():
+            self._train_sums[name] = self._train_sums.get(name, 0.0) + value.detach() * size
+        self._train_count += size
+        return losses["loss"]
+
+    def on_train_epoch_start(self) -> None:
+        self._train_sums: dict[str, torch.Tensor] = {}
+        self._train_count = 0
+
+    def on_train_epoch_end(self) -> None:
+        for name, total in self._train_sums.items():
+            self.log(f"train/{name}", total / self._train_count, prog_bar=name == "loss",
+                     sync_dist=True)  # fmt: skip
+
+    def _evaluation_step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
+        losses = self.compute_loss(batch)
+        for name, value in losses.items():
+            self.log(f"{stage}/{name}", value, batch_size=len(batch[keys.ACTION]),
+                     prog_bar=name == "loss", sync_dist=True)  # fmt: skip
+        return losses["loss"]
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "val")
+        return self._evaluation_step(batch, "val")
 
     def test_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        return self._step(batch, "test")
+        return self._evaluation_step(batch, "test")
+
+    def transfer_batch_to_device(self, batch: Any, device: torch.device, dataloader_idx: int):
+        # Batches are flat dicts of tensors: move them directly instead of Lightning's generic
+        # recursive collection walk, which costs more than a small model's step on the CPU.
+        if isinstance(batch, dict):
+            return {key: value.to(device, non_blocking=True) for key, value in batch.items()}
+        return super().transfer_batch_to_device(batch, device, dataloader_idx)
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         if self.weight_decay > 0:
