@@ -1,7 +1,8 @@
-# Hard attention, Coord encoding, 32x24 window (thesis table 5.1).
-# Training as in the original code: Adam 1e-4, batch 32, up to 250 epochs, early stopping on
-# val/loss with patience 10, best-validation weights kept; closed-loop rollouts every 5 epochs.
-# Another scene: --data.root data/sceneK --data.scene sceneK.
+# Quickstart: generate a small Scene 1 dataset if it is missing (100 demonstrations, 30 test
+# trajectories), train the CoordConv 32x24 hard-attention controller with closed-loop rollouts
+# every 5 epochs, then evaluate the best checkpoint on every test trajectory and print its
+# success rate. A few minutes on a 2-core CPU.
+#   lit-attention fit --config configs/quickstart.yaml
 seed_everything: 0
 model:
   class_path: lit_attention.models.hard_attention.HardAttentionPolicy
@@ -12,20 +13,23 @@ model:
 data:
   class_path: datamodules.demonstrations.DemonstrationDataModule
   init_args:
-    root: data/scene1
+    root: data/quickstart-scene1
     scene: scene1
     distractors: scene
+    demos: 100
+    test_trajectories: 30
     batch_size: 32
     train_fraction: 0.8
+    workers: 2
 trainer:
-  max_epochs: 250
+  max_epochs: 40
   accelerator: auto
   devices: 1
   logger:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
       save_dir: runs
-      name: attention_coord_32x24
+      name: quickstart
   callbacks:
     - class_path: lightning.pytorch.callbacks.EarlyStopping
       init_args:
