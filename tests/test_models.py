@@ -166,3 +166,9 @@ def test_bad_model_arguments_are_one_line_errors():
         HardAttentionPolicy(window_width=200)
     with pytest.raises(ValueError, match="full-image size 100x50 is not one of"):
         FullImagePolicy(100, 50)
+
+
+def test_every_model_is_a_policy():
+    from lit_attention.policy import Policy
+
+    assert all(isinstance(make(), Policy) for make in VARIANTS)

@@ -39,7 +39,6 @@ from lit_attention.sim.env import ReachingEnv
 from lit_attention.sim.expert import demonstrate
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
-    SCENES,
     EpisodeSpec,
     get_scene,
     sample_episode,
@@ -285,6 +284,3 @@ def _finalise(config: GenerationConfig, partial: Path) -> None:
         "arrays": entries,
     }
     atomic_write_json(partial / MANIFEST, manifest)  # written last: marks the data complete
-
-
-__all__ = ["GenerationConfig", "generate_dataset", "test_trajectories", "SCENES"]

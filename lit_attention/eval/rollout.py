@@ -16,6 +16,7 @@ from typing import Any
 from lit_attention.data.cache import Dataset
 from lit_attention.data.generate import episode_rng
 from lit_attention.eval.metrics import EpisodeResult, episode_result
+from lit_attention.policy import Policy
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import EPISODE_STEPS, ReachingEnv
 from lit_attention.sim.scenes import (
@@ -99,7 +100,7 @@ def test_episodes(
 
 def run_episode(
     env: ReachingEnv,
-    policy: Any,
+    policy: Policy,
     spec: EpisodeSpec,
     steps: int = EPISODE_STEPS,
     on_frame: Callable[[dict], None] | None = None,
@@ -177,7 +178,7 @@ class RolloutRunner:
 
     def run(
         self,
-        policy: Any,
+        policy: Policy,
         episodes: Sequence[EpisodeSpec],
         progress: Callable[[int], None] | None = None,
     ) -> list[EpisodeResult]:
@@ -212,7 +213,7 @@ class RolloutRunner:
             if was_training:
                 policy.train()
 
-    def record(self, policy: Any, spec: EpisodeSpec) -> tuple[EpisodeResult, list[dict]]:
+    def record(self, policy: Policy, spec: EpisodeSpec) -> tuple[EpisodeResult, list[dict]]:
         """One episode run inline, with every observation kept (for animations)."""
         if self._env is None:
             self._env = ReachingEnv(self.task.scene, self.task.intrinsics)

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any
 
 import lightning as L
 import numpy as np
@@ -23,15 +23,6 @@ from lit_attention.preprocess import InputSpec, observation_inputs
 
 LEARNING_RATE = 1e-4  # Adam 1e-4 for full-image and hard-attention nets (original code)
 POLICY_CLASS_KEY = "policy_class"
-
-
-@runtime_checkable
-class Policy(Protocol):
-    """What rollouts need of a controller."""
-
-    def reset(self) -> None: ...
-
-    def act(self, observation: dict[str, Any]) -> np.ndarray: ...
 
 
 def alignment_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -68,7 +59,7 @@ def stored_policy_class(checkpoint_path: str | Path) -> str | None:
 
 
 class BasePolicy(L.LightningModule):
-    """Shared training loop, optimiser and policy interface.
+    """Shared training loop, optimiser and the :class:`~lit_attention.policy.Policy` interface.
 
     Args:
         lr: learning rate (Adam, or AdamW when ``weight_decay > 0``).
