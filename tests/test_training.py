@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -39,7 +40,8 @@ def test_configs_cover_the_thesis_table():
     names = {c.stem for c in CONFIGS}
     assert "quickstart" in names and "relative_baseline" in names
     assert len([n for n in names if n.startswith("full_")]) == 6
-    assert len([n for n in names if n.startswith("attention_") and "pe" not in n]) == 8
+    table = [n for n in names if re.fullmatch(r"attention_(v1|v2|tile|coord)_\d+x\d+", n)]
+    assert len(table) == 8
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
