@@ -1,9 +1,10 @@
 """The ``lit-attention`` command: the one place where the packages are wired together.
 
 Subcommands: ``generate`` and ``inspect`` (datasets), ``fit``, ``validate`` and ``test``
-(LightningCLI, also reachable as ``lightning fit ...``) and ``evaluate`` (closed-loop
-evaluation of a checkpoint). Bad input ends with a one-line ``error: ...`` on stderr and a
-non-zero exit status, leaving whatever is on disk untouched.
+(LightningCLI, also reachable as ``lightning fit ...``), ``evaluate`` (closed-loop
+evaluation of a checkpoint) and ``reproduce`` (configs x seeds, tabulated). Bad input ends
+with a one-line ``error: ...`` on stderr and a non-zero exit status, leaving whatever is on
+disk untouched.
 """
 
 from __future__ import annotations
@@ -307,11 +308,6 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def lightning_cli(args: Sequence[str] | None = None) -> None:
-    """The LightningCLI; ``args`` includes the subcommand (``None`` reads ``sys.argv``)."""
-    cli_main(None if args is None else list(args))
-
-
 def lightning_main() -> None:
     """Entry point of the ``lightning`` console script: ``lightning fit --config X.yaml``."""
     argv = sys.argv[1:]
@@ -336,7 +332,7 @@ def one_line(error: BaseException) -> str:
 
 def _run_lightning(args: Sequence[str] | None) -> int:
     try:
-        lightning_cli(args)
+        cli_main(None if args is None else list(args))
     except (UsageError, DatasetError, ValueError) as error:
         print(f"error: {one_line(error)}", file=sys.stderr)
         return 2

@@ -21,4 +21,3 @@ def test_readme_opens_with_the_two_setup_commands():
 def test_ci_runs_the_readme_test_command():
     tests = _readme_commands()[1]
     assert tests in (ROOT / ".ci" / "run").read_text().splitlines()
-
