@@ -1,1 +1,5 @@
-"""Lightning callbacks: closed-loop rollout evaluation and attention image logging."""
+"""Lightning callbacks: closed-loop rollout evaluation."""
+
+from callbacks.rollout import RolloutEvaluation
+
+__all__ = ["RolloutEvaluation"]

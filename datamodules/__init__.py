@@ -1,1 +1,5 @@
-"""LightningDataModules over dataset caches (frames, crops, sequences, meta splits)."""
+"""LightningDataModules over dataset caches."""
+
+from datamodules.demonstrations import DemonstrationDataModule
+
+__all__ = ["DemonstrationDataModule"]

@@ -1,0 +1,1 @@
+"""Closed-loop evaluation: rollouts, metrics, visualisations and seed reports."""
