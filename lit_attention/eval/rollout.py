@@ -7,6 +7,7 @@ rebuilt there on the CPU with one thread, so workers never compete for cores.
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
@@ -200,30 +201,31 @@ class RolloutRunner:
                 progress(len(chunk))
         return results
 
-    def _run_inline(self, policy, episodes, progress) -> Iterator[EpisodeResult]:
+    @contextlib.contextmanager
+    def _inline(self, policy: Policy) -> Iterator[ReachingEnv]:
+        """This process's environment; a policy in training mode is put back in it after
+        (``act`` switches to eval mode, as BatchNorm must be for control)."""
         if self._env is None:
             self._env = ReachingEnv(self.task.scene, self.task.intrinsics)
         was_training = getattr(policy, "training", False)
         try:
-            for spec in episodes:
-                yield run_episode(self._env, policy, spec, self.task.steps)
-                if progress:
-                    progress(1)
+            yield self._env
         finally:
             if was_training:
                 policy.train()
 
+    def _run_inline(self, policy, episodes, progress) -> Iterator[EpisodeResult]:
+        with self._inline(policy) as env:
+            for spec in episodes:
+                yield run_episode(env, policy, spec, self.task.steps)
+                if progress:
+                    progress(1)
+
     def record(self, policy: Policy, spec: EpisodeSpec) -> tuple[EpisodeResult, list[dict]]:
         """One episode run inline, with every observation kept (for animations)."""
-        if self._env is None:
-            self._env = ReachingEnv(self.task.scene, self.task.intrinsics)
         frames: list[dict] = []
-        was_training = getattr(policy, "training", False)
-        try:
-            result = run_episode(self._env, policy, spec, self.task.steps, frames.append)
-        finally:
-            if was_training:
-                policy.train()
+        with self._inline(policy) as env:
+            result = run_episode(env, policy, spec, self.task.steps, frames.append)
         return result, frames
 
     def close(self) -> None:
