@@ -11,7 +11,6 @@ to the logs). The other ranks receive the numbers by broadcast, so
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import lightning as L
 
@@ -64,9 +63,7 @@ class RolloutEvaluation(L.Callback):
         self.log_media = log_media
         self.runner: RolloutRunner | None = None
         self.episodes = None
-        self.last_summary: dict[str, Any] | None = None
         self.log_dir: str | None = None
-        self.evaluations = 0
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         self.log_dir = trainer.log_dir  # a collective call under DDP: every rank asks
@@ -98,8 +95,6 @@ class RolloutEvaluation(L.Callback):
     def _evaluate(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, float]:
         results = self.runner.run(pl_module, self.episodes)
         summary = summarise(results)
-        self.last_summary = summary
-        self.evaluations += 1
         print(  # only rank 0 gets here
             f"rollout epoch {trainer.current_epoch}: success {summary['success_rate']:.2f}, "
             f"final distance {summary['mean_final_distance'] * 100:.1f} cm",

@@ -9,7 +9,6 @@ from the start of the training block while validation and test stay fixed.
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import lightning as L
@@ -168,7 +167,3 @@ class DemonstrationDataModule(L.LightningDataModule):
 
     def test_dataloader(self) -> DataLoader:
         return batch_loader(self._splits["test"], self.batch_size, shuffle=False)
-
-    @property
-    def steps_per_epoch(self) -> int:
-        return math.ceil(len(self._splits["train"]) / self.batch_size)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -18,3 +19,14 @@ class Policy(Protocol):
     def reset(self) -> None: ...
 
     def act(self, observation: dict[str, Any]) -> np.ndarray: ...
+
+
+def qualified_name(cls: type) -> str:
+    """``module.Class``: how checkpoints and rollout workers name a policy class."""
+    return f"{cls.__module__}.{cls.__qualname__}"
+
+
+def import_class(path: str) -> type:
+    """The class a :func:`qualified_name` names."""
+    module_name, _, class_name = path.rpartition(".")
+    return getattr(importlib.import_module(module_name), class_name)

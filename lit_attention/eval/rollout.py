@@ -8,7 +8,6 @@ rebuilt there on the CPU with one thread, so workers never compete for cores.
 from __future__ import annotations
 
 import contextlib
-import importlib
 import multiprocessing
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -17,7 +16,7 @@ from typing import Any
 from lit_attention.data.cache import Dataset
 from lit_attention.data.generate import episode_rng
 from lit_attention.eval.metrics import EpisodeResult, episode_result
-from lit_attention.policy import Policy
+from lit_attention.policy import Policy, import_class, qualified_name
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import EPISODE_STEPS, ReachingEnv
 from lit_attention.sim.scenes import (
@@ -131,15 +130,13 @@ class PolicySnapshot:
 
     @classmethod
     def of(cls, policy: Any) -> PolicySnapshot:
-        kind = type(policy)
         state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
         # LightningCLI records private keys such as ``_class_path`` beside the init kwargs.
         kwargs = {k: v for k, v in policy.hparams.items() if not k.startswith("_")}
-        return cls(f"{kind.__module__}.{kind.__qualname__}", kwargs, state)
+        return cls(qualified_name(type(policy)), kwargs, state)
 
     def build(self) -> Any:
-        module_name, _, class_name = self.class_path.rpartition(".")
-        policy = getattr(importlib.import_module(module_name), class_name)(**self.init_kwargs)
+        policy = import_class(self.class_path)(**self.init_kwargs)
         policy.load_state_dict(self.state_dict)
         return policy.eval()
 

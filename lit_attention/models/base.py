@@ -9,7 +9,6 @@ the DataModules.
 
 from __future__ import annotations
 
-import importlib
 from pathlib import Path
 from typing import Any
 
@@ -19,6 +18,7 @@ import torch
 import torch.nn.functional as F
 
 from lit_attention import keys
+from lit_attention.policy import import_class, qualified_name
 from lit_attention.preprocess import InputSpec, observation_inputs
 
 LEARNING_RATE = 1e-4  # Adam 1e-4 for full-image and hard-attention nets (original code)
@@ -38,10 +38,6 @@ def alignment_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tenso
             cosine = F.cosine_similarity(p[valid], t[valid], dim=1, eps=1e-8)
             losses.append(torch.arccos(cosine.clamp(-1 + 1e-6, 1 - 1e-6)).mean())
     return torch.stack(losses).mean() if losses else predicted.sum() * 0.0
-
-
-def qualified_name(cls: type) -> str:
-    return f"{cls.__module__}.{cls.__qualname__}"
 
 
 def family_mismatch(stored: str, wanted: str) -> str:
@@ -173,6 +169,5 @@ class BasePolicy(L.LightningModule):
             raise ValueError(f"{checkpoint_path} is not a lit-attention policy checkpoint")
         if cls is not BasePolicy and stored != qualified_name(cls):
             raise ValueError(family_mismatch(stored, qualified_name(cls)))
-        module_name, _, class_name = stored.rpartition(".")
-        policy_class = getattr(importlib.import_module(module_name), class_name)
+        policy_class = import_class(stored)
         return policy_class.load_from_checkpoint(checkpoint_path, map_location=map_location)
