@@ -1,93 +1,165 @@
-"""Benchmark: training samples/s of the Lightning loop against a bare PyTorch loop.
+"""Benchmark: training samples/s of each family under the precision policy, against fp32.
 
-Both loops train the same model on the same in-memory tensors (the DataModule's training
-split), with the same batch size and optimiser, for the same number of epochs after one
-warm-up epoch; the Lightning figure times its epochs (not the trainer's set-up). The two
-alternate for ``--repeats`` rounds and the best of each is kept. Budget: the
-Lightning loop at least 0.9x the bare loop.
+For every family, three loops train the same network on the same in-memory tensors (the
+DataModule's training split, batch 32), alternating for ``--repeats`` rounds, best kept:
 
-    python bench/train.py [--data data/scene1] [--epochs 3] [--repeats 3]
+- ``fp32``: a bare PyTorch loop as one would first write it: fp32, contiguous tensors, the
+  default Adam;
+- ``bf16``: a bare loop doing what the project does: ``torch.autocast`` in bfloat16, the
+  network and its inputs channels-last, fused Adam;
+- ``lightning``: ``Trainer.fit`` with the default precision of ``lit_attention.precision``
+  (its epochs timed, not the trainer's set-up).
+
+Budgets: Lightning at least 3x the fp32 loop for the full 128x96 image and 1.5x for CoordConv
+32x24 hard attention, and at least 0.9x the bf16 bare loop for every family (the Lightning
+loop adds no cost of its own). The script exits non-zero when a budget is missed, and skips
+with one line on a CPU without native bf16, where bf16 is emulated and fp32 is the default.
+
+    python bench/train.py [--data data/scene1] [--repeats 3] [--families full_128x96 ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import itertools
+import sys
 import time
+from collections.abc import Callable
+from dataclasses import dataclass
 
 import lightning as L
 import torch
 
 from datamodules.demonstrations import DemonstrationDataModule, batch_loader
-from lit_attention.models.baselines import FullImagePolicy
+from lit_attention.models.base import BasePolicy
+from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
+from lit_attention.precision import BF16_MIXED, default_precision
 
-MODELS = {
-    "attention_coord_32x24": lambda: HardAttentionPolicy(32, 24, "coord"),
-    "full_128x96": lambda: FullImagePolicy(128, 96),
+LIGHTNING_OVERHEAD_BUDGET = 0.9
+
+
+@dataclass(frozen=True)
+class Family:
+    make: Callable[[bool], BasePolicy]  # channels_last -> a fresh policy
+    batches: int  # timed batches per loop: a few seconds each
+    speedup_budget: float | None = None  # Lightning / bare fp32
+
+
+FAMILIES = {
+    "relative_baseline": Family(lambda channels_last: RelativeBaseline(), batches=130),
+    "attention_coord_32x24": Family(
+        lambda cl: HardAttentionPolicy(32, 24, "coord", channels_last=cl), 130, speedup_budget=1.5
+    ),
+    "attention_coord_64x48": Family(
+        lambda cl: HardAttentionPolicy(64, 48, "coord", channels_last=cl), batches=60
+    ),
+    "full_128x96": Family(
+        lambda cl: FullImagePolicy(128, 96, channels_last=cl), batches=20, speedup_budget=3.0
+    ),
+    "full_128x96_coord": Family(
+        lambda cl: FullImagePolicy(128, 96, coord=True, channels_last=cl), batches=20
+    ),
 }
 
 
-def bare_loop(model, datamodule: DemonstrationDataModule, epochs: int) -> float:
-    optimiser = model.configure_optimizers()
+def bare_loop(model, optimiser, loader, batches: int, bf16: bool) -> float:
+    """Samples/s of ``batches`` training steps after a short warm-up."""
     model.train()
-    loader = batch_loader(datamodule.split("train"), datamodule.batch_size, shuffle=True)
-    samples = 0
-    start = time.perf_counter()
-    for _ in range(epochs):
-        for batch in loader:
-            optimiser.zero_grad(set_to_none=True)
+    stream = itertools.cycle(loader)
+    samples, start = 0, 0.0
+    for step in range(batches + 5):
+        if step == 5:  # warm-up: allocator, oneDNN kernels
+            samples, start = 0, time.perf_counter()
+        batch = next(stream)
+        optimiser.zero_grad(set_to_none=True)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
             loss = model.compute_loss(batch)["loss"]
-            loss.backward()
-            optimiser.step()
-            samples += len(batch["action"])
+        loss.backward()
+        optimiser.step()
+        samples += len(batch["action"])
     return samples / (time.perf_counter() - start)
 
 
 class EpochTimer(L.Callback):
-    """Wall time of each training epoch (the loop itself, without trainer set-up)."""
+    """Wall time and samples of each training epoch (the loop itself, without set-up)."""
 
     def __init__(self):
-        self.durations: list[float] = []
+        self.rates: list[float] = []
 
     def on_train_epoch_start(self, trainer, pl_module) -> None:
-        self._start = time.perf_counter()
+        self._samples, self._start = 0, time.perf_counter()
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        self._samples += len(batch["action"])
 
     def on_train_epoch_end(self, trainer, pl_module) -> None:
-        self.durations.append(time.perf_counter() - self._start)
+        self.rates.append(self._samples / (time.perf_counter() - self._start))
 
 
-def lightning_loop(model, datamodule: DemonstrationDataModule, epochs: int) -> float:
+def lightning_loop(model, datamodule, batches: int, precision: str) -> float:
     timer = EpochTimer()
     trainer = L.Trainer(
-        max_epochs=epochs + 1, accelerator="cpu", devices=1, logger=False, callbacks=[timer],
+        max_epochs=2, limit_train_batches=batches, limit_val_batches=0, accelerator="cpu",
+        devices=1, precision=precision, logger=False, callbacks=[timer],
         enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-        num_sanity_val_steps=0, limit_val_batches=0,
+        num_sanity_val_steps=0,
     )  # fmt: skip
     trainer.fit(model, datamodule=datamodule)
-    # The first epoch warms up like the bare loop's warm-up epoch; time the rest.
-    return epochs * len(datamodule.split("train")) / sum(timer.durations[1:])
+    return timer.rates[-1]  # the first epoch warms up like the bare loops' warm-up
 
 
-def main() -> None:
+def measure(name: str, family: Family, data: str, repeats: int, precision: str) -> bool:
+    datamodule = DemonstrationDataModule(root=data)
+    datamodule.prepare_data()
+    datamodule.input_spec = family.make(True).input_spec
+    datamodule.setup("fit")
+    loader = batch_loader(datamodule.split("train"), datamodule.batch_size, shuffle=True)
+    fp32, bf16, lit = [], [], []
+    for _ in range(repeats):  # alternate so drifts in machine speed hit all three alike
+        torch.manual_seed(0)
+        plain = family.make(False)  # contiguous, the default (unfused) Adam
+        optimiser = torch.optim.Adam(plain.parameters(), lr=plain.lr)
+        fp32.append(bare_loop(plain, optimiser, loader, family.batches, bf16=False))
+        model = family.make(True)
+        bf16.append(bare_loop(model, model.configure_optimizers(), loader, family.batches, True))
+        lit.append(lightning_loop(family.make(True), datamodule, family.batches, precision))
+    fp32_rate, bf16_rate, lit_rate = max(fp32), max(bf16), max(lit)
+    speedup, overhead = lit_rate / fp32_rate, lit_rate / bf16_rate
+    ok = overhead >= LIGHTNING_OVERHEAD_BUDGET
+    budget = "-"
+    if family.speedup_budget is not None:
+        budget = f"{family.speedup_budget:.1f}x"
+        ok = ok and speedup >= family.speedup_budget
+    print(
+        f"{name:22s} {fp32_rate:8.0f} {bf16_rate:8.0f} {lit_rate:10.0f} {speedup:7.2f}x "
+        f"{budget:>6s} {overhead:9.2f} {'ok' if ok else 'MISSED'}",
+        flush=True,
+    )
+    return ok
+
+
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", default="data/scene1")
-    parser.add_argument("--epochs", type=int, default=3)
-    parser.add_argument("--repeats", type=int, default=3, help="alternating runs; best kept")
+    parser.add_argument("--repeats", type=int, default=3, help="alternating rounds; best kept")
+    parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
     args = parser.parse_args()
-    for name, make in MODELS.items():
-        datamodule = DemonstrationDataModule(root=args.data)
-        datamodule.input_spec = make().input_spec
-        datamodule.setup("fit")
-        bare_loop(make(), datamodule, 1)  # warm up allocator and kernels
-        bare, lit = [], []
-        for _ in range(args.repeats):  # alternate so drifts in machine speed hit both alike
-            torch.manual_seed(0)
-            bare.append(bare_loop(make(), datamodule, args.epochs))
-            torch.manual_seed(0)
-            lit.append(lightning_loop(make(), datamodule, args.epochs))
-        print(f"{name:24s} bare {max(bare):8.0f} samples/s  lightning {max(lit):8.0f} samples/s  "
-              f"ratio {max(lit) / max(bare):.2f} (budget 0.90)")  # fmt: skip
+    precision, reason = default_precision("cpu")
+    if precision != BF16_MIXED:
+        print(f"skip: default precision is {precision} because {reason}; the budgets are for bf16")
+        return 0
+    print(f"precision {precision}: {reason}; {torch.get_num_threads()} threads, batch 32")
+    print(
+        f"{'family':22s} {'fp32':>8s} {'bf16':>8s} {'lightning':>10s} {'speedup':>8s} "
+        f"{'budget':>6s} {'overhead':>9s}   (samples/s; overhead = lightning / bf16, "
+        f"budget {LIGHTNING_OVERHEAD_BUDGET})"
+    )
+    results = [
+        measure(name, FAMILIES[name], args.data, args.repeats, precision) for name in args.families
+    ]
+    return 0 if all(results) else 1
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -83,6 +83,21 @@ def _cli_class():
         checkpoint closed-loop on all the dataset's test trajectories when a
         ``RolloutEvaluation`` callback is configured (writing ``result.json``)."""
 
+        def before_instantiate_classes(self) -> None:
+            # The precision policy (lit_attention.precision): bf16 mixed precision on a CPU
+            # with native bf16 unless --trainer.precision says otherwise; stated once.
+            from lightning.pytorch.utilities import rank_zero_info
+
+            from lit_attention.precision import default_precision
+
+            config = self.config[self.subcommand] if self.subcommand else self.config
+            trainer = config.trainer
+            if trainer.precision is None:
+                trainer.precision, reason = default_precision(trainer.accelerator)
+            else:
+                reason = "as set by --trainer.precision or the config"
+            rank_zero_info(f"precision {trainer.precision}: {reason}")
+
         def _parse_ckpt_path(self) -> None:
             # LightningCLI silently swaps the configured model for the checkpoint's; a
             # checkpoint of another family is a mistake worth an error instead.

@@ -4,9 +4,13 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
+import torch
 
+from lit_attention import keys
 from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.preprocess import network_inputs
 
 TINY = GenerationConfig(
     scene="scene1", distractors="scene", demos=10, test_trajectories=3, width=64, height=48
@@ -18,3 +22,15 @@ def tiny_dataset(tmp_path_factory) -> Path:
     """A 10-demo, 64x48 Scene 1 dataset with 3 test trajectories (about two seconds)."""
     root = tmp_path_factory.mktemp("data") / "tiny"
     return generate_dataset(TINY, root)
+
+
+def synthetic_batch(policy, batch: int = 4) -> dict[str, torch.Tensor]:
+    """Random frames, target pixels, poses and actions, preprocessed for ``policy``."""
+    rng = np.random.default_rng(0)
+    images = rng.integers(0, 256, (batch, 96, 128, 3), dtype=np.uint8)
+    pixels = rng.uniform([0, 0], [128, 96], (batch, 2))
+    poses = rng.normal(size=(batch, 6))
+    inputs = network_inputs(images, pixels, poses, policy.input_spec)
+    out = {k: torch.from_numpy(v) for k, v in inputs.items()}
+    out[keys.ACTION] = torch.from_numpy(rng.normal(size=(batch, 6)).astype(np.float32))
+    return out

@@ -17,7 +17,7 @@ from lit_attention.nn.backbone import count_parameters
 from lit_attention.preprocess import InputSpec, crop_boxes, network_inputs, observation_inputs
 from lit_attention.sim.env import ReachingEnv
 
-from .conftest import TINY
+from .conftest import TINY, synthetic_batch
 
 # Thesis table 9.6, in thousands of parameters.
 PARAMETER_COUNTS = [
@@ -48,21 +48,10 @@ def test_parameter_counts_match_thesis_table(make, thousands):
     assert round(count_parameters(make()) / 1000) == thousands
 
 
-def _synthetic_batch(policy, batch: int = 4) -> dict[str, torch.Tensor]:
-    rng = np.random.default_rng(0)
-    images = rng.integers(0, 256, (batch, 96, 128, 3), dtype=np.uint8)
-    pixels = rng.uniform([0, 0], [128, 96], (batch, 2))
-    poses = rng.normal(size=(batch, 6))
-    inputs = network_inputs(images, pixels, poses, policy.input_spec)
-    out = {k: torch.from_numpy(v) for k, v in inputs.items()}
-    out[keys.ACTION] = torch.from_numpy(rng.normal(size=(batch, 6)).astype(np.float32))
-    return out
-
-
 @pytest.mark.parametrize("make", VARIANTS)
 def test_forward_shapes_and_finite(make):
     policy = make()
-    batch = _synthetic_batch(policy)
+    batch = synthetic_batch(policy)
     assert batch[keys.INPUT].shape[1:2] in ((6,), (policy.input_spec.channels,))
     out = policy(batch)
     assert out.shape == (4, 6) and torch.isfinite(out).all()
@@ -77,7 +66,7 @@ def test_positional_encoding_channel_counts():
 def test_tiny_model_overfits_tiny_batch():
     torch.manual_seed(0)
     policy = HardAttentionPolicy(32, 24, "coord")
-    batch = _synthetic_batch(policy, batch=8)
+    batch = synthetic_batch(policy, batch=8)
     optimiser = torch.optim.Adam(policy.parameters(), lr=1e-3)
     first = None
     for _ in range(150):

@@ -86,7 +86,8 @@ class BasePolicy(L.LightningModule):
 
     # --- training -----------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
-        predicted = self(batch)
+        # Under bf16 mixed precision the network's output is bf16; the losses stay fp32.
+        predicted = self(batch).float()
         target = batch[keys.ACTION]
         mse = F.mse_loss(predicted, target)
         if self.align_weight == 0:
@@ -134,9 +135,13 @@ class BasePolicy(L.LightningModule):
         return super().transfer_batch_to_device(batch, device, dataloader_idx)
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
+        # The fused kernel updates every parameter in one pass: the same Adam, but the step
+        # costs about 15% of a 32x24 crop net's training step when run tensor by tensor.
         if self.weight_decay > 0:
-            return torch.optim.AdamW(self.parameters(), lr=self.lr, weight_decay=self.weight_decay)
-        return torch.optim.Adam(self.parameters(), lr=self.lr)
+            return torch.optim.AdamW(
+                self.parameters(), lr=self.lr, weight_decay=self.weight_decay, fused=True
+            )
+        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)
 
     # --- policy -------------------------------------------------------------------------
     def reset(self) -> None:
@@ -149,7 +154,10 @@ class BasePolicy(L.LightningModule):
             self.eval()
         inputs = observation_inputs(observation, self.input_spec)
         batch = {k: torch.from_numpy(v).to(self.device) for k, v in inputs.items()}
-        return self(batch)[0].double().cpu().numpy()
+        # Always fp32, even when called inside a bf16 autocast region (a callback during
+        # training): batch-1 bf16 inference is no faster for the crop nets (README).
+        with torch.autocast(self.device.type, enabled=False):
+            return self(batch)[0].double().cpu().numpy()
 
     # --- checkpoints --------------------------------------------------------------------
     def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:

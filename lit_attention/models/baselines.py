@@ -34,6 +34,8 @@ class FullImagePolicy(BasePolicy):
         height: input height; 96, 48 and 24.
         coord: append CoordConv maps (5 input channels).
         lr: learning rate. weight_decay: AdamW weight decay. align_weight: alignment loss.
+        channels_last: keep the CNN and its inputs in channels-last memory format (the same
+            numbers, trained 1.0-2x faster on the CPU; ``bench/train.py``).
     """
 
     def __init__(
@@ -44,6 +46,7 @@ class FullImagePolicy(BasePolicy):
         lr: float = LEARNING_RATE,
         weight_decay: float = 0.0,
         align_weight: float = 0.0,
+        channels_last: bool = True,
     ):
         super().__init__(lr, weight_decay, align_weight)
         if (width, height) not in FULL_SIZES:
@@ -51,7 +54,9 @@ class FullImagePolicy(BasePolicy):
             raise ValueError(f"full-image size {width}x{height} is not one of {sizes}")
         self.save_hyperparameters()
         self.input_spec = InputSpec(kind="full", width=width, height=height, coord=coord)
-        self.net = ConvPolicyNet(self.input_spec.channels, width, height)
+        self.net = ConvPolicyNet(
+            self.input_spec.channels, width, height, channels_last=channels_last
+        )
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.net(batch[keys.INPUT])

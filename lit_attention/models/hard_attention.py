@@ -32,6 +32,8 @@ class HardAttentionPolicy(BasePolicy):
         encoding: one of ``v1``, ``v2``, ``tile``, ``coord``, ``pe``.
         pe_levels: frequencies L of the positional encoding (``pe`` only; thesis: 1, 2, 5).
         lr: learning rate. weight_decay: AdamW weight decay. align_weight: alignment loss.
+        channels_last: keep the CNN and its inputs in channels-last memory format (the same
+            numbers, trained 1.0-2x faster on the CPU; ``bench/train.py``).
     """
 
     def __init__(
@@ -43,6 +45,7 @@ class HardAttentionPolicy(BasePolicy):
         lr: float = LEARNING_RATE,
         weight_decay: float = 0.0,
         align_weight: float = 0.0,
+        channels_last: bool = True,
     ):
         super().__init__(lr, weight_decay, align_weight)
         if encoding not in HARD_ATTENTION_ENCODINGS:
@@ -65,6 +68,7 @@ class HardAttentionPolicy(BasePolicy):
             window_height,
             side_dim=_SIDE_DIMS.get(encoding, 0),
             tile_channels=_TILE_CHANNELS if encoding == "tile" else 0,
+            channels_last=channels_last,
         )
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:

@@ -29,9 +29,19 @@ class ConvEncoder(nn.Module):
 
     ``tile_channels`` extra channels can be concatenated to conv2's output before its
     BatchNorm (the Tile encoding: BN2 then has ``32 + tile_channels`` channels).
+    ``channels_last`` keeps the convolution weights and their inputs in channels-last memory
+    format, which oneDNN convolves faster on the CPU (``bench/train.py``); the numbers computed
+    are the same.
     """
 
-    def __init__(self, in_channels: int, width: int, height: int, tile_channels: int = 0):
+    def __init__(
+        self,
+        in_channels: int,
+        width: int,
+        height: int,
+        tile_channels: int = 0,
+        channels_last: bool = True,
+    ):
         super().__init__()
         c1, c2, c3 = CONV_CHANNELS
         k1, k2, k3 = CONV_KERNELS
@@ -52,9 +62,11 @@ class ConvEncoder(nn.Module):
             conv_output_size(conv_output_size(width, k1), k2),
         )
         self.output_dim = c3 * w * h
+        self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
+        self.to(memory_format=self.memory_format)
 
     def forward(self, x: torch.Tensor, tile: torch.Tensor | None = None) -> torch.Tensor:
-        x = torch.relu(self.bn1(self.conv1(x)))
+        x = torch.relu(self.bn1(self.conv1(x.contiguous(memory_format=self.memory_format))))
         x = self.conv2(x)
         if self.tile_channels:
             if tile is None:
@@ -96,10 +108,16 @@ class ConvPolicyNet(nn.Module):
     """CNN + MLP from an image tensor (and optional tile maps / side input) to an action."""
 
     def __init__(
-        self, in_channels: int, width: int, height: int, side_dim: int = 0, tile_channels: int = 0
+        self,
+        in_channels: int,
+        width: int,
+        height: int,
+        side_dim: int = 0,
+        tile_channels: int = 0,
+        channels_last: bool = True,
     ):
         super().__init__()
-        self.encoder = ConvEncoder(in_channels, width, height, tile_channels)
+        self.encoder = ConvEncoder(in_channels, width, height, tile_channels, channels_last)
         self.head = MLPHead(self.encoder.output_dim, side_dim)
 
     def forward(
