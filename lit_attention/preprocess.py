@@ -101,7 +101,8 @@ def crop_boxes(pixels: np.ndarray, window: tuple[int, int], image: tuple[int, in
     return np.stack([x0, y0, x0 + w, y0 + h], axis=1).astype(np.float32)
 
 
-def _resize(images: np.ndarray, width: int, height: int) -> np.ndarray:
+def resize_images(images: np.ndarray, width: int, height: int) -> np.ndarray:
+    """uint8 ``(N, H, W, 3)`` area-resized to ``width x height`` (unchanged if already)."""
     if images.shape[1:3] == (height, width):
         return np.asarray(images)
     return np.stack(
@@ -136,7 +137,7 @@ def network_inputs(
     if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != np.uint8:
         raise ValueError(f"images must be uint8 (N, H, W, 3), got {images.dtype} {images.shape}")
     if spec.kind == "full":
-        x = _to_unit_range(_resize(images, spec.width, spec.height))
+        x = _to_unit_range(resize_images(images, spec.width, spec.height))
         maps = _extra_maps(spec, spec.width, spec.height)
         if maps is not None:
             x = np.concatenate([x, np.broadcast_to(maps, (len(x), *maps.shape))], axis=1)
@@ -145,7 +146,7 @@ def network_inputs(
     base_w, base_h = BASE_SIZE
     scale = np.array([base_w / images.shape[2], base_h / images.shape[1]])
     boxes = crop_boxes(np.asarray(target_pixels) * scale, (spec.width, spec.height), BASE_SIZE)
-    full = _to_unit_range(_resize(images, base_w, base_h))
+    full = _to_unit_range(resize_images(images, base_w, base_h))
     maps = _extra_maps(spec, base_w, base_h)
     channels = spec.channels
     x = np.empty((len(full), channels, spec.height, spec.width), dtype=np.float32)

@@ -9,8 +9,15 @@ import numpy as np
 
 from lit_attention import keys
 from lit_attention.data.cache import Dataset, atomic_write_bytes
+from lit_attention.preprocess import BASE_SIZE, crop_boxes, resize_images
 
 ACTION_NAMES = ("vx", "vy", "vz", "rx", "ry", "rz")
+BLANK_STD = 5.0
+"""A window is blank when the standard deviation of its grey levels (of 255) is below this."""
+WINDOWS = {"32x24": (32, 24), "64x48": (64, 48), "full": BASE_SIZE}
+"""Windows checked for blankness, cut from the 128x96 image exactly as ``preprocess`` does."""
+DISTANCE_BANDS = (0.0, 0.1, 0.3, 0.6, np.inf)
+"""Bands (m) of the camera's distance to the target centre for the blank-crop breakdown."""
 
 
 def summarise(dataset: Dataset) -> dict:
@@ -29,6 +36,8 @@ def summarise(dataset: Dataset) -> dict:
         "test_trajectories": len(dataset.test_trajectories),
         "mean_demo_length": float(lengths.mean()),
         "mean_steps_to_arrival": counts["mean_steps_to_arrival"],
+        "target_outside_first_frame": first_frames_outside(dataset),
+        "blank_windows": crop_informativeness(dataset),
         "actions": {
             name: {
                 "mean": float(actions[:, i].mean()),
@@ -41,6 +50,53 @@ def summarise(dataset: Dataset) -> dict:
     }
 
 
+def blank_window_mask(dataset: Dataset, window: tuple[int, int]) -> np.ndarray:
+    """Per frame, whether the window centred on the target pixel is blank (see ``BLANK_STD``)."""
+    images = resize_images(np.asarray(dataset.arrays[keys.IMAGE]), *BASE_SIZE)
+    scale = np.array([BASE_SIZE[0] / dataset.image_size[0], BASE_SIZE[1] / dataset.image_size[1]])
+    pixels = np.asarray(dataset.arrays[keys.TARGET_PIXEL]) * scale
+    boxes = crop_boxes(pixels, window, BASE_SIZE).astype(int)
+    blank = np.empty(len(images), bool)
+    for i, (image, (x0, y0, x1, y1)) in enumerate(zip(images, boxes, strict=True)):
+        grey = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_RGB2GRAY)
+        blank[i] = grey.std() < BLANK_STD
+    return blank
+
+
+def crop_informativeness(dataset: Dataset) -> dict:
+    """Blank-window fractions per window, over all frames and by distance to the target."""
+    distance = np.linalg.norm(np.asarray(dataset.arrays[keys.RELATIVE_POSE])[:, :3], axis=1)
+    band = np.digitize(distance, DISTANCE_BANDS[1:-1])
+    counts = np.bincount(band, minlength=len(DISTANCE_BANDS) - 1)
+    windows = {}
+    for name, window in WINDOWS.items():
+        blank = blank_window_mask(dataset, window)
+        per_band = np.bincount(band, weights=blank, minlength=len(counts))
+        windows[name] = {
+            "all": float(blank.mean()),
+            "bands": [float(b / c) if c else None for b, c in zip(per_band, counts, strict=True)],
+        }
+    return {
+        "threshold_grey_std": BLANK_STD,
+        "bands_m": [[lo, None if hi == np.inf else hi] for lo, hi in _bands()],
+        "band_frames": counts.tolist(),
+        "windows": windows,
+    }
+
+
+def _bands() -> list[tuple[float, float]]:
+    return list(zip(DISTANCE_BANDS[:-1], DISTANCE_BANDS[1:], strict=True))
+
+
+def first_frames_outside(dataset: Dataset) -> float:
+    """Fraction of demonstrations whose target centre is outside the first frame."""
+    width, height = dataset.image_size
+    first = np.asarray(dataset.arrays[keys.TARGET_PIXEL])[[s.start for s in dataset.demo_slices()]]
+    inside = np.isfinite(first).all(1) & (first >= 0).all(1)
+    inside &= (first[:, 0] < width) & (first[:, 1] < height)
+    return float(1.0 - inside.mean())
+
+
 def format_summary(summary: dict) -> str:
     lines = [
         f"dataset        {summary['root']}",
@@ -50,6 +106,8 @@ def format_summary(summary: dict) -> str:
         f"demos          {summary['demos']}, mean length {summary['mean_demo_length']:.1f} "
         f"samples, mean {summary['mean_steps_to_arrival']:.1f} steps to arrival",
         f"test episodes  {summary['test_trajectories']}",
+        f"first frames   {100 * summary['target_outside_first_frame']:.1f}% of demos start with "
+        "the target centre outside the image",
         "actions        mean     std      min      max",
     ]
     for name, stats in summary["actions"].items():
@@ -57,7 +115,25 @@ def format_summary(summary: dict) -> str:
             f"  {name:<12} {stats['mean']:+.3f}  {stats['std']:.3f}   "
             f"{stats['min']:+.3f}   {stats['max']:+.3f}"
         )
-    return "\n".join(lines)
+    return "\n".join(lines + _format_blank_windows(summary["blank_windows"]))
+
+
+def _format_blank_windows(blank: dict) -> list[str]:
+    bands = [f"{lo * 100:.0f}-{hi * 100:.0f} cm" if hi else f">{lo * 100:.0f} cm"
+             for lo, hi in blank["bands_m"]]  # fmt: skip
+    lines = [
+        f"blank windows  grey-level std < {blank['threshold_grey_std']:g}, by distance from the "
+        "camera to the target centre",
+        f"  {'window':<8} {'all':>6} " + " ".join(f"{b:>10}" for b in bands),
+        f"  {'frames':<8} {sum(blank['band_frames']):>6} "
+        + " ".join(f"{n:>10}" for n in blank["band_frames"]),
+    ]
+    for name, stats in blank["windows"].items():
+        cells = ["-" if f is None else f"{100 * f:.1f}%" for f in stats["bands"]]
+        lines.append(
+            f"  {name:<8} {100 * stats['all']:5.1f}% " + " ".join(f"{c:>10}" for c in cells)
+        )
+    return lines
 
 
 def draw_marker(image: np.ndarray, pixel: np.ndarray, colour=(0, 255, 0), scale: int = 1) -> None:
