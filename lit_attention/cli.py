@@ -88,12 +88,14 @@ def _cli_class():
             # with native bf16 unless --trainer.precision says otherwise; stated once.
             from lightning.pytorch.utilities import rank_zero_info
 
+            from lit_attention.policy import import_class
             from lit_attention.precision import default_precision
 
             config = self.config[self.subcommand] if self.subcommand else self.config
             trainer = config.trainer
             if trainer.precision is None:
-                trainer.precision, reason = default_precision(trainer.accelerator)
+                model = import_class(config.model.class_path)
+                trainer.precision, reason = default_precision(trainer.accelerator, model)
             else:
                 reason = "as set by --trainer.precision or the config"
             rank_zero_info(f"precision {trainer.precision}: {reason}")

@@ -61,10 +61,16 @@ def runs_on_cpu(accelerator: object) -> bool:
     return name.startswith("cpu")
 
 
-def default_precision(accelerator: object = "auto") -> tuple[str, str]:
-    """The precision to train with when none is given, and the reason, for one log line."""
+def default_precision(accelerator: object = "auto", model: type | None = None) -> tuple[str, str]:
+    """The precision to train with when none is given, and the reason, for one log line.
+
+    A model class whose ``trains_faster_in_fp32`` is true (a network too small for bf16's
+    casts to pay, measured in ``bench/train.py``) keeps fp32 on the CPU too.
+    """
     if not runs_on_cpu(accelerator):
         return FP32, "Lightning's default on an accelerator"
+    if getattr(model, "trains_faster_in_fp32", False):
+        return FP32, f"{model.__name__} trains faster in fp32 on the CPU (bench/train.py)"
     features = native_bf16_features()
     if features:
         return BF16_MIXED, f"the CPU computes bf16 natively ({', '.join(features)})"

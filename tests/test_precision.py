@@ -101,6 +101,8 @@ def test_default_precision_follows_the_cpu(monkeypatch):
     monkeypatch.setattr(precision, "native_bf16_features", lambda: ("amx_bf16",))
     assert precision.default_precision("cpu")[0] == "bf16-mixed"
     assert precision.default_precision("gpu")[0] == "32-true"  # Lightning's own choice
+    assert precision.default_precision("cpu", RelativeBaseline)[0] == "32-true"  # too small
+    assert precision.default_precision("cpu", FullImagePolicy)[0] == "bf16-mixed"
     monkeypatch.setattr(precision, "native_bf16_features", lambda: ())
     assert precision.default_precision("cpu")[0] == "32-true"
 
@@ -112,7 +114,7 @@ def test_cli_applies_the_policy_unless_precision_is_given(
     monkeypatch.setattr(precision, "native_bf16_features", lambda: features)
     caplog.set_level("INFO")
     args = [
-        "--model", "lit_attention.models.baselines.RelativeBaseline",
+        "--model", "lit_attention.models.hard_attention.HardAttentionPolicy",
         "--data.root", str(tiny_dataset), "--trainer.accelerator", "cpu",
         "--trainer.logger", "false",
     ]  # fmt: skip

@@ -64,6 +64,9 @@ class BasePolicy(L.LightningModule):
     """
 
     input_spec: InputSpec
+    trains_faster_in_fp32: bool = False
+    """Keep fp32 on a bf16-capable CPU (``lit_attention.precision``): for networks so small
+    that autocast's casts cost more than bf16 saves."""
 
     def __init__(
         self, lr: float = LEARNING_RATE, weight_decay: float = 0.0, align_weight: float = 0.0

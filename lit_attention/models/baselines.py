@@ -14,6 +14,8 @@ class RelativeBaseline(BasePolicy):
     """MLP ``6 -> 64 -> 64 -> 6`` on the target pose in the camera frame (privileged; about
     5K parameters, thesis table 9.6)."""
 
+    trains_faster_in_fp32 = True  # a 5K-parameter MLP: bf16 autocast is 1.4-1.7x slower
+
     def __init__(
         self, lr: float = LEARNING_RATE, weight_decay: float = 0.0, align_weight: float = 0.0
     ):
