@@ -18,11 +18,10 @@ from lit_attention.data.cache import open_dataset
 from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.preprocess import observation_inputs
-from lit_attention.sim.env import ReachingEnv
 
 
 def bare_loop(policy, task: RolloutTask, episodes) -> float:
-    with ReachingEnv(task.scene, task.intrinsics) as env, torch.no_grad():
+    with task.make_env() as env, torch.no_grad():
         start = time.perf_counter()
         for spec in episodes:
             obs = env.reset(spec)

@@ -156,6 +156,10 @@ class DemonstrationDataModule(L.LightningDataModule):
             self._splits[name] = TensorDictDataset({k: v[index] for k, v in tensors.items()})
         self._prepared_for = spec
 
+    def state_dict(self) -> dict:
+        # Saved in every checkpoint: evaluation refuses a dataset rendered another way.
+        return {} if self.dataset is None else {"render_settings": self.dataset.render_settings}
+
     def split(self, name: str) -> TensorDictDataset:
         return self._splits[name]
 

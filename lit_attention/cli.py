@@ -185,7 +185,12 @@ def evaluate_checkpoint(
 
     from lit_attention.data.cache import atomic_write_json
     from lit_attention.eval.metrics import summarise
-    from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
+    from lit_attention.eval.rollout import (
+        RolloutRunner,
+        RolloutTask,
+        check_render_settings,
+        test_episodes,
+    )
 
     policy = load_policy(ckpt)
     checkpoint = torch.load(ckpt, map_location="cpu", weights_only=False)
@@ -193,6 +198,8 @@ def evaluate_checkpoint(
     if root is None:
         raise UsageError(f"{ckpt} does not name its dataset; pass --data DIR")
     dataset = open_dataset(root)
+    trained_on = checkpoint.get("DemonstrationDataModule", {}).get("render_settings")
+    check_render_settings(trained_on, dataset)
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     bar = tqdm(total=len(episodes), unit="episode", desc="evaluate", disable=not progress)
     with RolloutRunner(RolloutTask.from_dataset(dataset, steps), workers) as runner:

@@ -27,7 +27,8 @@ import numpy as np
 from lit_attention import keys
 from lit_attention.sim.scenes import EpisodeSpec
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: the multi-scale target textures and detailed table tops (every window informative)."""
 MANIFEST = "manifest.json"
 DEMOS = "demos.json"
 TEST_TRAJECTORIES = "test_trajectories.json"
@@ -157,6 +158,16 @@ class Dataset:
         camera = self.manifest["camera"]
         return int(camera["width"]), int(camera["height"])
 
+    @property
+    def supersample(self) -> int:
+        """Render oversampling factor of the images (rollouts must render the same way)."""
+        return int(self.manifest["renderer"]["supersample"])
+
+    @property
+    def render_settings(self) -> dict:
+        """Everything that decides how a frame looks: camera intrinsics and renderer."""
+        return {"camera": self.manifest["camera"], "renderer": self.manifest["renderer"]}
+
     def demo_slices(self) -> list[slice]:
         """Sample ranges of each demonstration (samples are stored demo by demo)."""
         demo_index = np.asarray(self.arrays[keys.DEMO_INDEX])
@@ -168,6 +179,22 @@ class Dataset:
 
 def _regenerate_hint(root: Path) -> str:
     return f"regenerate it with `lit-attention generate ... --out {root} --overwrite`"
+
+
+_GENERATE_OPTIONS = (
+    "scene", "distractors", "demos", "test_trajectories", "seed", "test_seed", "width",
+    "height", "supersample",
+)  # fmt: skip
+
+
+def generate_command(generator: dict, root: Path) -> str:
+    """The ``lit-attention generate`` command that rebuilds a dataset from its manifest."""
+    options = [
+        f"--{name.replace('_', '-')} {generator[name]}"
+        for name in _GENERATE_OPTIONS
+        if name in generator
+    ]
+    return " ".join(["lit-attention generate", *options, f"--out {root} --overwrite"])
 
 
 def open_dataset(root: str | Path, verify: bool = True) -> Dataset:
@@ -194,7 +221,8 @@ def open_dataset(root: str | Path, verify: bool = True) -> Dataset:
     if manifest.get("format_version") != FORMAT_VERSION:
         raise DatasetError(
             f"{root} has format version {manifest.get('format_version')!r}, this version of "
-            f"lit-attention reads {FORMAT_VERSION}; {hint}"
+            f"lit-attention reads {FORMAT_VERSION} (the scenes changed); regenerate it with "
+            f"`{generate_command(manifest.get('generator', {}), root)}`"
         )
     arrays = {key: _open_array(root, key, manifest, verify, hint) for key in ARRAY_FILES}
     lengths = {len(array) for array in arrays.values()}

@@ -36,11 +36,16 @@ _EPISODES_PER_TASK = 4
 
 @dataclass(frozen=True)
 class RolloutTask:
-    """Where episodes run: the scene and the camera of the dataset the policy was trained on."""
+    """Where episodes run: the scene, camera and renderer of the policy's dataset, so that
+    rollouts render exactly as the training frames were rendered."""
 
     scene: str
     intrinsics: CameraIntrinsics
     steps: int = EPISODE_STEPS
+    supersample: int = 1
+
+    def make_env(self) -> ReachingEnv:
+        return ReachingEnv(self.scene, self.intrinsics, self.supersample)
 
     @classmethod
     def from_dataset(cls, dataset: Dataset, steps: int = EPISODE_STEPS) -> RolloutTask:
@@ -51,7 +56,24 @@ class RolloutTask:
         )  # fmt: skip
         if steps < 1:
             raise ValueError(f"steps must be at least 1, got {steps}")
-        return cls(dataset.scene, intrinsics, steps)
+        return cls(dataset.scene, intrinsics, steps, dataset.supersample)
+
+
+def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
+    """Refuse to evaluate a policy on frames rendered unlike its training frames
+    (``trained_on``: the render settings its checkpoint recorded; ``None`` skips the check)."""
+    if trained_on is None or trained_on == dataset.render_settings:
+        return
+    differences = [
+        f"{part}.{key} {value!r} in training, {dataset.render_settings[part].get(key)!r} here"
+        for part, settings in trained_on.items()
+        for key, value in settings.items()
+        if dataset.render_settings.get(part, {}).get(key) != value
+    ]
+    raise ValueError(
+        f"{dataset.root} is rendered differently from the policy's training data "
+        f"({'; '.join(differences)}); evaluate on a dataset generated with the same settings"
+    )
 
 
 def test_episodes(
@@ -148,7 +170,7 @@ def _init_worker(task: RolloutTask) -> None:
     import torch
 
     torch.set_num_threads(1)
-    _WORKER["env"] = ReachingEnv(task.scene, task.intrinsics)
+    _WORKER["env"] = task.make_env()
     _WORKER["task"] = task
 
 
@@ -203,7 +225,7 @@ class RolloutRunner:
         """This process's environment; a policy in training mode is put back in it after
         (``act`` switches to eval mode, as BatchNorm must be for control)."""
         if self._env is None:
-            self._env = ReachingEnv(self.task.scene, self.task.intrinsics)
+            self._env = self.task.make_env()
         was_training = getattr(policy, "training", False)
         try:
             yield self._env

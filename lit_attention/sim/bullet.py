@@ -55,13 +55,18 @@ def prism_mesh(segments: int, size: tuple[float, float, float], top_scale: float
         return len(vertices) - 1
 
     # Side: one column of two vertices per angle (the seam duplicates the first column).
+    # A cone's side is what the camera sees from above, so it takes the planar projection
+    # from the top like the caps (the whole texture, seen from above); a prism's side wraps.
     slope = (1.0 - top_scale) * max(rx, ry) / max(height, 1e-9)
     columns = []
     for k, (cx, cy) in enumerate(ring):
         normal = np.array([cx, cy, slope]) / np.linalg.norm([cx, cy, slope])
-        u = k / segments
-        low = add([rx * cx, ry * cy, bottom_z], [u, 0.0], normal)
-        high = add([top_scale * rx * cx, top_scale * ry * cy, top_z], [u, 1.0], normal)
+        if top_scale == 0:
+            low_uv, high_uv = [0.5 + cx / 2, 0.5 + cy / 2], [0.5, 0.5]
+        else:
+            low_uv, high_uv = [k / segments, 0.0], [k / segments, 1.0]
+        low = add([rx * cx, ry * cy, bottom_z], low_uv, normal)
+        high = add([top_scale * rx * cx, top_scale * ry * cy, top_z], high_uv, normal)
         columns.append((low, high))
     for (low0, high0), (low1, high1) in zip(columns[:-1], columns[1:], strict=True):
         indices += [low0, low1, high1, low0, high1, high0]
@@ -84,6 +89,31 @@ def prism_mesh(segments: int, size: tuple[float, float, float], top_scale: float
         np.asarray(indices, dtype=np.int32),
         np.asarray(uvs, dtype=np.float64),
         np.asarray(normals, dtype=np.float64),
+    )
+
+
+def sphere_mesh(diameter: float, rings: int = 16, segments: int = 32) -> Mesh:
+    """A UV sphere textured by planar projection from above: the top view carries the whole
+    texture (PyBullet's sphere primitive wraps it so the top shows only a pinched sliver)."""
+    radius = diameter / 2.0
+    vertices, uvs, normals, indices = [], [], [], []
+    for i in range(rings + 1):
+        theta = np.pi * i / rings  # from the top pole down
+        for k in range(segments + 1):
+            phi = 2.0 * np.pi * k / segments
+            unit = np.array(
+                [np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)]
+            )
+            vertices.append(radius * unit)
+            normals.append(unit)
+            uvs.append([0.5 + unit[0] / 2, 0.5 + unit[1] / 2])
+    width = segments + 1
+    for i in range(rings):
+        for k in range(segments):
+            a, b = i * width + k, (i + 1) * width + k
+            indices += [a, b, b + 1, a, b + 1, a + 1]
+    return Mesh(
+        np.asarray(vertices), np.asarray(indices, np.int32), np.asarray(uvs), np.asarray(normals)
     )
 
 

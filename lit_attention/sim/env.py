@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.sim.bullet import BulletWorld, box_mesh, prism_mesh
+from lit_attention.sim.bullet import BulletWorld, box_mesh, prism_mesh, sphere_mesh
 from lit_attention.sim.camera_robot import CameraIntrinsics, CameraRobot
 from lit_attention.sim.scenes import (
     FLOOR_Z,
@@ -76,7 +76,9 @@ class ReachingEnv:
                 return self.world.add_box(size, position, yaw, rgba)
             return self.world.add_mesh(box_mesh(size), position, yaw, rgba, texture)
         if shape == "sphere":
-            return self.world.add_sphere(size[0], position, yaw, rgba, texture)
+            if texture is None:
+                return self.world.add_sphere(size[0], position, yaw, rgba)
+            return self.world.add_mesh(sphere_mesh(size[0]), position, yaw, rgba, texture)
         segments, top_scale = _MESH_SEGMENTS[shape]
         mesh = prism_mesh(segments, size, top_scale)
         return self.world.add_mesh(mesh, position, yaw, rgba, texture)
