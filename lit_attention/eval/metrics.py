@@ -11,6 +11,9 @@ from lit_attention.sim.env import SUCCESS_DISTANCE
 
 THRESHOLDS_M = tuple(round(0.005 * k, 3) for k in range(1, 91))
 """0.5 cm to 45 cm in 0.5 cm steps, the range of the thesis's threshold curves (figure 5.4)."""
+YAW_BANDS = (0.0, 0.3, 0.6, np.inf)
+"""Bands of the start pose's |yaw offset| (rad) for the success breakdown: reading the yaw
+from the target's texture is the hardest part of the task at the start."""
 
 
 @dataclass(frozen=True)
@@ -21,15 +24,37 @@ class EpisodeResult:
     min_distance: float
     success: bool
     steps: int
+    start_yaw: float = 0.0  # the start pose's yaw offset (rad)
+    distances: tuple[float, ...] = ()  # to the target point, at the start and after each step
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        out["distances"] = list(self.distances)
+        return out
 
 
-def episode_result(distances: list[float], threshold: float = SUCCESS_DISTANCE) -> EpisodeResult:
+def episode_result(
+    distances: list[float], threshold: float = SUCCESS_DISTANCE, start_yaw: float = 0.0
+) -> EpisodeResult:
     """Summarise the distances to the target point after every step of one episode."""
     final = float(distances[-1])
-    return EpisodeResult(final, float(min(distances)), final < threshold, len(distances) - 1)
+    return EpisodeResult(
+        final, float(min(distances)), final < threshold, len(distances) - 1, float(start_yaw),
+        tuple(float(d) for d in distances),
+    )  # fmt: skip
+
+
+def success_by_start_yaw(results: list[EpisodeResult]) -> dict[str, dict]:
+    """Success rate and episode count per band of |start yaw| (:data:`YAW_BANDS`)."""
+    yaw = np.abs([r.start_yaw for r in results])
+    success = np.array([r.success for r in results])
+    bands = {}
+    for low, high in zip(YAW_BANDS[:-1], YAW_BANDS[1:], strict=True):
+        inside = (yaw >= low) & (yaw < high)
+        name = f"{low:g}-{high:g}" if np.isfinite(high) else f">{low:g}"
+        rate = float(success[inside].mean()) if inside.any() else None
+        bands[name] = {"success_rate": rate, "episodes": int(inside.sum())}
+    return bands
 
 
 def threshold_curve(final_distances: np.ndarray) -> dict[str, float]:
@@ -51,5 +76,6 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "success_threshold_m": SUCCESS_DISTANCE,
         "episodes_count": len(results),
         "threshold_curve": threshold_curve(final),
+        "success_by_start_yaw": success_by_start_yaw(results),
         "episodes": [r.to_dict() for r in results],
     }

@@ -138,7 +138,7 @@ def run_episode(
         distances.append(info["distance"])
     if on_frame is not None:
         on_frame(obs)
-    return episode_result(distances)
+    return episode_result(distances, start_yaw=spec.start_offset[5])
 
 
 # --- policies across processes ------------------------------------------------------------
