@@ -31,6 +31,9 @@ STEP_INDEX: Final = "step_index"
 IS_BACKTRACK: Final = "is_backtrack"
 """Whether the sample was recorded after the push past the target, bool."""
 
+ACTION_COMPONENTS: Final = ("vx", "vy", "vz", "rx", "ry", "rz")
+"""Names of the six action components: world-frame velocity, then Euler rate."""
+
 # Network-side keys (batches built by the datamodules and by ``Policy.act``).
 INPUT: Final = "input"
 """Preprocessed network input, float32 (B, C, H, W) in [-1, 1]."""

@@ -77,6 +77,7 @@ def test_fit_saves_config_checkpoint_media_and_result(trained_run):
         "val/loss",
         "rollout/success_rate",
         "rollout/final_distance",
+        *(f"val/mse_{name}" for name in ("vx", "vy", "vz", "rx", "ry", "rz")),
     } <= tags
     assert {"rollout/episode", "rollout/animation"} <= set(events.Tags()["images"])
 

@@ -11,7 +11,6 @@ from lit_attention import keys
 from lit_attention.data.cache import Dataset, atomic_write_bytes
 from lit_attention.preprocess import BASE_SIZE, crop_boxes, resize_images
 
-ACTION_NAMES = ("vx", "vy", "vz", "rx", "ry", "rz")
 BLANK_STD = 5.0
 """A window is blank when the standard deviation of its grey levels (of 255) is below this."""
 WINDOWS = {"32x24": (32, 24), "64x48": (64, 48), "full": BASE_SIZE}
@@ -45,7 +44,7 @@ def summarise(dataset: Dataset) -> dict:
                 "min": float(actions[:, i].min()),
                 "max": float(actions[:, i].max()),
             }
-            for i, name in enumerate(ACTION_NAMES)
+            for i, name in enumerate(keys.ACTION_COMPONENTS)
         },
     }
 

@@ -87,8 +87,9 @@ class BasePolicy(L.LightningModule):
     # --- training -----------------------------------------------------------------------
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         # Under bf16 mixed precision the network's output is bf16; the losses stay fp32.
-        predicted = self(batch).float()
-        target = batch[keys.ACTION]
+        return self.losses(self(batch).float(), batch[keys.ACTION])
+
+    def losses(self, predicted: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
         mse = F.mse_loss(predicted, target)
         if self.align_weight == 0:
             return {"loss": mse}  # logging fewer metrics keeps the training step lean
@@ -115,10 +116,17 @@ class BasePolicy(L.LightningModule):
                      sync_dist=True)  # fmt: skip
 
     def _evaluation_step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
-        losses = self.compute_loss(batch)
+        predicted, target = self(batch).float(), batch[keys.ACTION]
+        losses = self.losses(predicted, target)
+        size = len(target)
         for name, value in losses.items():
-            self.log(f"{stage}/{name}", value, batch_size=len(batch[keys.ACTION]),
-                     prog_bar=name == "loss", sync_dist=True)  # fmt: skip
+            self.log(f"{stage}/{name}", value, batch_size=size, prog_bar=name == "loss",
+                     sync_dist=True)  # fmt: skip
+        # Which part of the action the controller gets wrong: the squared error of each
+        # component (vx, vy, vz, rx, ry, rz), averaged over the split.
+        errors = (predicted - target).pow(2).mean(0)
+        for name, value in zip(keys.ACTION_COMPONENTS, errors, strict=True):
+            self.log(f"{stage}/mse_{name}", value, batch_size=size, sync_dist=True)
         return losses["loss"]
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
