@@ -230,6 +230,15 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
         f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
     )
+    bands = summary["success_by_start_yaw"]
+    phases = summary["failures_by_phase"]
+    print(
+        "by |start yaw| (rad): " + ", ".join(
+            f"{band} {stats['success_rate'] or 0:.2f} ({stats['episodes']})"
+            for band, stats in bands.items()
+        ) + f"; failures: far {phases['far']}, slow-down {phases['slow_down']}, "
+        f"hover {phases['hover']}"
+    )  # fmt: skip
     return 0
 
 

@@ -88,3 +88,21 @@ def test_inspect_reports_blank_windows_and_hidden_starts(tiny_dataset, capsys):
     out = capsys.readouterr().out
     assert "blank windows  grey-level std < 5" in out
     assert "start with the target centre outside the image" in out
+
+
+def test_failures_are_broken_down_by_phase_and_start_yaw():
+    from lit_attention.eval.metrics import episode_result, summarise
+
+    results = [
+        episode_result([0.5, 0.3, 0.01], start_yaw=0.1),  # success
+        episode_result([0.5, 0.4, 0.35], start_yaw=-0.4),  # never near: far
+        episode_result([0.5, 0.08, 0.09], start_yaw=0.7),  # inside 11 cm, never 3 cm
+        episode_result([0.5, 0.02, 0.01, 0.2], start_yaw=-0.9),  # reached, then ran away
+    ]
+    summary = summarise(results)
+    assert summary["failures_by_phase"] == {
+        "far": 1, "slow_down": 1, "hover": 1, "left_at_step": [3],
+    }  # fmt: skip
+    bands = summary["success_by_start_yaw"]
+    assert bands["0-0.3"] == {"success_rate": 1.0, "episodes": 1}
+    assert bands[">0.6"] == {"success_rate": 0.0, "episodes": 2}

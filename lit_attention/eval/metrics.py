@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from lit_attention.sim.env import SUCCESS_DISTANCE
+from lit_attention.sim.expert import SLOWDOWN_RADIUS
 
 THRESHOLDS_M = tuple(round(0.005 * k, 3) for k in range(1, 91))
 """0.5 cm to 45 cm in 0.5 cm steps, the range of the thesis's threshold curves (figure 5.4)."""
@@ -63,6 +64,30 @@ def threshold_curve(final_distances: np.ndarray) -> dict[str, float]:
     return {f"{t:.3f}": float(np.mean(final_distances < t)) for t in THRESHOLDS_M}
 
 
+def failure_phases(results: list[EpisodeResult]) -> dict:
+    """Where the failed episodes went wrong, by the phase of the approach they last reached.
+
+    ``far``: never inside the expert's 0.11 m slow-down radius; ``slow_down``: inside it but
+    never within the success distance; ``hover``: within the success distance at some step,
+    then away from it at the end (``left_at_step``: the step after which it stayed away, one
+    per such episode). Episodes recorded without per-step distances are not counted.
+    """
+    phases = {"far": 0, "slow_down": 0, "hover": 0, "left_at_step": []}
+    for result in results:
+        if result.success or not result.distances:
+            continue
+        distances = np.asarray(result.distances)
+        close = np.flatnonzero(distances < SUCCESS_DISTANCE)
+        if close.size:
+            phases["hover"] += 1
+            phases["left_at_step"].append(int(close[-1]) + 1)
+        elif distances.min() <= SLOWDOWN_RADIUS:
+            phases["slow_down"] += 1
+        else:
+            phases["far"] += 1
+    return phases
+
+
 def summarise(results: list[EpisodeResult]) -> dict:
     """The ``result.json`` payload: rates, distances, the threshold curve and every episode."""
     if not results:
@@ -77,5 +102,6 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "episodes_count": len(results),
         "threshold_curve": threshold_curve(final),
         "success_by_start_yaw": success_by_start_yaw(results),
+        "failures_by_phase": failure_phases(results),
         "episodes": [r.to_dict() for r in results],
     }
