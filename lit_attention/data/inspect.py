@@ -77,14 +77,13 @@ def crop_informativeness(dataset: Dataset) -> dict:
         }
     return {
         "threshold_grey_std": BLANK_STD,
-        "bands_m": [[lo, None if hi == np.inf else hi] for lo, hi in _bands()],
+        "bands_m": [
+            [low, None if high == np.inf else high]
+            for low, high in zip(DISTANCE_BANDS[:-1], DISTANCE_BANDS[1:], strict=True)
+        ],
         "band_frames": counts.tolist(),
         "windows": windows,
     }
-
-
-def _bands() -> list[tuple[float, float]]:
-    return list(zip(DISTANCE_BANDS[:-1], DISTANCE_BANDS[1:], strict=True))
 
 
 def first_frames_outside(dataset: Dataset) -> float:
