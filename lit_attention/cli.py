@@ -187,7 +187,12 @@ def evaluate_checkpoint(
 
     from lit_attention.data.cache import atomic_write_json
     from lit_attention.eval.metrics import summarise
-    from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
+    from lit_attention.eval.rollout import (
+        RolloutRunner,
+        RolloutTask,
+        check_render_settings,
+        test_episodes,
+    )
 
     policy = load_policy(ckpt)
     checkpoint = torch.load(ckpt, map_location="cpu", weights_only=False)
@@ -195,6 +200,8 @@ def evaluate_checkpoint(
     if root is None:
         raise UsageError(f"{ckpt} does not name its dataset; pass --data DIR")
     dataset = open_dataset(root)
+    trained_on = checkpoint.get("DemonstrationDataModule", {}).get("render_settings")
+    check_render_settings(trained_on, dataset)
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     bar = tqdm(total=len(episodes), unit="episode", desc="evaluate", disable=not progress)
     with RolloutRunner(RolloutTask.from_dataset(dataset, steps), workers) as runner:
@@ -225,6 +232,15 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
         f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
     )
+    bands = summary["success_by_start_yaw"]
+    phases = summary["failures_by_phase"]
+    print(
+        "by |start yaw| (rad): " + ", ".join(
+            f"{band} {stats['success_rate'] or 0:.2f} ({stats['episodes']})"
+            for band, stats in bands.items()
+        ) + f"; failures: far {phases['far']}, slow-down {phases['slow_down']}, "
+        f"hover {phases['hover']}"
+    )  # fmt: skip
     return 0
 
 

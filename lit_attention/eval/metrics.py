@@ -8,9 +8,13 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from lit_attention.sim.env import SUCCESS_DISTANCE
+from lit_attention.sim.expert import SLOWDOWN_RADIUS
 
 THRESHOLDS_M = tuple(round(0.005 * k, 3) for k in range(1, 91))
 """0.5 cm to 45 cm in 0.5 cm steps, the range of the thesis's threshold curves (figure 5.4)."""
+YAW_BANDS = (0.0, 0.3, 0.6, np.inf)
+"""Bands of the start pose's |yaw offset| (rad) for the success breakdown: reading the yaw
+from the target's texture is the hardest part of the task at the start."""
 
 
 @dataclass(frozen=True)
@@ -21,21 +25,67 @@ class EpisodeResult:
     min_distance: float
     success: bool
     steps: int
+    start_yaw: float = 0.0  # the start pose's yaw offset (rad)
+    distances: tuple[float, ...] = ()  # to the target point, at the start and after each step
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        out = asdict(self)
+        out["distances"] = list(self.distances)
+        return out
 
 
-def episode_result(distances: list[float], threshold: float = SUCCESS_DISTANCE) -> EpisodeResult:
+def episode_result(
+    distances: list[float], threshold: float = SUCCESS_DISTANCE, start_yaw: float = 0.0
+) -> EpisodeResult:
     """Summarise the distances to the target point after every step of one episode."""
     final = float(distances[-1])
-    return EpisodeResult(final, float(min(distances)), final < threshold, len(distances) - 1)
+    return EpisodeResult(
+        final, float(min(distances)), final < threshold, len(distances) - 1, float(start_yaw),
+        tuple(float(d) for d in distances),
+    )  # fmt: skip
+
+
+def success_by_start_yaw(results: list[EpisodeResult]) -> dict[str, dict]:
+    """Success rate and episode count per band of |start yaw| (:data:`YAW_BANDS`)."""
+    yaw = np.abs([r.start_yaw for r in results])
+    success = np.array([r.success for r in results])
+    bands = {}
+    for low, high in zip(YAW_BANDS[:-1], YAW_BANDS[1:], strict=True):
+        inside = (yaw >= low) & (yaw < high)
+        name = f"{low:g}-{high:g}" if np.isfinite(high) else f">{low:g}"
+        rate = float(success[inside].mean()) if inside.any() else None
+        bands[name] = {"success_rate": rate, "episodes": int(inside.sum())}
+    return bands
 
 
 def threshold_curve(final_distances: np.ndarray) -> dict[str, float]:
     """Success rate at every threshold of :data:`THRESHOLDS_M` (keys in metres)."""
     final_distances = np.asarray(final_distances, dtype=np.float64)
     return {f"{t:.3f}": float(np.mean(final_distances < t)) for t in THRESHOLDS_M}
+
+
+def failure_phases(results: list[EpisodeResult]) -> dict:
+    """Where the failed episodes went wrong, by the phase of the approach they last reached.
+
+    ``far``: never inside the expert's 0.11 m slow-down radius; ``slow_down``: inside it but
+    never within the success distance; ``hover``: within the success distance at some step,
+    then away from it at the end (``left_at_step``: the step after which it stayed away, one
+    per such episode). Episodes recorded without per-step distances are not counted.
+    """
+    phases = {"far": 0, "slow_down": 0, "hover": 0, "left_at_step": []}
+    for result in results:
+        if result.success or not result.distances:
+            continue
+        distances = np.asarray(result.distances)
+        close = np.flatnonzero(distances < SUCCESS_DISTANCE)
+        if close.size:
+            phases["hover"] += 1
+            phases["left_at_step"].append(int(close[-1]) + 1)
+        elif distances.min() <= SLOWDOWN_RADIUS:
+            phases["slow_down"] += 1
+        else:
+            phases["far"] += 1
+    return phases
 
 
 def summarise(results: list[EpisodeResult]) -> dict:
@@ -51,5 +101,7 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "success_threshold_m": SUCCESS_DISTANCE,
         "episodes_count": len(results),
         "threshold_curve": threshold_curve(final),
+        "success_by_start_yaw": success_by_start_yaw(results),
+        "failures_by_phase": failure_phases(results),
         "episodes": [r.to_dict() for r in results],
     }
