@@ -185,6 +185,7 @@ def evaluate_checkpoint(
     import torch
     from tqdm import tqdm
 
+    from datamodules.demonstrations import DemonstrationDataModule
     from lit_attention.data.cache import atomic_write_json
     from lit_attention.eval.metrics import summarise
     from lit_attention.eval.rollout import (
@@ -200,7 +201,9 @@ def evaluate_checkpoint(
     if root is None:
         raise UsageError(f"{ckpt} does not name its dataset; pass --data DIR")
     dataset = open_dataset(root)
-    trained_on = checkpoint.get("DemonstrationDataModule", {}).get("render_settings")
+    # Lightning files a datamodule's state_dict under its class name.
+    datamodule_state = checkpoint.get(DemonstrationDataModule.__qualname__, {})
+    trained_on = datamodule_state.get("render_settings")
     check_render_settings(trained_on, dataset)
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     bar = tqdm(total=len(episodes), unit="episode", desc="evaluate", disable=not progress)

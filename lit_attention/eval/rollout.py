@@ -62,13 +62,14 @@ class RolloutTask:
 def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
     """Refuse to evaluate a policy on frames rendered unlike its training frames
     (``trained_on``: the render settings its checkpoint recorded; ``None`` skips the check)."""
-    if trained_on is None or trained_on == dataset.render_settings:
+    here = dataset.render_settings
+    if trained_on is None or trained_on == here:
         return
     differences = [
-        f"{part}.{key} {value!r} in training, {dataset.render_settings[part].get(key)!r} here"
+        f"{part}.{key} {value!r} in training, {here.get(part, {}).get(key)!r} here"
         for part, settings in trained_on.items()
         for key, value in settings.items()
-        if dataset.render_settings.get(part, {}).get(key) != value
+        if here.get(part, {}).get(key) != value
     ]
     raise ValueError(
         f"{dataset.root} is rendered differently from the policy's training data "
