@@ -1,5 +1,6 @@
-"""Lightning callbacks: closed-loop rollout evaluation."""
+"""Lightning callbacks: closed-loop rollout evaluation and the non-finite guard."""
 
-from callbacks.rollout import RolloutEvaluation
+from callbacks.guard import NonFiniteError, NonFiniteGuard
+from callbacks.rollout import RolloutEvaluation, RolloutMetrics
 
-__all__ = ["RolloutEvaluation"]
+__all__ = ["NonFiniteError", "NonFiniteGuard", "RolloutEvaluation", "RolloutMetrics"]

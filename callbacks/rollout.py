@@ -1,11 +1,13 @@
-"""``RolloutEvaluation``: closed-loop PyBullet evaluation during training.
+"""``RolloutEvaluation``: closed-loop PyBullet evaluation on validation episodes during training.
 
-Every ``every_n_epochs`` validation epochs, rank 0 runs the datamodule's test trajectories
-with the policy being trained and logs ``rollout/success_rate``, ``rollout/final_distance``
-(and ``rollout/min_distance``), a success-versus-threshold figure and one recorded rollout
-with the crop box drawn (a filmstrip and an animated GIF, in TensorBoard and as a file next
-to the logs). The other ranks receive the numbers by broadcast, so
-``ModelCheckpoint(monitor="rollout/success_rate")`` works under DDP too.
+Every ``every_n_epochs`` validation epochs, rank 0 runs ``episodes`` *validation* episodes,
+drawn from their own ``seed`` (never the demonstrations' or the test trajectories' seed), with
+the policy being trained, and logs ``val_rollout/success_rate``, ``val_rollout/final_distance``
+and ``val_rollout/min_distance``, a success-versus-threshold figure and one recorded rollout
+with the policy's window drawn (a filmstrip and an animated GIF, in TensorBoard and as a file
+next to the logs). The numbers are :class:`RolloutMetrics` (torchmetrics), reduced over the
+ranks, so ``ModelCheckpoint(monitor="val_rollout/success_rate")`` works under DDP too. The
+test trajectories are only rolled out after ``fit`` (by the CLI) and by ``evaluate``.
 """
 
 from __future__ import annotations
@@ -13,10 +15,12 @@ from __future__ import annotations
 from pathlib import Path
 
 import lightning as L
+import torch
+from torchmetrics import Metric
 
-from lit_attention.data.cache import atomic_write_bytes
-from lit_attention.eval.metrics import summarise
-from lit_attention.eval.rollout import RolloutRunner, RolloutTask, test_episodes
+from lit_attention.data.cache import atomic_write_bytes, open_dataset
+from lit_attention.eval.metrics import EpisodeResult, summarise
+from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner, validation_episodes
 from lit_attention.eval.visualise import (
     add_animation,
     annotate_frames,
@@ -24,58 +28,88 @@ from lit_attention.eval.visualise import (
     gif_bytes,
     threshold_figure,
 )
-from lit_attention.sim.env import EPISODE_STEPS
+
+VALIDATION_SEED = 7
+"""Seed of the validation episodes (the dataset's are 0 for demonstrations, 2019 for tests)."""
+VALIDATION_EPISODES = 10
+"""Episodes per evaluation: about 2 s an epoch with two workers (README, Performance)."""
+TAG = "val_rollout"
+
+
+class RolloutMetrics(Metric):
+    """Success rate, mean final and mean minimum distance of rollouts, summed over ranks."""
+
+    full_state_update = False
+
+    def __init__(self) -> None:
+        super().__init__()
+        for name in ("successes", "final_distance", "min_distance", "episodes"):
+            self.add_state(name, default=torch.tensor(0.0, dtype=torch.float64),
+                           dist_reduce_fx="sum")  # fmt: skip
+
+    def update(self, results: list[EpisodeResult]) -> None:
+        self.successes += sum(r.success for r in results)
+        self.final_distance += sum(r.final_distance for r in results)
+        self.min_distance += sum(r.min_distance for r in results)
+        self.episodes += len(results)
+
+    def compute(self) -> dict[str, torch.Tensor]:
+        count = self.episodes.clamp(min=1)
+        return {
+            "success_rate": self.successes / count,
+            "final_distance": self.final_distance / count,
+            "min_distance": self.min_distance / count,
+        }
 
 
 class RolloutEvaluation(L.Callback):
-    """Closed-loop evaluation every few epochs.
+    """Closed-loop evaluation on validation episodes every few epochs.
 
     Args:
         every_n_epochs: run after every n-th validation epoch.
-        trajectories: number of test trajectories (``None``: all the dataset stores).
-        steps: actions per episode (thesis: 29 for Scenes 1-5).
+        episodes: validation episodes per evaluation.
+        seed: seed of the validation episodes; the dataset's demonstration and test seeds are
+            refused.
         workers: rollout processes (1 runs in the training process).
-        test_distractors: ``dataset``, ``scene`` or ``random`` (see ``lit_attention.eval``).
-        test_seed: draw fresh episodes from this seed instead of the dataset's test
-            trajectories: held-out *validation* episodes, so that a checkpoint chosen on
-            ``rollout/success_rate`` is not chosen on the test set.
         log_media: also log the threshold figure and an animated rollout.
+        episode_timeout: seconds an episode may take in a worker before the fit stops.
+        data_root: dataset the episodes are drawn for; the CLI sets the DataModule's root.
     """
 
     def __init__(
         self,
         every_n_epochs: int = 1,
-        trajectories: int | None = None,
-        steps: int = EPISODE_STEPS,
+        episodes: int = VALIDATION_EPISODES,
+        seed: int = VALIDATION_SEED,
         workers: int = 1,
-        test_distractors: str = "dataset",
-        test_seed: int | None = None,
         log_media: bool = True,
+        episode_timeout: float = EPISODE_TIMEOUT_S,
+        data_root: str | None = None,
     ):
         if every_n_epochs < 1:
             raise ValueError(f"every_n_epochs must be at least 1, got {every_n_epochs}")
+        if episodes < 1 or workers < 1:
+            raise ValueError(f"episodes and workers must be at least 1, got {episodes}, {workers}")
         self.every_n_epochs = every_n_epochs
-        self.trajectories = trajectories
-        self.steps = steps
+        self.episodes = episodes
+        self.seed = seed
         self.workers = workers
-        self.test_distractors = test_distractors
-        self.test_seed = test_seed
         self.log_media = log_media
+        self.episode_timeout = episode_timeout
+        self.data_root = data_root
+        self.metrics = RolloutMetrics()
         self.runner: RolloutRunner | None = None
-        self.episodes = None
+        self.specs = None
         self.log_dir: str | None = None
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         self.log_dir = trainer.log_dir  # a collective call under DDP: every rank asks
-        if not trainer.is_global_zero or self.runner is not None:
-            return
-        dataset = getattr(trainer.datamodule, "dataset", None)
-        if dataset is None:
-            raise ValueError("RolloutEvaluation needs a datamodule with a dataset cache")
-        self.episodes = test_episodes(
-            dataset, self.trajectories, self.test_distractors, self.test_seed
-        )
-        self.runner = RolloutRunner(RolloutTask.from_dataset(dataset, self.steps), self.workers)
+        if self.data_root is None:
+            raise ValueError("RolloutEvaluation needs data_root, the dataset to roll out in")
+        dataset = open_dataset(self.data_root, verify=False)
+        self.specs = validation_episodes(dataset, self.episodes, self.seed)
+        if trainer.is_global_zero and self.runner is None:
+            self.runner = RolloutRunner(dataset.task, self.workers, self.episode_timeout)
 
     def teardown(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         if self.runner is not None:
@@ -85,38 +119,35 @@ class RolloutEvaluation(L.Callback):
     def on_validation_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         if trainer.sanity_checking or (trainer.current_epoch + 1) % self.every_n_epochs:
             return
-        metrics = None
-        if trainer.is_global_zero:
-            metrics = self._evaluate(trainer, pl_module)
-        metrics = trainer.strategy.broadcast(metrics, src=0)
-        for name, value in metrics.items():
-            pl_module.log(name, value, sync_dist=False, rank_zero_only=False)
+        self.metrics = self.metrics.to(pl_module.device)
+        self.metrics.reset()
+        results = self._roll_out(trainer, pl_module) if trainer.is_global_zero else []
+        self.metrics.update(results)
+        for name, value in self.metrics.compute().items():  # a collective call under DDP
+            pl_module.log(f"{TAG}/{name}", value.float(), sync_dist=False, rank_zero_only=False)
 
-    def _evaluate(self, trainer: L.Trainer, pl_module: L.LightningModule) -> dict[str, float]:
-        results = self.runner.run(pl_module, self.episodes)
-        summary = summarise(results)
+    def _roll_out(self, trainer: L.Trainer, pl_module: L.LightningModule) -> list[EpisodeResult]:
+        results = self.runner.run(pl_module, self.specs)
+        summary = summarise(results, self.runner.task.success_distance)
         print(  # only rank 0 gets here
-            f"rollout epoch {trainer.current_epoch}: success {summary['success_rate']:.2f}, "
-            f"final distance {summary['mean_final_distance'] * 100:.1f} cm",
+            f"validation rollouts epoch {trainer.current_epoch}: success "
+            f"{summary['success_rate']:.2f}, final distance "
+            f"{summary['mean_final_distance'] * 100:.1f} cm ({len(results)} episodes)",
             flush=True,
         )
         if self.log_media:
             self._log_media(trainer, pl_module, summary)
-        return {
-            "rollout/success_rate": summary["success_rate"],
-            "rollout/final_distance": summary["mean_final_distance"],
-            "rollout/min_distance": summary["mean_min_distance"],
-        }
+        return results
 
     def _log_media(self, trainer: L.Trainer, pl_module: L.LightningModule, summary: dict) -> None:
         step = trainer.current_epoch
-        _, observations = self.runner.record(pl_module, self.episodes[0])
-        frames = annotate_frames(observations, getattr(pl_module, "input_spec", None))
+        _, observations = self.runner.record(pl_module, self.specs[0])
+        frames = annotate_frames(observations, getattr(pl_module, "window", None))
         experiment = getattr(trainer.logger, "experiment", None)
         if hasattr(experiment, "add_figure"):  # a TensorBoard SummaryWriter
-            experiment.add_figure("rollout/threshold_curve", threshold_figure(summary), step)
-            experiment.add_image("rollout/episode", filmstrip(frames), step, dataformats="HWC")
-            encoded = add_animation(experiment, "rollout/animation", frames, step)
+            experiment.add_figure(f"{TAG}/threshold_curve", threshold_figure(summary), step)
+            experiment.add_image(f"{TAG}/episode", filmstrip(frames), step, dataformats="HWC")
+            encoded = add_animation(experiment, f"{TAG}/animation", frames, step)
         else:
             encoded = gif_bytes(frames)
         if self.log_dir:

@@ -1,32 +1,20 @@
 # Hard attention, CoordConv encoding, 32x24 window, selected on closed-loop success instead of
 # validation loss (beyond the thesis). On Scene 1 the validation MSE bottoms out after a few
 # epochs while closed-loop success keeps rising, so this config rolls out every epoch on 50
-# *validation* episodes drawn from their own seed (7, never the test trajectories), keeps the
-# checkpoint with the best rollout/success_rate, and stops when val/loss has not improved for
-# 30 epochs. The final evaluation after fit uses the dataset's test trajectories as usual.
-seed_everything: 0
+# validation episodes (seed 7, never the test trajectories), keeps the checkpoint with the
+# best val_rollout/success_rate, and stops when val/loss has not improved for 30 epochs. The
+# final evaluation after fit uses the dataset's test trajectories as usual.
+# Data and trainer not named here: configs/base.yaml.
 model:
   class_path: lit_attention.models.hard_attention.HardAttentionPolicy
   init_args:
     window_width: 32
     window_height: 24
     encoding: coord
-data:
-  class_path: datamodules.demonstrations.DemonstrationDataModule
-  init_args:
-    root: data/scene1
-    scene: scene1
-    distractors: scene
-    batch_size: 32
-    train_fraction: 0.8
 trainer:
   max_epochs: 80
-  accelerator: auto
-  devices: 1
   logger:
-    class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
-      save_dir: runs
       name: attention_coord_32x24_rollout_select
   callbacks:
     - class_path: lightning.pytorch.callbacks.EarlyStopping
@@ -35,14 +23,14 @@ trainer:
         patience: 30
     - class_path: lightning.pytorch.callbacks.ModelCheckpoint
       init_args:
-        monitor: rollout/success_rate
+        monitor: val_rollout/success_rate
         mode: max
         save_top_k: 1
+        save_last: true
         filename: best-{epoch}
     - class_path: callbacks.rollout.RolloutEvaluation
       init_args:
         every_n_epochs: 1
-        trajectories: 50
-        test_seed: 7
+        episodes: 50
         workers: 2
         log_media: false

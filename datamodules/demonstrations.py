@@ -9,6 +9,8 @@ from the start of the training block while validation and test stay fixed.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import replace
 from pathlib import Path
 
 import lightning as L
@@ -19,8 +21,11 @@ from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, S
 from lit_attention import keys
 from lit_attention.data.cache import Dataset as CacheDataset
 from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.data.generate import DEFAULT_TEST_SEED, GenerationConfig, generate_dataset
+from lit_attention.data.generate import GENERATION_DEFAULTS, generate_dataset
 from lit_attention.preprocess import InputSpec, network_inputs
+
+WindowCentres = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""A policy's ``window_centres(images, target_pixels)``: where each crop is centred."""
 
 TRAIN_BLOCK = 0.8  # 80/10/10 split by whole demonstrations, in order (original code)
 VAL_BLOCK = 0.1
@@ -52,16 +57,28 @@ def batch_loader(dataset: TensorDictDataset, batch_size: int, shuffle: bool) -> 
     )
 
 
+def _block_ends(num_demos: int) -> tuple[int, int]:
+    train_end = int(round(TRAIN_BLOCK * num_demos))
+    return train_end, train_end + max(1, int(round(VAL_BLOCK * num_demos)))
+
+
+def minimum_demos() -> int:
+    """The fewest demonstrations that give every split at least one."""
+    n = 1
+    while not (_block_ends(n)[0] >= 1 and _block_ends(n)[1] < n):
+        n += 1
+    return n
+
+
 def split_demos(num_demos: int, train_fraction: float) -> tuple[range, range, range]:
     """Demo indices of the train, validation and test splits (each at least one demo)."""
     if not 0.05 <= train_fraction <= TRAIN_BLOCK:
         raise ValueError(f"train_fraction {train_fraction} must be in 0.05..{TRAIN_BLOCK}")
-    train_end = int(round(TRAIN_BLOCK * num_demos))
-    val_end = train_end + max(1, int(round(VAL_BLOCK * num_demos)))
+    train_end, val_end = _block_ends(num_demos)
     if train_end < 1 or val_end >= num_demos:
         raise ValueError(
             f"a dataset of {num_demos} demonstrations is too small to split 80/10/10 "
-            "(at least 5 are needed)"
+            f"(at least {minimum_demos()} are needed)"
         )
     train_count = min(train_end, max(1, int(round(train_fraction * num_demos))))
     return range(0, train_count), range(train_end, val_end), range(val_end, num_demos)
@@ -70,16 +87,25 @@ def split_demos(num_demos: int, train_fraction: float) -> tuple[range, range, ra
 class DemonstrationDataModule(L.LightningDataModule):
     """Frame batches ``{input, action, crop_box?}`` from a dataset cache.
 
+    The generation options describe the dataset at ``root``: a missing one is generated with
+    them (``None``: the ``generate`` default), and an existing one whose manifest differs from
+    an option that is set is refused, naming both values.
+    Before ``setup`` the policy's ``input_spec`` and ``window_centres`` are set (the CLI does
+    it; ``window_centres`` defaults to the target pixel).
+
     Args:
-        root: dataset directory. If it does not exist it is generated with the options below.
+        root: dataset directory.
         batch_size: samples per batch (original code: 32).
         train_fraction: fraction of all demonstrations used for training, 0.05..0.8.
-        scene: scene to generate when ``root`` is missing.
-        distractors: distractor mode to generate (``none``, ``scene``, ``random``).
-        demos: demonstrations to generate.
-        test_trajectories: test trajectories to generate.
+        scene: the dataset's scene.
+        distractors: its distractor mode (``none``, ``scene``, ``random``).
+        demos: its number of demonstrations.
+        test_trajectories: its number of test trajectories.
         seed: generation seed of the demonstrations.
         test_seed: generation seed of the test trajectories.
+        width: image width in pixels.
+        height: image height in pixels.
+        supersample: render oversampling of the images.
         workers: generation worker processes.
     """
 
@@ -88,12 +114,15 @@ class DemonstrationDataModule(L.LightningDataModule):
         root: str = "data/scene1",
         batch_size: int = BATCH_SIZE,
         train_fraction: float = TRAIN_BLOCK,
-        scene: str = "scene1",
-        distractors: str = "scene",
-        demos: int = 150,
-        test_trajectories: int = 100,
-        seed: int = 0,
-        test_seed: int = DEFAULT_TEST_SEED,
+        scene: str | None = None,
+        distractors: str | None = None,
+        demos: int | None = None,
+        test_trajectories: int | None = None,
+        seed: int | None = None,
+        test_seed: int | None = None,
+        width: int | None = None,
+        height: int | None = None,
+        supersample: int | None = None,
         workers: int = 2,
     ):
         super().__init__()
@@ -105,12 +134,16 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.root = Path(root)
         self.batch_size = batch_size
         self.train_fraction = train_fraction
-        self.generation = GenerationConfig(
+        options = dict(
             scene=scene, distractors=distractors, demos=demos,
-            test_trajectories=test_trajectories, seed=seed, test_seed=test_seed,
+            test_trajectories=test_trajectories, seed=seed, test_seed=test_seed, width=width,
+            height=height, supersample=supersample,
         )  # fmt: skip
+        self.required = {k: v for k, v in options.items() if v is not None}
+        self.generation = replace(GENERATION_DEFAULTS, **self.required)
         self.workers = workers
         self.input_spec: InputSpec | None = None
+        self.window_centres: WindowCentres | None = None
         self.dataset: CacheDataset | None = None
         self._splits: dict[str, TensorDictDataset] = {}
         self._prepared_for: InputSpec | None = None
@@ -128,24 +161,34 @@ class DemonstrationDataModule(L.LightningDataModule):
             ) from None
         generate_dataset(self.generation, self.root, workers=self.workers, resume=True)
 
-    def _resolve_spec(self) -> InputSpec:
-        trainer = getattr(self, "trainer", None)
-        model = getattr(trainer, "lightning_module", None) if trainer is not None else None
-        spec = getattr(model, "input_spec", None) or self.input_spec
-        if spec is None:
-            raise ValueError("set datamodule.input_spec or attach the datamodule to a Trainer")
-        return spec
+    def open(self) -> CacheDataset:
+        """The dataset at ``root``, checked against the generation options."""
+        if self.dataset is None:
+            dataset = open_dataset(self.root)
+            self._check_matches(dataset)
+            self.dataset = dataset
+        return self.dataset
+
+    def _check_matches(self, dataset: CacheDataset) -> None:
+        stored = dataset.manifest["generator"]
+        for key, wanted in self.required.items():
+            if key in stored and stored[key] != wanted:
+                raise DatasetError(
+                    f"the dataset at {self.root} was generated with {key}={stored[key]!r} but "
+                    f"the config says data.{key}={wanted!r}; point data.root at a dataset "
+                    f"generated with these options, or change data.{key}"
+                )
 
     def setup(self, stage: str | None = None) -> None:
-        spec = self._resolve_spec()
+        spec = self.input_spec
+        if spec is None:
+            raise ValueError("set datamodule.input_spec (the policy's) before setup")
         if self._prepared_for == spec:
             return
-        if self.dataset is None:
-            self.dataset = open_dataset(self.root)
-        arrays = {key: np.asarray(value) for key, value in self.dataset.arrays.items()}
-        inputs = network_inputs(
-            arrays[keys.IMAGE], arrays[keys.TARGET_PIXEL], arrays[keys.RELATIVE_POSE], spec
-        )
+        arrays = {key: np.asarray(value) for key, value in self.open().arrays.items()}
+        images, pixels = arrays[keys.IMAGE], arrays[keys.TARGET_PIXEL]
+        centres = pixels if self.window_centres is None else self.window_centres(images, pixels)
+        inputs = network_inputs(images, centres, arrays[keys.RELATIVE_POSE], spec)
         tensors = {key: torch.from_numpy(value) for key, value in inputs.items()}
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
         slices = self.dataset.demo_slices()
@@ -158,7 +201,10 @@ class DemonstrationDataModule(L.LightningDataModule):
 
     def state_dict(self) -> dict:
         # Saved in every checkpoint: evaluation refuses a dataset rendered another way.
-        return {} if self.dataset is None else {"render_settings": self.dataset.render_settings}
+        if self.dataset is None:
+            return {}
+        task = self.dataset.task.to_dict()
+        return {"render_settings": self.dataset.render_settings, "task": task}
 
     def split(self, name: str) -> TensorDictDataset:
         return self._splits[name]

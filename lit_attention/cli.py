@@ -11,12 +11,13 @@ from __future__ import annotations
 
 import argparse
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 
-from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.data.generate import DEFAULT_TEST_SEED, GenerationConfig, generate_dataset
-from lit_attention.sim.env import EPISODE_STEPS
+from lit_attention.data.cache import open_dataset
+from lit_attention.data.generate import GENERATION_DEFAULTS, GenerationConfig, generate_dataset
+from lit_attention.eval.rollout import TEST_DISTRACTORS, RolloutError
+from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
@@ -72,26 +73,65 @@ def _inspect(args: argparse.Namespace) -> int:
 
 
 # --- training (LightningCLI) -------------------------------------------------------------
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+BASE_CONFIG = CONFIG_DIR / "base.yaml"
+"""Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
+
+
+def _class_paths(node) -> Iterator[str]:
+    """Every ``class_path`` in a parsed config (any nesting)."""
+    if hasattr(node, "items"):
+        for key, value in node.items():
+            if key == "class_path" and isinstance(value, str):
+                yield value
+            else:
+                yield from _class_paths(value)
+    elif isinstance(node, list | tuple):
+        for item in node:
+            yield from _class_paths(item)
+
+
+def _callbacks_named(trainer_config, suffix: str) -> list:
+    callbacks = trainer_config.get("callbacks") or []
+    return [c for c in callbacks if str(c.get("class_path", "")).endswith(suffix)]
+
+
 def _cli_class():
     """The LightningCLI subclass (built lazily: importing Lightning costs seconds)."""
+    from lightning.pytorch.callbacks import ModelCheckpoint
     from lightning.pytorch.cli import LightningCLI
 
+    from callbacks.guard import NonFiniteError
     from callbacks.rollout import RolloutEvaluation
 
     class LitAttentionCLI(LightningCLI):
-        """Saves the resolved config with each run and, after ``fit``, evaluates the best
-        checkpoint closed-loop on all the dataset's test trajectories when a
-        ``RolloutEvaluation`` callback is configured (writing ``result.json``)."""
+        """Checks and wires the parsed config, saves it with each run and, after ``fit``,
+        evaluates the best checkpoint closed-loop on all the dataset's test trajectories
+        when a ``RolloutEvaluation`` callback is configured (writing ``result.json``)."""
 
         def before_instantiate_classes(self) -> None:
+            config = self.config[self.subcommand] if self.subcommand else self.config
+            for path in _class_paths(config):
+                if not is_trusted(path):
+                    raise UsageError(
+                        f"class_path {path!r} is not part of {', '.join(TRUSTED_PACKAGES)}; "
+                        "refused, since a config may only name the project's classes"
+                    )
+            self._set_precision(config)
+            data_root = config.data.init_args.get("root") if config.get("data") else None
+            for callback in _callbacks_named(config.trainer, "RolloutEvaluation"):
+                if callback.init_args.get("data_root") is None:
+                    callback.init_args.data_root = data_root  # roll out where the data lives
+            if self.subcommand == "fit" and config.get("ckpt_path"):
+                self._resume_in_run_folder(config)
+
+        def _set_precision(self, config) -> None:
             # The precision policy (lit_attention.precision): bf16 mixed precision on a CPU
             # with native bf16 unless --trainer.precision says otherwise; stated once.
             from lightning.pytorch.utilities import rank_zero_info
 
-            from lit_attention.policy import import_class
             from lit_attention.precision import default_precision
 
-            config = self.config[self.subcommand] if self.subcommand else self.config
             trainer = config.trainer
             if trainer.precision is None:
                 model = import_class(config.model.class_path)
@@ -100,19 +140,60 @@ def _cli_class():
                 reason = "as set by --trainer.precision or the config"
             rank_zero_info(f"precision {trainer.precision}: {reason}")
 
+        def _resume_in_run_folder(self, config) -> None:
+            """``--ckpt_path RUN/checkpoints/last.ckpt`` continues in RUN, not a new version."""
+            logger = config.trainer.get("logger")
+            ckpt = Path(config.ckpt_path).resolve()
+            if not hasattr(logger, "init_args") or ckpt.parent.name != "checkpoints":
+                return
+            args = logger.init_args
+            run = ckpt.parent.parent
+            if args.get("version") is not None or "save_dir" not in args:
+                return
+            if (Path(args.save_dir) / (args.get("name") or "")).resolve() == run.parent:
+                args.version = run.name
+
+        def instantiate_classes(self) -> None:
+            super().instantiate_classes()
+            # The policy chooses what the DataModule prepares: its input and its window.
+            for name in ("input_spec", "window_centres"):
+                if hasattr(self.model, name) and hasattr(self.datamodule, name):
+                    setattr(self.datamodule, name, getattr(self.model, name))
+            self._align_rollout_checkpoints()
+
+        def _align_rollout_checkpoints(self) -> None:
+            """A checkpoint that monitors ``val_rollout/...`` is saved on the epochs that roll
+            out, whatever ``every_n_epochs`` the rollouts use."""
+            rollouts = [c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)]
+            for checkpoint in self.trainer.checkpoint_callbacks:
+                monitor = getattr(checkpoint, "monitor", None) or ""
+                if rollouts and monitor.startswith("val_rollout/"):
+                    assert isinstance(checkpoint, ModelCheckpoint)
+                    checkpoint._every_n_epochs = rollouts[0].every_n_epochs
+
         def _parse_ckpt_path(self) -> None:
             # LightningCLI silently swaps the configured model for the checkpoint's; a
-            # checkpoint of another family is a mistake worth an error instead.
-            from lit_attention.models.base import family_mismatch, stored_policy_class
+            # checkpoint of another family is a mistake worth an error instead. Reading it
+            # here also refuses a corrupt or unsafe file before Lightning opens it.
+            from lit_attention.checkpoints import read_checkpoint
+            from lit_attention.models.base import POLICY_CLASS_KEY, family_mismatch
 
             subcommand = self.config.get("subcommand")
             ckpt = self.config[subcommand].get("ckpt_path") if subcommand else None
-            if ckpt and Path(ckpt).is_file():
+            if ckpt:
+                stored = read_checkpoint(ckpt).get(POLICY_CLASS_KEY)
                 wanted = self.config[subcommand].model.class_path
-                stored = stored_policy_class(ckpt)
                 if stored and stored != wanted:
                     raise ValueError(family_mismatch(stored, wanted))
             super()._parse_ckpt_path()
+
+        def _run_subcommand(self, subcommand: str) -> None:
+            try:
+                super()._run_subcommand(subcommand)
+            except NonFiniteError as error:
+                if subcommand == "fit":  # keep the last good checkpoint's result
+                    self.after_fit()
+                raise UsageError(str(error)) from None
 
         def after_fit(self) -> None:
             rollout = next(
@@ -124,15 +205,15 @@ def _cli_class():
             best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
             if not best:
                 return
+            from lit_attention.experiments import evaluate_checkpoint
+
             out = Path(log_dir or ".") / "result.json"
             summary = evaluate_checkpoint(
-                best, data=str(self.datamodule.root), trajectories=None,
-                test_distractors=rollout.test_distractors, workers=rollout.workers,
-                steps=rollout.steps, out=str(out), progress=False,
-            )  # fmt: skip
+                best, data=rollout.data_root, workers=rollout.workers, out=out
+            )
             print(
                 f"final success rate {summary['success_rate']:.3f} "
-                f"({summary['episodes_count']} episodes, best checkpoint {best}); "
+                f"({summary['episodes_count']} test episodes, best checkpoint {best}); "
                 f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; "
                 f"wrote {out}"
             )
@@ -141,96 +222,46 @@ def _cli_class():
 
 
 def cli_main(args: list[str] | None = None, run: bool = True):
-    """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``)."""
-    from datamodules.demonstrations import DemonstrationDataModule
-    from lit_attention.models.base import BasePolicy
+    """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``).
 
+    Any LightningModule and DataModule of the package can be named by ``class_path``; the
+    shared ``configs/base.yaml`` is read before the ``--config`` files."""
+    import lightning as L
+
+    from callbacks.guard import NonFiniteGuard
+
+    defaults = [str(BASE_CONFIG)] if BASE_CONFIG.is_file() else []
+    parser = {"default_config_files": defaults, "exit_on_error": False}
+    if run:  # the base config belongs to each subcommand's parser
+        parser = {"exit_on_error": False, **{c: parser for c in LIGHTNING_COMMANDS}}
     return _cli_class()(
-        BasePolicy,
-        DemonstrationDataModule,
+        L.LightningModule,
+        L.LightningDataModule,
         subclass_mode_model=True,
         subclass_mode_data=True,
         seed_everything_default=0,
         save_config_kwargs={"overwrite": True},
+        trainer_defaults={"callbacks": [NonFiniteGuard()]},
+        parser_kwargs=parser,
         args=args,
         run=run,
     )
 
 
-def load_policy(ckpt: str):
-    """Load any policy checkpoint (its class is recorded in it) onto the CPU, in eval mode."""
-    from lit_attention.models.base import BasePolicy
-
-    if not Path(ckpt).is_file():
-        raise UsageError(f"checkpoint {ckpt} does not exist")
-    try:
-        policy = BasePolicy.load_policy(ckpt)
-    except (RuntimeError, EOFError, OSError) as error:
-        raise UsageError(f"{ckpt} is not a readable checkpoint ({error})") from None
-    return policy.eval()
-
-
-def evaluate_checkpoint(
-    ckpt: str,
-    data: str | None = None,
-    trajectories: int | None = None,
-    test_distractors: str = "dataset",
-    test_seed: int | None = None,
-    workers: int = 1,
-    steps: int = EPISODE_STEPS,
-    out: str = "result.json",
-    progress: bool = True,
-) -> dict:
-    """Closed-loop evaluation of a checkpoint; writes and returns the ``result.json`` payload."""
-    import torch
+def _evaluate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from datamodules.demonstrations import DemonstrationDataModule
-    from lit_attention.data.cache import atomic_write_json
-    from lit_attention.eval.metrics import summarise
-    from lit_attention.eval.rollout import (
-        RolloutRunner,
-        RolloutTask,
-        check_render_settings,
-        test_episodes,
-    )
+    from lit_attention.experiments import evaluate_checkpoint
 
-    policy = load_policy(ckpt)
-    checkpoint = torch.load(ckpt, map_location="cpu", weights_only=False)
-    root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
-    if root is None:
-        raise UsageError(f"{ckpt} does not name its dataset; pass --data DIR")
-    dataset = open_dataset(root)
-    # Lightning files a datamodule's state_dict under its class name.
-    datamodule_state = checkpoint.get(DemonstrationDataModule.__qualname__, {})
-    trained_on = datamodule_state.get("render_settings")
-    check_render_settings(trained_on, dataset)
-    episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
-    bar = tqdm(total=len(episodes), unit="episode", desc="evaluate", disable=not progress)
-    with RolloutRunner(RolloutTask.from_dataset(dataset, steps), workers) as runner:
-        results = runner.run(policy, episodes, progress=bar.update)
-    bar.close()
-    summary = summarise(results)
-    summary.update(
-        checkpoint=str(ckpt), data=str(root), steps=steps, test_distractors=test_distractors,
-        test_seed=test_seed, policy=checkpoint.get("policy_class"),
-    )  # fmt: skip
-    atomic_write_json(Path(out), summary)
-    return summary
-
-
-def _evaluate(args: argparse.Namespace) -> int:
-    summary = evaluate_checkpoint(
-        args.ckpt,
-        data=args.data,
-        trajectories=args.trajectories,
-        test_distractors=args.test_distractors,
-        test_seed=args.test_seed,
-        workers=args.workers,
-        steps=args.steps,
-        out=args.out,
-        progress=not args.quiet,
-    )
+    bar = tqdm(total=args.trajectories, unit="episode", desc="evaluate", disable=args.quiet)
+    try:
+        summary = evaluate_checkpoint(
+            args.ckpt, data=args.data, trajectories=args.trajectories,
+            test_distractors=args.test_distractors, test_seed=args.test_seed,
+            workers=args.workers, steps=args.steps, out=args.out, progress=bar.update,
+        )  # fmt: skip
+    finally:
+        bar.close()
     print(
         f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
         f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
@@ -248,41 +279,18 @@ def _evaluate(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    """Train every config with every seed (skipping finished runs), then tabulate."""
-    import subprocess
+    from lit_attention.experiments import run_grid
 
-    from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
-    from lit_attention.eval.report import aggregate, load_results, markdown_table
-
-    out = Path(args.out)
-    configs = [Path(c) for c in args.config]
-    for config in configs:
-        if not config.is_file():
-            raise UsageError(f"config {config} does not exist")
-    rows = []
-    for config in configs:
-        run_dirs = []
-        for seed in args.seeds:
-            run_dir = out / config.stem / f"seed{seed}"
-            run_dirs.append(run_dir)
-            if (run_dir / "result.json").is_file():
-                print(f"{config.stem} seed {seed}: done already ({run_dir / 'result.json'})")
-                continue
-            print(f"{config.stem} seed {seed}: training ...", flush=True)
-            command = [
-                sys.executable, "-m", "lit_attention", "fit", "--config", str(config),
-                "--seed_everything", str(seed), "--trainer.enable_progress_bar", "false",
-                "--trainer.logger.init_args.save_dir", str(out),
-                "--trainer.logger.init_args.name", config.stem,
-                "--trainer.logger.init_args.version", f"seed{seed}", *args.extra,
-            ]  # fmt: skip
-            if subprocess.run(command).returncode != 0 or not (run_dir / "result.json").is_file():
-                raise UsageError(f"training {config} with seed {seed} failed; see the output above")
-        rows.append(aggregate(config.stem, load_results(run_dirs)))
-    table = markdown_table(rows)
-    atomic_write_bytes(out / "results.md", table.encode())
-    atomic_write_json(out / "results.json", rows)
-    print(table + f"wrote {out / 'results.md'}")
+    for setting in args.test_distractors:
+        if setting not in TEST_DISTRACTORS:
+            raise UsageError(
+                f"unknown test distractors {setting!r}; choose one of {', '.join(TEST_DISTRACTORS)}"
+            )
+    run_grid(
+        args.config, args.seeds, args.out, overrides=args.override or [None],
+        settings=["dataset", *[s for s in args.test_distractors if s != "dataset"]],
+        extra=args.extra,
+    )  # fmt: skip
     return 0
 
 
@@ -291,17 +299,23 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     gen = commands.add_parser("generate", help="record expert demonstrations into a dataset")
-    gen.add_argument("--scene", default="scene1", help=f"one of {', '.join(SCENES)}")
-    gen.add_argument("--distractors", default="scene", help=f"one of {', '.join(DISTRACTOR_MODES)}")
-    gen.add_argument("--demos", type=int, default=150, help="number of demonstrations")
-    gen.add_argument("--test-trajectories", type=int, default=100, help="held-out test episodes")
-    gen.add_argument("--seed", type=int, default=0, help="seed of the demonstrations")
-    gen.add_argument("--test-seed", type=int, default=DEFAULT_TEST_SEED, help="seed of the tests")
-    gen.add_argument("--width", type=int, default=128, help="image width in pixels")
-    gen.add_argument("--height", type=int, default=96, help="image height in pixels")
+    d = GENERATION_DEFAULTS
+    gen.add_argument("--scene", default=d.scene, help=f"one of {', '.join(SCENES)}")
     gen.add_argument(
-        "--supersample", type=int, default=1, help="render k times larger, then area-resize"
+        "--distractors", default=d.distractors, help=f"one of {', '.join(DISTRACTOR_MODES)}"
     )
+    gen.add_argument("--demos", type=int, default=d.demos, help="number of demonstrations")
+    gen.add_argument(
+        "--test-trajectories", type=int, default=d.test_trajectories, help="held-out test episodes"
+    )
+    gen.add_argument("--seed", type=int, default=d.seed, help="seed of the demonstrations")
+    gen.add_argument("--test-seed", type=int, default=d.test_seed, help="seed of the tests")
+    gen.add_argument("--width", type=int, default=d.width, help="image width in pixels")
+    gen.add_argument("--height", type=int, default=d.height, help="image height in pixels")
+    gen.add_argument(
+        "--supersample", type=int, default=d.supersample,
+        help="render k times larger, then area-resize",
+    )  # fmt: skip
     gen.add_argument("--workers", type=int, default=1, help="worker processes")
     gen.add_argument("--out", required=True, help="dataset directory to create")
     mode = gen.add_mutually_exclusive_group()
@@ -322,10 +336,13 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--ckpt", required=True, help="checkpoint written by `fit`")
     ev.add_argument("--data", help="dataset directory (default: the one the model trained on)")
     ev.add_argument("--trajectories", type=int, help="number of test trajectories (default: all)")
-    ev.add_argument("--test-distractors", default="dataset", help="dataset, scene or random")
-    ev.add_argument("--test-seed", type=int, help="draw fresh test trajectories from this seed")
+    ev.add_argument("--test-distractors", default="dataset", help=", ".join(TEST_DISTRACTORS))
+    ev.add_argument(
+        "--test-seed", type=int,
+        help="draw fresh test trajectories from this seed (not the dataset's demonstration seed)",
+    )  # fmt: skip
     ev.add_argument("--workers", type=int, default=1, help="rollout processes")
-    ev.add_argument("--steps", type=int, default=EPISODE_STEPS, help="actions per episode")
+    ev.add_argument("--steps", type=int, help="actions per episode (default: the dataset's task)")
     ev.add_argument("--out", required=True, help="where to write result.json")
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_evaluate)
@@ -334,7 +351,15 @@ def build_parser() -> argparse.ArgumentParser:
         "reproduce", help="train configs over several seeds and tabulate mean +/- std"
     )
     rep.add_argument("--config", action="append", required=True, help="a config (repeatable)")
+    rep.add_argument(
+        "--override", action="append",
+        help="an override config applied after each config, one grid row each (repeatable)",
+    )  # fmt: skip
     rep.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
+    rep.add_argument(
+        "--test-distractors", nargs="+", default=["dataset"],
+        help=f"evaluate every best checkpoint under each of {', '.join(TEST_DISTRACTORS)}",
+    )  # fmt: skip
     rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     rep.set_defaults(func=_reproduce)
@@ -351,7 +376,7 @@ def lightning_main() -> None:
         sys.exit(
             f"error: unknown subcommand {argv[0]!r}; choose one of {', '.join(LIGHTNING_COMMANDS)}"
         )
-    _run_lightning(None)
+    sys.exit(_run_lightning(None))
 
 
 def one_line(error: BaseException) -> str:
@@ -366,13 +391,39 @@ def one_line(error: BaseException) -> str:
     return causes[0] if causes else (lines[0] if lines else type(error).__name__)
 
 
+def user_errors() -> tuple[type[BaseException], ...]:
+    """What every command reports as one ``error:`` line (exit 2) instead of a traceback:
+    bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
+    (``OSError``: a full disk, an unwritable directory), and failed rollouts."""
+    return UsageError, ValueError, OSError, RolloutError
+
+
+def _lightning_errors() -> tuple[type[BaseException], ...]:
+    from jsonargparse import ArgumentError
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    return (*user_errors(), ArgumentError, MisconfigurationException)
+
+
 def _run_lightning(args: Sequence[str] | None) -> int:
+    errors = _lightning_errors()
     try:
         cli_main(None if args is None else list(args))
-    except (UsageError, DatasetError, ValueError) as error:
-        print(f"error: {one_line(error)}", file=sys.stderr)
+    except errors as error:
+        print(f"error: {config_error_line(error)}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print("error: interrupted; continue with --ckpt_path RUN/checkpoints/last.ckpt",
+              file=sys.stderr)  # fmt: skip
+        return 130
     return 0
+
+
+def config_error_line(error: BaseException) -> str:
+    """One line for a LightningCLI error; an unknown key gets the nearest valid one."""
+    from lit_attention.config_errors import explain
+
+    return explain(error) or one_line(error)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -385,11 +436,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return args.func(args)
-    except (UsageError, DatasetError, ValueError, OSError) as error:
+    except user_errors() as error:
         print(f"error: {one_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print("error: interrupted; rerun with --resume to continue", file=sys.stderr)
+        again = "--resume" if args.command == "generate" else "the same command"
+        print(f"error: interrupted; rerun with {again} to continue", file=sys.stderr)
         return 130
 
 

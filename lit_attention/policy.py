@@ -21,12 +21,30 @@ class Policy(Protocol):
     def act(self, observation: dict[str, Any]) -> np.ndarray: ...
 
 
+TRUSTED_PACKAGES = ("lit_attention", "datamodules", "callbacks", "lightning", "torch")
+"""The only packages whose classes a checkpoint, a rollout worker or a config may name:
+importing a module runs its code, so a file from elsewhere must not choose one."""
+
+
+def is_trusted(path: str) -> bool:
+    """Whether a qualified class name lies in one of :data:`TRUSTED_PACKAGES`."""
+    return path.split(".", 1)[0] in TRUSTED_PACKAGES
+
+
 def qualified_name(cls: type) -> str:
     """``module.Class``: how checkpoints and rollout workers name a policy class."""
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
 def import_class(path: str) -> type:
-    """The class a :func:`qualified_name` names."""
+    """The class a :func:`qualified_name` names, from a trusted package only."""
+    if not is_trusted(path):
+        raise ValueError(
+            f"class {path!r} is not part of {', '.join(TRUSTED_PACKAGES)}; refused, since "
+            "importing it would run code from outside the project"
+        )
     module_name, _, class_name = path.rpartition(".")
-    return getattr(importlib.import_module(module_name), class_name)
+    try:
+        return getattr(importlib.import_module(module_name), class_name)
+    except (ImportError, AttributeError):
+        raise ValueError(f"class {path!r} does not exist") from None

@@ -8,7 +8,8 @@ Conventions (thesis chapter 5, original code section 3):
 - images are scaled to ``[-1, 1]``; actions are not normalised;
 - CoordConv maps are x then y, normalised to ``[-1, 1]`` over the *full* image, and cropped
   with it, so a crop carries where it came from;
-- a hard-attention crop is centred on the target pixel and shifted to lie inside the image;
+- a hard-attention crop is centred where the policy looks (by default the target pixel, see
+  ``BasePolicy.window_centres``) and shifted to lie inside the image;
 - the NeRF positional encoding replaces the two coordinate maps by ``sin/cos(2^i pi p)`` of
   both, ``i < L``: ``4L`` channels.
 """
@@ -122,13 +123,23 @@ def _extra_maps(spec: InputSpec, width: int, height: int) -> np.ndarray | None:
     return positional_encoding(maps, spec.pe_levels) if spec.pe_levels else maps
 
 
+def window_boxes(centres: np.ndarray, spec: InputSpec, image_size: tuple[int, int]) -> np.ndarray:
+    """Crop boxes ``(N, 4)`` in the pixels of images of ``image_size`` (``(width, height)``):
+    the windows of ``spec`` centred on ``centres`` (given in those pixels)."""
+    base_w, base_h = BASE_SIZE
+    scale = np.array([base_w / image_size[0], base_h / image_size[1]])
+    boxes = crop_boxes(np.asarray(centres) * scale, (spec.width, spec.height), BASE_SIZE)
+    return boxes / np.tile(scale, 2)
+
+
 def network_inputs(
-    images: np.ndarray, target_pixels: np.ndarray, relative_poses: np.ndarray, spec: InputSpec
+    images: np.ndarray, centres: np.ndarray, relative_poses: np.ndarray, spec: InputSpec
 ) -> dict[str, np.ndarray]:
     """Network inputs for a stack of raw frames.
 
-    ``images``: uint8 ``(N, H, W, 3)`` as rendered; ``target_pixels`` ``(N, 2)`` in those
-    pixels; ``relative_poses`` ``(N, 6)``. Returns ``{keys.INPUT: float32 (N, C, h, w) or
+    ``images``: uint8 ``(N, H, W, 3)`` as rendered; ``centres`` ``(N, 2)``: where each crop
+    window is centred, in those pixels (the policy chooses them; ignored unless ``spec`` is a
+    crop); ``relative_poses`` ``(N, 6)``. Returns ``{keys.INPUT: float32 (N, C, h, w) or
     (N, 6)}`` plus ``keys.CROP_BOX`` (in 128x96 pixels) for crops.
     """
     if spec.kind == "relative":
@@ -145,7 +156,7 @@ def network_inputs(
 
     base_w, base_h = BASE_SIZE
     scale = np.array([base_w / images.shape[2], base_h / images.shape[1]])
-    boxes = crop_boxes(np.asarray(target_pixels) * scale, (spec.width, spec.height), BASE_SIZE)
+    boxes = crop_boxes(np.asarray(centres) * scale, (spec.width, spec.height), BASE_SIZE)
     full = _to_unit_range(resize_images(images, base_w, base_h))
     maps = _extra_maps(spec, base_w, base_h)
     channels = spec.channels
@@ -157,12 +168,17 @@ def network_inputs(
     return {keys.INPUT: x, keys.CROP_BOX: boxes}
 
 
-def observation_inputs(observation: dict, spec: InputSpec) -> dict[str, np.ndarray]:
-    """:func:`network_inputs` for one simulator observation (a batch of one)."""
+def observation_inputs(
+    observation: dict, spec: InputSpec, centre: np.ndarray | None = None
+) -> dict[str, np.ndarray]:
+    """:func:`network_inputs` for one simulator observation (a batch of one); the window is
+    centred on ``centre`` (default: the target pixel)."""
     image = observation.get(keys.IMAGE)
+    if centre is None:
+        centre = observation[keys.TARGET_PIXEL]
     return network_inputs(
         None if image is None else np.asarray(image)[None],
-        np.asarray(observation[keys.TARGET_PIXEL])[None],
+        np.asarray(centre, dtype=np.float64).reshape(1, 2),
         np.asarray(observation[keys.RELATIVE_POSE])[None],
         spec,
     )

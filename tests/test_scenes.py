@@ -8,12 +8,14 @@ import shutil
 import numpy as np
 import pytest
 
-from lit_attention.cli import evaluate_checkpoint, main
+from lit_attention.cli import main
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GenerationConfig, generate_dataset
 from lit_attention.data.inspect import crop_informativeness
-from lit_attention.eval.rollout import RolloutTask, check_render_settings
+from lit_attention.eval.rollout import check_render_settings
+from lit_attention.experiments import evaluate_checkpoint
 from lit_attention.sim.scenes import SCENES, target_texture
+from lit_attention.sim.task import make_env
 
 BLANK_32X24_OVERALL = 0.01  # at most 1% blank 32x24 windows over all frames
 BLANK_32X24_CLOSE = 0.02  # and at most 2% within 10 cm of the target centre
@@ -51,12 +53,12 @@ def test_old_cache_format_is_refused_with_the_regenerate_command(tmp_path, tiny_
 def test_rollouts_render_like_the_dataset(tmp_path, tiny_dataset):
     config = GenerationConfig(demos=5, test_trajectories=1, width=64, height=48, supersample=2)
     supersampled = open_dataset(generate_dataset(config, tmp_path / "ss2"))
-    task = RolloutTask.from_dataset(supersampled)
+    task = supersampled.task
     assert task.supersample == 2
     spec = supersampled.test_trajectories[0]
-    with task.make_env() as env:
+    with make_env(task) as env:
         first = env.reset(spec)["image"]
-    with RolloutTask.from_dataset(open_dataset(tiny_dataset)).make_env() as env:
+    with make_env(open_dataset(tiny_dataset).task) as env:
         plain = env.reset(spec)["image"]
     assert not np.array_equal(first, plain)
     check_render_settings(supersampled.render_settings, supersampled)
@@ -70,7 +72,7 @@ def test_evaluate_refuses_a_dataset_rendered_differently(tmp_path, tiny_dataset,
         "model: lit_attention.models.baselines.RelativeBaseline\n"
         f"data:\n  root: {tiny_dataset}\n"
         f"trainer:\n  max_epochs: 1\n  default_root_dir: {tmp_path}\n  logger: false\n"
-        "  enable_progress_bar: false\n"
+        "  enable_progress_bar: false\n  callbacks: []\n"
     )
     assert main(["fit", "--config", str(config)]) == 0
     (ckpt,) = tmp_path.rglob("*.ckpt")
@@ -94,10 +96,10 @@ def test_failures_are_broken_down_by_phase_and_start_yaw():
     from lit_attention.eval.metrics import episode_result, summarise
 
     results = [
-        episode_result([0.5, 0.3, 0.01], start_yaw=0.1),  # success
-        episode_result([0.5, 0.4, 0.35], start_yaw=-0.4),  # never near: far
-        episode_result([0.5, 0.08, 0.09], start_yaw=0.7),  # inside 11 cm, never 3 cm
-        episode_result([0.5, 0.02, 0.01, 0.2], start_yaw=-0.9),  # reached, then ran away
+        episode_result([0.5, 0.3, 0.01], True, start_yaw=0.1),  # success
+        episode_result([0.5, 0.4, 0.35], False, start_yaw=-0.4),  # never near: far
+        episode_result([0.5, 0.08, 0.09], False, start_yaw=0.7),  # inside 11 cm, never 3 cm
+        episode_result([0.5, 0.02, 0.01, 0.2], False, start_yaw=-0.9),  # reached, then ran away
     ]
     summary = summarise(results)
     assert summary["failures_by_phase"] == {

@@ -13,6 +13,7 @@ trainer:
       init_args:
         monitor: val/loss
         save_top_k: 1
+        save_last: true
         filename: best-{epoch}
     - class_path: callbacks.rollout.RolloutEvaluation
       init_args:

@@ -25,7 +25,9 @@ from typing import Any
 import numpy as np
 
 from lit_attention import keys
+from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.scenes import EpisodeSpec
+from lit_attention.sim.task import Task
 
 FORMAT_VERSION = 2
 """2: the multi-scale target textures and detailed table tops (every window informative)."""
@@ -167,6 +169,14 @@ class Dataset:
     def render_settings(self) -> dict:
         """Everything that decides how a frame looks: camera intrinsics and renderer."""
         return {"camera": self.manifest["camera"], "renderer": self.manifest["renderer"]}
+
+    @property
+    def task(self) -> Task:
+        """The task the frames were rendered for (written since the manifest had ``task``;
+        older caches get the default episode length and success rule)."""
+        if "task" in self.manifest:
+            return Task.from_dict(self.manifest["task"])
+        return Task(self.scene, CameraIntrinsics(**self.manifest["camera"]), self.supersample)
 
     def demo_slices(self) -> list[slice]:
         """Sample ranges of each demonstration (samples are stored demo by demo)."""

@@ -35,7 +35,6 @@ from lit_attention.data.cache import (
 )
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
-from lit_attention.sim.env import ReachingEnv
 from lit_attention.sim.expert import demonstrate
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
@@ -43,6 +42,7 @@ from lit_attention.sim.scenes import (
     get_scene,
     sample_episode,
 )
+from lit_attention.sim.task import Task, make_env
 
 PARAMS = "params.json"
 SHARDS = "shards"
@@ -82,10 +82,24 @@ class GenerationConfig:
             raise ValueError(f"--supersample must be 1..4, got {self.supersample}")
         if self.seed < 0 or self.test_seed < 0:
             raise ValueError(f"seeds must be >= 0, got {self.seed} and {self.test_seed}")
+        if self.seed == self.test_seed:
+            raise ValueError(
+                f"--seed and --test-seed are both {self.seed}: the test trajectories would be "
+                "the demonstrations' episodes; choose different seeds"
+            )
 
     @property
     def intrinsics(self) -> CameraIntrinsics:
         return CameraIntrinsics(self.width, self.height, self.fov_deg)
+
+    @property
+    def task(self) -> Task:
+        """The task the dataset's frames are rendered for (episode rules at their defaults)."""
+        return Task(self.scene, self.intrinsics, self.supersample)
+
+
+GENERATION_DEFAULTS = GenerationConfig()
+"""The defaults of ``generate``, of the DataModule's generation options and of the benchmarks."""
 
 
 def episode_rng(seed: int, index: int) -> np.random.Generator:
@@ -117,7 +131,7 @@ _WORKER: dict = {}
 def _init_worker(config: GenerationConfig, shard_dir: str) -> None:
     _WORKER["config"] = config
     _WORKER["shard_dir"] = Path(shard_dir)
-    _WORKER["env"] = ReachingEnv(config.scene, config.intrinsics, config.supersample)
+    _WORKER["env"] = make_env(config.task)
 
 
 def _shard_path(shard_dir: Path, index: int) -> Path:
@@ -272,6 +286,7 @@ def _finalise(config: GenerationConfig, partial: Path) -> None:
         "format_version": FORMAT_VERSION,
         "lit_attention_version": __version__,
         "generator": asdict(config),
+        "task": config.task.to_dict(),
         "camera": config.intrinsics.to_dict(),
         "renderer": {"name": RENDERER, "shadows": True, "supersample": config.supersample},
         "counts": {

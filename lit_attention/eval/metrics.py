@@ -34,14 +34,12 @@ class EpisodeResult:
         return out
 
 
-def episode_result(
-    distances: list[float], threshold: float = SUCCESS_DISTANCE, start_yaw: float = 0.0
-) -> EpisodeResult:
-    """Summarise the distances to the target point after every step of one episode."""
-    final = float(distances[-1])
+def episode_result(distances: list[float], success: bool, start_yaw: float = 0.0) -> EpisodeResult:
+    """Summarise one episode: the distances to the target point at the start and after every
+    step, and the environment's verdict on its last step."""
     return EpisodeResult(
-        final, float(min(distances)), final < threshold, len(distances) - 1, float(start_yaw),
-        tuple(float(d) for d in distances),
+        float(distances[-1]), float(min(distances)), bool(success), len(distances) - 1,
+        float(start_yaw), tuple(float(d) for d in distances),
     )  # fmt: skip
 
 
@@ -64,7 +62,9 @@ def threshold_curve(final_distances: np.ndarray) -> dict[str, float]:
     return {f"{t:.3f}": float(np.mean(final_distances < t)) for t in THRESHOLDS_M}
 
 
-def failure_phases(results: list[EpisodeResult]) -> dict:
+def failure_phases(
+    results: list[EpisodeResult], success_distance: float = SUCCESS_DISTANCE
+) -> dict:
     """Where the failed episodes went wrong, by the phase of the approach they last reached.
 
     ``far``: never inside the expert's 0.11 m slow-down radius; ``slow_down``: inside it but
@@ -77,7 +77,7 @@ def failure_phases(results: list[EpisodeResult]) -> dict:
         if result.success or not result.distances:
             continue
         distances = np.asarray(result.distances)
-        close = np.flatnonzero(distances < SUCCESS_DISTANCE)
+        close = np.flatnonzero(distances < success_distance)
         if close.size:
             phases["hover"] += 1
             phases["left_at_step"].append(int(close[-1]) + 1)
@@ -88,8 +88,9 @@ def failure_phases(results: list[EpisodeResult]) -> dict:
     return phases
 
 
-def summarise(results: list[EpisodeResult]) -> dict:
-    """The ``result.json`` payload: rates, distances, the threshold curve and every episode."""
+def summarise(results: list[EpisodeResult], success_distance: float = SUCCESS_DISTANCE) -> dict:
+    """The ``result.json`` payload: rates, distances, the threshold curve and every episode
+    (``success_distance``: the task's rule, reported and used to sort the failures)."""
     if not results:
         raise ValueError("no episodes to summarise")
     final = np.array([r.final_distance for r in results])
@@ -98,10 +99,10 @@ def summarise(results: list[EpisodeResult]) -> dict:
         "mean_final_distance": float(final.mean()),
         "std_final_distance": float(final.std()),
         "mean_min_distance": float(np.mean([r.min_distance for r in results])),
-        "success_threshold_m": SUCCESS_DISTANCE,
+        "success_threshold_m": success_distance,
         "episodes_count": len(results),
         "threshold_curve": threshold_curve(final),
         "success_by_start_yaw": success_by_start_yaw(results),
-        "failures_by_phase": failure_phases(results),
+        "failures_by_phase": failure_phases(results, success_distance),
         "episodes": [r.to_dict() for r in results],
     }

@@ -9,8 +9,8 @@ from pathlib import Path
 import numpy as np
 
 
-def load_results(run_dirs: list[Path]) -> list[dict]:
-    return [json.loads((d / "result.json").read_text()) for d in run_dirs]
+def load_results(run_dirs: list[Path], filename: str = "result.json") -> list[dict]:
+    return [json.loads((d / filename).read_text()) for d in run_dirs]
 
 
 def aggregate(name: str, results: list[dict]) -> dict:

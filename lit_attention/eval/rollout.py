@@ -1,24 +1,30 @@
 """Closed-loop rollouts of a policy in the simulator, inline or in a pool of processes.
 
-Only the policy protocol is used (``reset()`` / ``act(obs)``). To reach worker processes a
-policy travels as a :class:`PolicySnapshot` (its class path, hyperparameters and weights) and is
-rebuilt there on the CPU with one thread, so workers never compete for cores.
+:func:`evaluate_policy` is the library entry point (stable-baselines3's ``evaluate_policy`` is
+its model): anything with ``reset()`` / ``act(obs)`` runs the episodes of a :class:`Task`.
+To reach worker processes a policy travels as a *snapshot* (:func:`snapshot_of`): its own
+``snapshot()`` if it has one, else class path, hyperparameters and weights for a module, else
+the pickled object. Workers rebuild it on the CPU with one thread, so they never compete for
+cores. A worker that dies is replaced and its episodes rerun once; an episode that runs past
+``episode_timeout`` ends the evaluation with :class:`RolloutError` instead of a hang.
 """
 
 from __future__ import annotations
 
 import contextlib
 import multiprocessing
+import time
 from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 from lit_attention.data.cache import Dataset
 from lit_attention.data.generate import episode_rng
 from lit_attention.eval.metrics import EpisodeResult, episode_result
 from lit_attention.policy import Policy, import_class, qualified_name
-from lit_attention.sim.camera_robot import CameraIntrinsics
-from lit_attention.sim.env import EPISODE_STEPS, ReachingEnv
+from lit_attention.sim.env import ReachingEnv
 from lit_attention.sim.scenes import (
     EpisodeSpec,
     add_random_distractors,
@@ -26,6 +32,7 @@ from lit_attention.sim.scenes import (
     sample_distractors,
     sample_episode,
 )
+from lit_attention.sim.task import Task, make_env
 
 TEST_DISTRACTORS = ("dataset", "scene", "random")
 """``dataset``: the episodes' own distractors; ``scene``: the scene's fixed distractors placed
@@ -34,29 +41,13 @@ _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of 
 _EPISODES_PER_TASK = 4
 
 
-@dataclass(frozen=True)
-class RolloutTask:
-    """Where episodes run: the scene, camera and renderer of the policy's dataset, so that
-    rollouts render exactly as the training frames were rendered."""
+EPISODE_TIMEOUT_S = 120.0
+"""Longest an episode may take in a worker (29 steps take about a second; a stuck renderer or
+policy would otherwise hang the evaluation)."""
 
-    scene: str
-    intrinsics: CameraIntrinsics
-    steps: int = EPISODE_STEPS
-    supersample: int = 1
 
-    def make_env(self) -> ReachingEnv:
-        return ReachingEnv(self.scene, self.intrinsics, self.supersample)
-
-    @classmethod
-    def from_dataset(cls, dataset: Dataset, steps: int = EPISODE_STEPS) -> RolloutTask:
-        camera = dataset.manifest["camera"]
-        intrinsics = CameraIntrinsics(
-            int(camera["width"]), int(camera["height"]), float(camera["fov_deg"]),
-            float(camera["near"]), float(camera["far"]),
-        )  # fmt: skip
-        if steps < 1:
-            raise ValueError(f"steps must be at least 1, got {steps}")
-        return cls(dataset.scene, intrinsics, steps, dataset.supersample)
+class RolloutError(RuntimeError):
+    """An evaluation that could not complete (workers died twice, or an episode hung)."""
 
 
 def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
@@ -75,6 +66,36 @@ def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
         f"{dataset.root} is rendered differently from the policy's training data "
         f"({'; '.join(differences)}); evaluate on a dataset generated with the same settings"
     )
+
+
+_SEED_ROLES = {"seed": "demonstration", "test_seed": "test"}
+
+
+def check_seed_apart(dataset: Dataset, seed: int, role: str, others=tuple(_SEED_ROLES)) -> None:
+    """Refuse a seed for fresh ``role`` episodes that equals the dataset's demonstration or
+    test seed: the same seed draws the same episodes."""
+    generator = dataset.manifest["generator"]
+    for key in others:
+        if seed == generator[key]:
+            raise ValueError(
+                f"the {role} seed {seed} is the dataset's {_SEED_ROLES[key]} seed, so its "
+                f"episodes would be the {_SEED_ROLES[key]} episodes; choose another seed"
+            )
+
+
+def draw_episodes(dataset: Dataset, count: int, seed: int) -> list[EpisodeSpec]:
+    """``count`` fresh episodes from ``seed`` with the dataset's scene and distractor mode."""
+    scene, mode = get_scene(dataset.scene), dataset.manifest["generator"]["distractors"]
+    return [sample_episode(scene, mode, episode_rng(seed, j)) for j in range(count)]
+
+
+def validation_episodes(dataset: Dataset, count: int, seed: int) -> list[EpisodeSpec]:
+    """Held-out validation episodes for closed-loop checkpoint selection during training:
+    drawn from their own seed, never the demonstrations' or the test trajectories'."""
+    if count < 1:
+        raise ValueError(f"validation episodes must be at least 1, got {count}")
+    check_seed_apart(dataset, seed, "validation")
+    return draw_episodes(dataset, count, seed)
 
 
 def test_episodes(
@@ -107,9 +128,8 @@ def test_episodes(
             )
         specs, seed = list(stored[:count]), int(dataset.manifest["generator"]["test_seed"])
     else:
-        mode = dataset.manifest["generator"]["distractors"]
-        specs = [sample_episode(scene, mode, episode_rng(test_seed, j)) for j in range(count)]
-        seed = test_seed
+        check_seed_apart(dataset, test_seed, "test", ("seed",))
+        specs, seed = draw_episodes(dataset, count, test_seed), test_seed
     rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
     if test_distractors == "scene":
         return [
@@ -125,76 +145,115 @@ def run_episode(
     env: ReachingEnv,
     policy: Policy,
     spec: EpisodeSpec,
-    steps: int = EPISODE_STEPS,
+    steps: int,
     on_frame: Callable[[dict], None] | None = None,
 ) -> EpisodeResult:
-    """Run ``steps`` actions of ``policy`` from ``spec``; ``on_frame`` sees every observation."""
+    """Run ``steps`` actions of ``policy`` from ``spec``; ``on_frame`` sees every observation.
+    Success is the environment's verdict after the last step."""
     obs = env.reset(spec)
     policy.reset()
-    distances = [env.distance()]
+    distances, success = [env.distance()], False
     for _ in range(steps):
         if on_frame is not None:
             on_frame(obs)
         obs, info = env.step(policy.act(obs))
         distances.append(info["distance"])
+        success = info["success"]
     if on_frame is not None:
         on_frame(obs)
-    return episode_result(distances, start_yaw=spec.start_offset[5])
+    return episode_result(distances, success, start_yaw=spec.start_offset[5])
 
 
 # --- policies across processes ------------------------------------------------------------
+class PolicySnapshot(Protocol):
+    """What travels to a rollout worker: anything picklable that rebuilds the policy there."""
+
+    def build(self) -> Policy: ...
+
+
 @dataclass(frozen=True)
-class PolicySnapshot:
-    """Enough to rebuild a policy module elsewhere: class path, init kwargs, CPU weights."""
+class ModuleSnapshot:
+    """A torch module policy as class path, init kwargs and CPU weights."""
 
     class_path: str
     init_kwargs: dict
     state_dict: dict
 
     @classmethod
-    def of(cls, policy: Any) -> PolicySnapshot:
+    def of(cls, policy: Any) -> ModuleSnapshot:
         state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
         # LightningCLI records private keys such as ``_class_path`` beside the init kwargs.
         kwargs = {k: v for k, v in policy.hparams.items() if not k.startswith("_")}
         return cls(qualified_name(type(policy)), kwargs, state)
 
-    def build(self) -> Any:
+    def build(self) -> Policy:
         policy = import_class(self.class_path)(**self.init_kwargs)
         policy.load_state_dict(self.state_dict)
         return policy.eval()
 
 
+@dataclass(frozen=True)
+class PickledPolicy:
+    """A plain-Python policy, sent as itself."""
+
+    policy: Any
+
+    def build(self) -> Policy:
+        return self.policy
+
+
+def snapshot_of(policy: Any) -> PolicySnapshot:
+    """The policy's own ``snapshot()``; a module's class, hyperparameters and weights; or the
+    object itself."""
+    if callable(getattr(policy, "snapshot", None)):
+        return policy.snapshot()
+    if hasattr(policy, "hparams") and callable(getattr(policy, "state_dict", None)):
+        return ModuleSnapshot.of(policy)
+    return PickledPolicy(policy)
+
+
 _WORKER: dict = {}
 
 
-def _init_worker(task: RolloutTask) -> None:
+def _init_worker(task: Task) -> None:
     import torch
 
     torch.set_num_threads(1)
-    _WORKER["env"] = task.make_env()
+    _WORKER["env"] = make_env(task)
     _WORKER["task"] = task
 
 
-def _run_chunk(args: tuple[PolicySnapshot, list[EpisodeSpec]]) -> list[EpisodeResult]:
-    snapshot, specs = args
+def _run_chunk(snapshot: PolicySnapshot, specs: list[EpisodeSpec]) -> list[EpisodeResult]:
     policy = snapshot.build()
-    task: RolloutTask = _WORKER["task"]
-    return [run_episode(_WORKER["env"], policy, spec, task.steps) for spec in specs]
+    steps = _WORKER["task"].episode_steps
+    return [run_episode(_WORKER["env"], policy, spec, steps) for spec in specs]
+
+
+@dataclass
+class _Chunk:
+    start: int  # index of its first episode
+    specs: list[EpisodeSpec]
+    attempts: int = 0
+    deadline: float = 0.0
 
 
 class RolloutRunner:
     """Runs episodes of a policy; with ``workers > 1`` in a persistent spawn pool.
 
     The pool is created on first use and kept for later evaluations (a rollout callback calls
-    :meth:`run` every epoch); call :meth:`close` when done.
+    :meth:`run` every epoch); call :meth:`close` when done. In a pool every episode is bounded
+    by ``episode_timeout`` seconds, and a worker that dies is replaced once per chunk.
     """
 
-    def __init__(self, task: RolloutTask, workers: int = 1):
+    def __init__(self, task: Task, workers: int = 1, episode_timeout: float = EPISODE_TIMEOUT_S):
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
+        if episode_timeout <= 0:
+            raise ValueError(f"episode_timeout must be positive, got {episode_timeout}")
         self.task = task
         self.workers = workers
-        self._pool = None
+        self.episode_timeout = episode_timeout
+        self._pool: ProcessPoolExecutor | None = None
         self._env: ReachingEnv | None = None
 
     def run(
@@ -206,27 +265,71 @@ class RolloutRunner:
         """Results of every episode, in order; ``progress(n)`` after each finished chunk."""
         if self.workers == 1:
             return list(self._run_inline(policy, episodes, progress))
-        if self._pool is None:
-            context = multiprocessing.get_context("spawn")  # pybullet and torch dislike fork
-            self._pool = context.Pool(self.workers, _init_worker, (self.task,))
-        snapshot = PolicySnapshot.of(policy)
-        chunks = [
-            (snapshot, list(episodes[i : i + _EPISODES_PER_TASK]))
+        snapshot = snapshot_of(policy)
+        queue = [
+            _Chunk(i, list(episodes[i : i + _EPISODES_PER_TASK]))
             for i in range(0, len(episodes), _EPISODES_PER_TASK)
         ]
-        results: list[EpisodeResult] = []
-        for chunk in self._pool.imap(_run_chunk, chunks):
-            results += chunk
-            if progress:
-                progress(len(chunk))
-        return results
+        results: dict[int, list[EpisodeResult]] = {}
+        running: dict[Future, _Chunk] = {}
+        while queue or running:
+            while queue and len(running) < self.workers:  # one chunk per worker: deadlines hold
+                chunk = queue.pop(0)
+                chunk.deadline = time.monotonic() + self.episode_timeout * len(chunk.specs)
+                running[self._executor().submit(_run_chunk, snapshot, chunk.specs)] = chunk
+            timeout = max(0.0, min(c.deadline for c in running.values()) - time.monotonic())
+            done, _ = wait(running, timeout=timeout, return_when=FIRST_COMPLETED)
+            if not done:
+                self._kill_pool()
+                raise RolloutError(
+                    f"an episode ran longer than {self.episode_timeout:g} s in a rollout worker "
+                    "(a stuck renderer or policy); the evaluation was stopped"
+                )
+            for future in done:
+                chunk = running.pop(future)
+                try:
+                    results[chunk.start] = future.result()
+                except BrokenProcessPool:
+                    queue.insert(0, self._retry(chunk))
+                    continue
+                if progress:
+                    progress(len(chunk.specs))
+        return [result for start in sorted(results) for result in results[start]]
+
+    def _retry(self, chunk: _Chunk) -> _Chunk:
+        """A chunk whose worker died goes again on a fresh pool, once."""
+        chunk.attempts += 1
+        if chunk.attempts > 1:
+            self._kill_pool()
+            raise RolloutError(
+                f"a rollout worker died twice running episodes {chunk.start}.."
+                f"{chunk.start + len(chunk.specs) - 1}; the evaluation was stopped"
+            )
+        self._kill_pool()  # a broken pool accepts no more work
+        return chunk
+
+    def _executor(self) -> ProcessPoolExecutor:
+        if self._pool is None:
+            context = multiprocessing.get_context("spawn")  # pybullet and torch dislike fork
+            self._pool = ProcessPoolExecutor(
+                self.workers, mp_context=context, initializer=_init_worker, initargs=(self.task,)
+            )
+        return self._pool
+
+    def _kill_pool(self) -> None:
+        if self._pool is None:
+            return
+        for process in list(getattr(self._pool, "_processes", {}).values()):
+            process.kill()
+        self._pool.shutdown(wait=True, cancel_futures=True)
+        self._pool = None
 
     @contextlib.contextmanager
     def _inline(self, policy: Policy) -> Iterator[ReachingEnv]:
         """This process's environment; a policy in training mode is put back in it after
         (``act`` switches to eval mode, as BatchNorm must be for control)."""
         if self._env is None:
-            self._env = self.task.make_env()
+            self._env = make_env(self.task)
         was_training = getattr(policy, "training", False)
         try:
             yield self._env
@@ -237,7 +340,7 @@ class RolloutRunner:
     def _run_inline(self, policy, episodes, progress) -> Iterator[EpisodeResult]:
         with self._inline(policy) as env:
             for spec in episodes:
-                yield run_episode(env, policy, spec, self.task.steps)
+                yield run_episode(env, policy, spec, self.task.episode_steps)
                 if progress:
                     progress(1)
 
@@ -245,13 +348,12 @@ class RolloutRunner:
         """One episode run inline, with every observation kept (for animations)."""
         frames: list[dict] = []
         with self._inline(policy) as env:
-            result = run_episode(env, policy, spec, self.task.steps, frames.append)
+            result = run_episode(env, policy, spec, self.task.episode_steps, frames.append)
         return result, frames
 
     def close(self) -> None:
         if self._pool is not None:
-            self._pool.close()
-            self._pool.join()
+            self._pool.shutdown(wait=True)
             self._pool = None
         if self._env is not None:
             self._env.close()
@@ -262,3 +364,20 @@ class RolloutRunner:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def evaluate_policy(
+    policy: Policy,
+    task: Task,
+    episodes: Sequence[EpisodeSpec],
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    episode_timeout: float = EPISODE_TIMEOUT_S,
+) -> list[EpisodeResult]:
+    """Run every episode of ``task`` with ``policy`` (anything that acts), in order.
+
+    ``workers > 1`` runs them in that many processes; ``progress(n)`` is called as episodes
+    finish. Summarise the results with :func:`lit_attention.eval.metrics.summarise`.
+    """
+    with RolloutRunner(task, workers, episode_timeout) as runner:
+        return runner.run(policy, episodes, progress)

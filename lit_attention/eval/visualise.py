@@ -4,29 +4,32 @@ success-versus-threshold figure."""
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 
 import cv2
 import numpy as np
 
 from lit_attention import keys
 from lit_attention.data.inspect import draw_marker
-from lit_attention.preprocess import BASE_SIZE, InputSpec, crop_boxes
 
 SCALE = 2
 
+WindowFn = Callable[[dict], "np.ndarray | None"]
+"""A policy's ``window(obs)``: the box ``(x0, y0, x1, y1)`` it looks at, in the observation's
+image pixels, or ``None`` when it reads the whole image."""
 
-def annotate_frames(observations: list[dict], spec: InputSpec | None) -> list[np.ndarray]:
-    """Upscaled frames with the target pixel marked and, for crop policies, the crop box."""
+
+def annotate_frames(observations: list[dict], window: WindowFn | None = None) -> list[np.ndarray]:
+    """Upscaled frames with the target pixel marked and the policy's window drawn."""
     frames = []
     for obs in observations:
         image = np.asarray(obs[keys.IMAGE])
         frame = cv2.resize(image, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST)
         pixel = np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64)
         draw_marker(frame, pixel, scale=SCALE)
-        if spec is not None and spec.kind == "crop":
-            to_base = np.array([BASE_SIZE[0] / image.shape[1], BASE_SIZE[1] / image.shape[0]])
-            box = crop_boxes(pixel * to_base, (spec.width, spec.height), BASE_SIZE)[0]
-            x0, y0, x1, y1 = (box / np.tile(to_base, 2) * SCALE).astype(int)
+        box = None if window is None else window(obs)
+        if box is not None:
+            x0, y0, x1, y1 = (np.asarray(box, dtype=np.float64) * SCALE).astype(int)
             cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), (255, 255, 0), 1)
         frames.append(frame)
     return frames

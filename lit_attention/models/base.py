@@ -18,8 +18,9 @@ import torch
 import torch.nn.functional as F
 
 from lit_attention import keys
+from lit_attention.checkpoints import CheckpointError, init_kwargs, read_checkpoint
 from lit_attention.policy import import_class, qualified_name
-from lit_attention.preprocess import InputSpec, observation_inputs
+from lit_attention.preprocess import InputSpec, observation_inputs, window_boxes
 
 LEARNING_RATE = 1e-4  # Adam 1e-4 for full-image and hard-attention nets (original code)
 POLICY_CLASS_KEY = "policy_class"
@@ -50,8 +51,25 @@ def family_mismatch(stored: str, wanted: str) -> str:
 
 def stored_policy_class(checkpoint_path: str | Path) -> str | None:
     """The policy class recorded in a checkpoint file (``None`` if it records none)."""
-    checkpoint = torch.load(checkpoint_path, map_location="cpu", weights_only=False)
-    return checkpoint.get(POLICY_CLASS_KEY)
+    return read_checkpoint(checkpoint_path).get(POLICY_CLASS_KEY)
+
+
+def policy_from_checkpoint(
+    checkpoint: dict[str, Any], expected: type[BasePolicy] | None = None
+) -> BasePolicy:
+    """The policy a checkpoint dictionary (:func:`read_checkpoint`) holds, on the CPU, in eval
+    mode: built from its recorded class and hyperparameters, then given its weights."""
+    stored = checkpoint.get(POLICY_CLASS_KEY)
+    if stored is None:
+        raise CheckpointError("the checkpoint is not a lit-attention policy checkpoint")
+    if expected is not None and expected is not BasePolicy and stored != qualified_name(expected):
+        raise ValueError(family_mismatch(stored, qualified_name(expected)))
+    policy_class = import_class(stored)
+    if not (isinstance(policy_class, type) and issubclass(policy_class, BasePolicy)):
+        raise CheckpointError(f"the checkpoint names {stored}, which is not a policy class")
+    policy = policy_class(**init_kwargs(checkpoint))
+    policy.load_state_dict(checkpoint["state_dict"])
+    return policy.eval()
 
 
 class BasePolicy(L.LightningModule):
@@ -158,12 +176,32 @@ class BasePolicy(L.LightningModule):
     def reset(self) -> None:
         """Start of an episode; feed-forward policies keep no state."""
 
+    def window_centres(self, images: np.ndarray, target_pixels: np.ndarray) -> np.ndarray:
+        """Where the policy looks: the centres ``(N, 2)`` of its crop windows in the pixels of
+        ``images`` (uint8 ``(N, H, W, 3)``). Hard attention uses the privileged target pixel
+        (as in the thesis); policies that find their own window override this. Training
+        crops, ``act`` and the drawn box all come from it."""
+        return np.asarray(target_pixels, dtype=np.float64).reshape(-1, 2)
+
+    def window(self, observation: dict[str, Any]) -> np.ndarray | None:
+        """The box ``(x0, y0, x1, y1)`` the policy reads in the observation's image pixels,
+        or ``None`` when it reads the whole image (or no image)."""
+        if self.input_spec.kind != "crop":
+            return None
+        image = np.asarray(observation[keys.IMAGE])
+        centre = self.window_centres(image[None], np.asarray(observation[keys.TARGET_PIXEL])[None])
+        return window_boxes(centre, self.input_spec, (image.shape[1], image.shape[0]))[0]
+
     @torch.no_grad()
     def act(self, observation: dict[str, Any]) -> np.ndarray:
         """The action for one raw simulator observation (uint8 image, target pixel, pose)."""
         if self.training:
             self.eval()
-        inputs = observation_inputs(observation, self.input_spec)
+        centre = None
+        if self.input_spec.kind == "crop":
+            image = np.asarray(observation[keys.IMAGE])[None]
+            centre = self.window_centres(image, np.asarray(observation[keys.TARGET_PIXEL])[None])
+        inputs = observation_inputs(observation, self.input_spec, centre)
         batch = {k: torch.from_numpy(v).to(self.device) for k, v in inputs.items()}
         # Always fp32, even when called inside a bf16 autocast region (a callback during
         # training): batch-1 bf16 inference is no faster for the crop nets (README).
@@ -180,13 +218,8 @@ class BasePolicy(L.LightningModule):
             raise ValueError(family_mismatch(stored, qualified_name(type(self))))
 
     @classmethod
-    def load_policy(cls, checkpoint_path: str | Path, map_location: Any = "cpu") -> BasePolicy:
-        """Load a policy checkpoint. On ``BasePolicy`` itself this loads whatever family the
-        checkpoint holds; on a subclass, a checkpoint of another family is refused."""
-        stored = stored_policy_class(checkpoint_path)
-        if stored is None:
-            raise ValueError(f"{checkpoint_path} is not a lit-attention policy checkpoint")
-        if cls is not BasePolicy and stored != qualified_name(cls):
-            raise ValueError(family_mismatch(stored, qualified_name(cls)))
-        policy_class = import_class(stored)
-        return policy_class.load_from_checkpoint(checkpoint_path, map_location=map_location)
+    def load_policy(cls, checkpoint_path: str | Path) -> BasePolicy:
+        """Load a policy checkpoint safely (tensors and plain data only) onto the CPU. On
+        ``BasePolicy`` itself this loads whatever family the checkpoint holds; on a subclass,
+        a checkpoint of another family is refused."""
+        return policy_from_checkpoint(read_checkpoint(checkpoint_path), cls)

@@ -44,7 +44,9 @@ class ReachingEnv:
         scene: str | SceneSpec,
         intrinsics: CameraIntrinsics | None = None,
         supersample: int = 1,
+        success_distance: float = SUCCESS_DISTANCE,
     ):
+        self.success_distance = success_distance
         self.scene = get_scene(scene) if isinstance(scene, str) else scene
         self.intrinsics = intrinsics or CameraIntrinsics()
         self.world = BulletWorld(self.intrinsics, supersample=supersample)
@@ -109,10 +111,13 @@ class ReachingEnv:
         return self.observe(render)
 
     def step(self, action: np.ndarray, render: bool = True) -> tuple[dict[str, Any], dict]:
-        """Apply one action for 50 ms; returns the next observation and ``info``."""
+        """Apply one action for 50 ms; returns the next observation and ``info``: the distance
+        to the target point, the step count and ``success`` (within the success distance)."""
         self.camera.apply(action)
         self.steps += 1
-        return self.observe(render), {"distance": self.distance(), "step": self.steps}
+        distance = self.distance()
+        success = distance < self.success_distance
+        return self.observe(render), {"distance": distance, "step": self.steps, "success": success}
 
     def observe(self, render: bool = True) -> dict[str, Any]:
         """The current observation; ``render=False`` skips the image (labels only)."""

@@ -1,0 +1,54 @@
+"""Reading checkpoint files safely: tensors and plain data only, one-line errors.
+
+Every checkpoint the project opens goes through :func:`read_checkpoint`, which unpickles with
+``torch.load(weights_only=True)``: a file crafted to run code when unpickled (a downloaded
+checkpoint, say) is refused instead of executed.
+"""
+
+from __future__ import annotations
+
+import pickle
+import zipfile
+from pathlib import Path
+from typing import Any
+
+import torch
+
+
+class CheckpointError(ValueError):
+    """A checkpoint that is missing, unreadable or unsafe to load."""
+
+
+def read_checkpoint(path: str | Path) -> dict[str, Any]:
+    """The checkpoint's dictionary, loaded onto the CPU with ``weights_only=True``."""
+    path = Path(path)
+    if not path.is_file():
+        raise CheckpointError(f"checkpoint {path} does not exist")
+    try:
+        checkpoint = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as error:
+        if "weights_only" in str(error) or "Unsupported global" in str(error):
+            raise CheckpointError(
+                f"{path} holds objects other than tensors and plain data; refused, since "
+                "unpickling them could run arbitrary code"
+            ) from None
+        raise _unreadable(path, error) from None
+    except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as error:
+        raise _unreadable(path, error) from None
+    if not isinstance(checkpoint, dict):
+        raise CheckpointError(f"{path} holds a {type(checkpoint).__name__}, not a checkpoint")
+    return checkpoint
+
+
+def init_kwargs(checkpoint: dict[str, Any]) -> dict[str, Any]:
+    """The constructor arguments a Lightning checkpoint recorded, without LightningCLI's
+    private ``_class_path`` / ``_instantiator`` entries."""
+    hparams = checkpoint.get("hyper_parameters", {})
+    return {k: v for k, v in hparams.items() if not k.startswith("_")}
+
+
+def _unreadable(path: Path, error: BaseException) -> CheckpointError:
+    text = str(error).strip().splitlines()
+    return CheckpointError(
+        f"{path} is not a readable checkpoint ({text[0] if text else type(error).__name__})"
+    )

@@ -1,0 +1,64 @@
+"""One-line explanations of LightningCLI / jsonargparse errors: an unknown key is named with
+the nearest valid key, a bad value with what was expected."""
+
+from __future__ import annotations
+
+import difflib
+import inspect
+import re
+
+from lit_attention.policy import import_class
+
+_CLASS_OPTION = re.compile(
+    r"Problem with given class_path '([\w.]+)':\s*Option '(\w+)' is not accepted"
+)
+_UNRECOGNISED = re.compile(r"unrecognized arguments: --([\w.]+)")
+_NOT_ACCEPTED = re.compile(r"does not accept option '([\w.]+)'")
+_TYPE = re.compile(r"Parser key \"([\w.]+)\":\s*(Expected a [^\n]+)")
+_UNION = re.compile(
+    r"Parser key \"([\w.]+)\":\s*Does not validate against any of the Union subtypes\s*"
+    r"Subtypes: \[([^\]]*)\].*?Given value: ([^\n]+)",
+    re.S,
+)
+_SECTIONS = {"trainer": "lightning.pytorch.Trainer"}
+
+
+def _parameters(class_path: str) -> list[str]:
+    try:
+        cls = import_class(class_path)
+    except ValueError:
+        return []
+    return [p for p in inspect.signature(cls.__init__).parameters if p not in ("self", "kwargs")]
+
+
+def _unknown(owner: str, key: str, candidates: list[str]) -> str:
+    close = difflib.get_close_matches(key, candidates, n=1)
+    hint = f"did you mean {close[0]!r}?" if close else f"valid keys: {', '.join(candidates)}"
+    return f"unknown key '{owner}.{key}'; {hint}"
+
+
+def _unknown_dotted(dotted: str) -> str | None:
+    section, _, rest = dotted.partition(".")
+    key = rest.rsplit(".", 1)[-1]
+    if section in _SECTIONS and "." not in rest:
+        return _unknown(section, key, _parameters(_SECTIONS[section]))
+    return None
+
+
+def explain(error: BaseException) -> str | None:
+    """A one-line message for a config error that has a better one, else ``None``."""
+    text = str(error)
+    if match := _CLASS_OPTION.search(text):
+        path, key = match.groups()
+        return _unknown(path.rsplit(".", 1)[-1], key, _parameters(path))
+    for pattern in (_UNRECOGNISED, _NOT_ACCEPTED):
+        if (match := pattern.search(text)) and (message := _unknown_dotted(match.group(1))):
+            return message
+    if match := _TYPE.search(text):
+        key, expected = match.groups()
+        return f"{key}: {expected.strip()}"
+    if match := _UNION.search(text):
+        key, subtypes, given = match.groups()
+        types = [t for t in re.findall(r"<class '([\w.]+)'>", subtypes) if t != "NoneType"]
+        return f"{key}: expected {' or '.join(types)}, got {given.strip()!r}"
+    return None
