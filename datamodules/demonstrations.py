@@ -24,6 +24,8 @@ from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, generate_dataset
 from lit_attention.preprocess import InputSpec, network_inputs
 
+_OPTION_NAMES = {"width": "image_width", "height": "image_height"}
+"""DataModule names of generation options (a policy's ``width`` means its input's width)."""
 WindowCentres = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """A policy's ``window_centres(images, target_pixels)``: where each crop is centred."""
 
@@ -103,8 +105,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         test_trajectories: its number of test trajectories.
         seed: generation seed of the demonstrations.
         test_seed: generation seed of the test trajectories.
-        width: image width in pixels.
-        height: image height in pixels.
+        image_width: image width in pixels.
+        image_height: image height in pixels.
         supersample: render oversampling of the images.
         workers: generation worker processes.
     """
@@ -120,8 +122,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         test_trajectories: int | None = None,
         seed: int | None = None,
         test_seed: int | None = None,
-        width: int | None = None,
-        height: int | None = None,
+        image_width: int | None = None,
+        image_height: int | None = None,
         supersample: int | None = None,
         workers: int = 2,
     ):
@@ -136,8 +138,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.train_fraction = train_fraction
         options = dict(
             scene=scene, distractors=distractors, demos=demos,
-            test_trajectories=test_trajectories, seed=seed, test_seed=test_seed, width=width,
-            height=height, supersample=supersample,
+            test_trajectories=test_trajectories, seed=seed, test_seed=test_seed,
+            width=image_width, height=image_height, supersample=supersample,
         )  # fmt: skip
         self.required = {k: v for k, v in options.items() if v is not None}
         self.generation = replace(GENERATION_DEFAULTS, **self.required)
@@ -173,10 +175,11 @@ class DemonstrationDataModule(L.LightningDataModule):
         stored = dataset.manifest["generator"]
         for key, wanted in self.required.items():
             if key in stored and stored[key] != wanted:
+                option = _OPTION_NAMES.get(key, key)
                 raise DatasetError(
                     f"the dataset at {self.root} was generated with {key}={stored[key]!r} but "
-                    f"the config says data.{key}={wanted!r}; point data.root at a dataset "
-                    f"generated with these options, or change data.{key}"
+                    f"the config says data.{option}={wanted!r}; point data.root at a dataset "
+                    f"generated with these options, or change data.{option}"
                 )
 
     def setup(self, stage: str | None = None) -> None:

@@ -14,26 +14,38 @@ import yaml
 from lit_attention.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
-CONFIGS = sorted((ROOT / "configs").glob("*.yaml"))
+CONFIGS = sorted(c for c in (ROOT / "configs").glob("*.yaml") if c.name != "base.yaml")
 RESULT_KEYS = {"success_rate", "mean_final_distance", "threshold_curve", "episodes"}
 EPISODE_KEYS = {"final_distance", "min_distance", "success"}
 
 
-def tiny_config(source: Path, dataset: Path, tmp_path: Path, epochs_between_rollouts: int = 1):
-    """A copy of a config pointed at the tiny dataset, with cheap rollouts and logs in tmp."""
-    config = yaml.safe_load(source.read_text())
-    config["data"]["init_args"]["root"] = str(dataset)
-    trainer = config["trainer"]
-    trainer["logger"]["init_args"]["save_dir"] = str(tmp_path / "runs")
-    trainer["enable_progress_bar"] = False
-    for callback in trainer["callbacks"]:
+def tiny_override(dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **checkpoint) -> Path:
+    """An override config (after the model's) pointing at the tiny dataset, with two cheap
+    validation rollouts, logs in tmp and ``checkpoint`` changes to the ModelCheckpoint."""
+    base = yaml.safe_load((ROOT / "configs/base.yaml").read_text())
+    callbacks = base["trainer"]["callbacks"]
+    for callback in callbacks:
         if callback["class_path"].endswith("RolloutEvaluation"):
-            callback["init_args"].update(
-                trajectories=2, workers=1, every_n_epochs=epochs_between_rollouts
-            )
-    path = tmp_path / source.name
-    path.write_text(yaml.safe_dump(config))
+            callback["init_args"].update(episodes=2, workers=1, every_n_epochs=every_n_epochs)
+        if callback["class_path"].endswith("ModelCheckpoint"):
+            callback["init_args"].update(checkpoint)
+    override = {
+        "data": {"init_args": {"root": str(dataset), "demos": None, "test_trajectories": None}},
+        "trainer": {
+            "logger": {"init_args": {"save_dir": str(tmp_path / "runs")}},
+            "enable_progress_bar": False,
+            "callbacks": callbacks,
+        },
+    }
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(override))
     return path
+
+
+def tiny_config(source: Path, dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **ckpt):
+    """``--config`` arguments: a model config, then the tiny override."""
+    override = tiny_override(dataset, tmp_path, every_n_epochs, **ckpt)
+    return ["--config", str(source), "--config", str(override)]
 
 
 def test_configs_cover_the_thesis_table():
@@ -46,17 +58,17 @@ def test_configs_cover_the_thesis_table():
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
 def test_every_config_runs_fast_dev_run(config, tiny_dataset, tmp_path, capsys):
-    path = tiny_config(config, tiny_dataset, tmp_path)
-    assert main(["fit", "--config", str(path), "--trainer.fast_dev_run", "1"]) == 0
-    assert "rollout epoch 0" in capsys.readouterr().out
+    args = tiny_config(config, tiny_dataset, tmp_path)
+    assert main(["fit", *args, "--trainer.fast_dev_run", "1"]) == 0
+    assert "validation rollouts epoch 0" in capsys.readouterr().out
 
 
 @pytest.fixture(scope="module")
 def trained_run(tiny_dataset, tmp_path_factory):
     """One epoch of CoordConv hard attention with a rollout; returns its log directory."""
     tmp_path = tmp_path_factory.mktemp("run")
-    path = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
-    assert main(["fit", "--config", str(path), "--trainer.max_epochs", "1"]) == 0
+    args = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    assert main(["fit", *args, "--trainer.max_epochs", "1"]) == 0
     (log_dir,) = (tmp_path / "runs" / "attention_coord_32x24").iterdir()
     return log_dir
 
@@ -75,11 +87,12 @@ def test_fit_saves_config_checkpoint_media_and_result(trained_run):
     assert {
         "train/loss",
         "val/loss",
-        "rollout/success_rate",
-        "rollout/final_distance",
+        "val_rollout/success_rate",
+        "val_rollout/final_distance",
         *(f"val/mse_{name}" for name in ("vx", "vy", "vz", "rx", "ry", "rz")),
     } <= tags
-    assert {"rollout/episode", "rollout/animation"} <= set(events.Tags()["images"])
+    assert not any(tag.startswith("rollout/") for tag in tags)  # no test-set numbers in training
+    assert {"val_rollout/episode", "val_rollout/animation"} <= set(events.Tags()["images"])
 
 
 @pytest.mark.parametrize(
@@ -100,10 +113,8 @@ def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys)
 
 def test_checkpoint_of_another_family_is_refused(trained_run, tiny_dataset, tmp_path, capsys):
     (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
-    path = tiny_config(ROOT / "configs/full_32x24.yaml", tiny_dataset, tmp_path)
-    code = main(
-        ["fit", "--config", str(path), "--trainer.max_epochs", "2", "--ckpt_path", str(ckpt)]
-    )
+    args = tiny_config(ROOT / "configs/full_32x24.yaml", tiny_dataset, tmp_path)
+    code = main(["fit", *args, "--trainer.max_epochs", "2", "--ckpt_path", str(ckpt)])
     error = capsys.readouterr().err.strip().splitlines()[-1]
     assert code != 0
     assert error == (
@@ -120,8 +131,8 @@ def test_bad_training_input_is_one_line_error(tiny_dataset, tmp_path, capsys):
         (["--model.window_width", "200"], "crop window 200x24 does not fit the 128x96 image"),
     ]
     for extra, fragment in cases:
-        path = tiny_config(config, tiny_dataset, tmp_path)
-        assert main(["fit", "--config", str(path), "--trainer.fast_dev_run", "1", *extra]) != 0
+        args = tiny_config(config, tiny_dataset, tmp_path)
+        assert main(["fit", *args, "--trainer.fast_dev_run", "1", *extra]) != 0
         lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("error:")]
         assert len(lines) == 1 and fragment in lines[0], lines
     assert not (tmp_path / "nowhere").exists()
@@ -131,16 +142,17 @@ def test_bad_training_input_is_one_line_error(tiny_dataset, tmp_path, capsys):
 
 @pytest.mark.slow
 def test_ddp_two_processes_roll_out_once_per_evaluation(tiny_dataset, tmp_path):
-    path = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    args = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
     command = [
-        str(Path(sys.executable).with_name("lit-attention")), "fit", "--config", str(path),
+        str(Path(sys.executable).with_name("lit-attention")), "fit", *args,
         "--trainer.max_epochs", "2", "--trainer.strategy", "ddp", "--trainer.devices", "2",
         "--trainer.accelerator", "cpu",
     ]  # fmt: skip
     result = subprocess.run(command, capture_output=True, text=True, timeout=300, cwd=tmp_path)
     assert result.returncode == 0, result.stderr[-3000:]
-    rollouts = [line for line in result.stdout.splitlines() if line.startswith("rollout epoch")]
-    assert [line.split(":")[0] for line in rollouts] == ["rollout epoch 0", "rollout epoch 1"]
+    rollouts = [line.split(":")[0] for line in result.stdout.splitlines()
+                if line.startswith("validation rollouts epoch")]  # fmt: skip
+    assert rollouts == ["validation rollouts epoch 0", "validation rollouts epoch 1"]
     assert "final success rate" in result.stdout
 
 
@@ -158,32 +170,42 @@ def test_load_policy_dispatches_and_refuses_other_families(trained_run):
         FullImagePolicy.load_policy(ckpt)
 
 
-def test_checkpoint_can_monitor_rollout_success(tiny_dataset, tmp_path):
-    path = tiny_config(ROOT / "configs/attention_v2_32x24.yaml", tiny_dataset, tmp_path)
-    config = yaml.safe_load(path.read_text())
-    for callback in config["trainer"]["callbacks"]:
-        if callback["class_path"].endswith("ModelCheckpoint"):
-            callback["init_args"].update(monitor="rollout/success_rate", mode="max")
-    path.write_text(yaml.safe_dump(config))
-    assert main(["fit", "--config", str(path), "--trainer.max_epochs", "2"]) == 0
+def test_checkpoint_selects_on_validation_rollouts_every_third_epoch(tiny_dataset, tmp_path):
+    args = tiny_config(
+        ROOT / "configs/attention_v2_32x24.yaml", tiny_dataset, tmp_path, every_n_epochs=3,
+        monitor="val_rollout/success_rate", mode="max",
+    )  # fmt: skip
+    assert main(["fit", *args, "--trainer.max_epochs", "4"]) == 0
     (log_dir,) = (tmp_path / "runs" / "attention_v2_32x24").iterdir()
     (ckpt,) = (log_dir / "checkpoints").glob("best-*.ckpt")
+    assert ckpt.name == "best-epoch=2.ckpt"  # the only epoch that rolled out
     import torch
 
-    callbacks = torch.load(ckpt, weights_only=False)["callbacks"]
+    callbacks = torch.load(ckpt, weights_only=True)["callbacks"]
     (state,) = [v for k, v in callbacks.items() if k.startswith("ModelCheckpoint")]
-    assert state["monitor"] == "rollout/success_rate"
+    assert state["monitor"] == "val_rollout/success_rate"
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(log_dir))
+    events.Reload()
+    steps = [event.step for event in events.Scalars("val_rollout/success_rate")]
+    assert len(steps) == 1  # logged once, after epoch 2: no stale values on other epochs
 
 
 @pytest.mark.slow
 def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsys):
-    path = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    override = tiny_override(tiny_dataset, tmp_path)
     out = tmp_path / "results"
-    args = ["reproduce", "--config", str(path), "--seeds", "0", "1", "--out", str(out),
+    args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
+            "--override", str(override), "--seeds", "0", "1", "--out", str(out),
             "--", "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(args) == 0
+    name = "attention_coord_32x24+tiny"
     rows = json.loads((out / "results.json").read_text())
-    assert rows[0]["name"] == "attention_coord_32x24" and rows[0]["runs"] == 2
-    assert "| attention_coord_32x24 | 2 |" in (out / "results.md").read_text()
+    assert rows[0]["name"] == name and rows[0]["runs"] == 2
+    assert f"| {name} | 2 |" in (out / "results.md").read_text()
+    assert sorted(p.name for p in (out / name).iterdir()) == ["seed0", "seed1"]  # no .partial
+    result = json.loads((out / name / "seed0" / "result.json").read_text())
+    assert Path(result["checkpoint"]).is_file()  # repointed at the renamed folder
     assert main(args) == 0  # finished runs are not trained again
     assert capsys.readouterr().out.count("done already") == 2
