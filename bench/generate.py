@@ -1,25 +1,30 @@
 """Benchmark: images per second of `generate` against a bare render loop, as ratios.
 
 The bare loop renders, in this process, exactly the frames the generator recorded (same scene,
-size, camera poses and distractor layouts) and does nothing else. Budgets: one worker at least
-0.8x the bare render rate, two workers at least 1.6x one worker.
+size, camera poses and distractor layouts, in the environment ``make_env(config.task)``) and
+does nothing else. Budgets (bench/budgets.py): one worker at least 0.8x the bare render rate,
+two workers at least 1.6x one worker. Prints an ``ok`` / ``MISSED`` line per budget and exits 1
+when one is missed.
 
-    python bench/generate.py [--demos 150] [--scene scene1] [--width 128 --height 96]
+    python bench/generate.py [--demos 150] [--scene scene1] [--distractors scene]
+                             [--width 128 --height 96]
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+from budgets import GENERATE_ONE_WORKER, GENERATE_TWO_WORKERS, check, exit_code
 
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import GenerationConfig, generate_dataset
-from lit_attention.sim.env import ReachingEnv
+from lit_attention.sim.task import make_env
 
 
 def bare_render_rate(config: GenerationConfig, root: Path) -> float:
@@ -27,7 +32,7 @@ def bare_render_rate(config: GenerationConfig, root: Path) -> float:
     layouts) of a generated dataset: the floor that generation overhead is measured against."""
     dataset = open_dataset(root, verify=False)
     poses = np.asarray(dataset.arrays[keys.CAMERA_POSE], dtype=np.float64)
-    with ReachingEnv(config.scene, config.intrinsics, config.supersample) as env:
+    with make_env(config.task) as env:
         elapsed = 0.0
         for spec, demo in zip(dataset.demos, dataset.demo_slices(), strict=True):
             env.reset(spec, render=False)
@@ -46,7 +51,7 @@ def generate_rate(config: GenerationConfig, root: Path, workers: int) -> float:
     return len(open_dataset(root, verify=False)) / elapsed
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--scene", default="scene1")
     parser.add_argument("--distractors", default="scene")
@@ -63,10 +68,16 @@ def main() -> None:
         one = generate_rate(config, root, workers=1)
         two = generate_rate(config, root, workers=2)
         bare = bare_render_rate(config, root)
-    print(f"bare render loop : {bare:8.1f} images/s")
-    print(f"generate 1 worker: {one:8.1f} images/s  ratio to bare  {one / bare:.2f} (budget 0.80)")
-    print(f"generate 2 workers:{two:8.1f} images/s  ratio to 1 wkr {two / one:.2f} (budget 1.60)")
+    print(f"bare render loop   : {bare:8.1f} images/s")
+    print(f"generate, 1 worker : {one:8.1f} images/s")
+    print(f"generate, 2 workers: {two:8.1f} images/s")
+    return exit_code(
+        [
+            check("generate 1 worker / bare render loop", one / bare, GENERATE_ONE_WORKER),
+            check("generate 2 workers / 1 worker", two / one, GENERATE_TWO_WORKERS),
+        ]
+    )
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

@@ -1,27 +1,37 @@
-"""Benchmark: batch-1 CPU latency of `act(obs)` (preprocessing + forward) for every model.
+"""Benchmark: batch-1 CPU latency of `act(obs)` against a bare forward pass, for every model.
 
-The thesis reports 3-11 ms per image on a GTX 1080 (table 9.6). Median over repeated calls on
-one real observation, with the number of torch threads reported. Beside the fp32 ``act``
-(what rollouts use), the same step with the forward pass under bf16 autocast, and how far its
-action is from fp32's (largest component difference over the largest fp32 component): the
-measurement behind keeping rollouts in fp32 (README, Performance).
+``act`` is what rollouts call: preprocessing of one raw observation, then the forward pass in
+fp32. The bare forward is ``policy(batch)`` under ``torch.no_grad`` on the tensors that
+``observation_inputs(obs, policy.input_spec)`` produced once, beforehand. Both are timed
+interleaved on one real observation (from ``make_env(Task())``), medians kept, with the
+number of torch threads reported; the thesis reports 3-11 ms per image on a GTX 1080
+(table 9.6). Budget (bench/budgets.py), per model: bare forward ms / act ms at least 0.4 (act
+costs at most 2.5x the forward it wraps). Prints an ``ok`` / ``MISSED`` line per model and
+exits 1 when one is missed.
 
-    python bench/inference.py [--repeats 200]
+Beside them, for information: the same ``act`` step with the forward pass under bf16 autocast,
+and how far its action is from fp32's (largest component difference over the largest fp32
+component): the measurement behind keeping rollouts in fp32 (README, Performance).
+
+    python bench/inference.py [--repeats 200] [--models attention_coord_32x24 ...]
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 import torch
+from budgets import INFERENCE_ACT, check, exit_code
 
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.preprocess import observation_inputs
-from lit_attention.sim.env import ReachingEnv
 from lit_attention.sim.scenes import EpisodeSpec
+from lit_attention.sim.task import Task, make_env
 
 MODELS = {
     "relative_baseline": RelativeBaseline,
@@ -38,43 +48,72 @@ MODELS = {
 }
 
 
+def batch_of(policy, obs: dict) -> dict[str, torch.Tensor]:
+    """The network inputs of ``obs``, as a batch of one."""
+    inputs = observation_inputs(obs, policy.input_spec)
+    return {k: torch.from_numpy(v) for k, v in inputs.items()}
+
+
 @torch.no_grad()
 def act_bf16(policy, obs: dict) -> np.ndarray:
     """``policy.act`` with the forward pass under bf16 autocast."""
-    inputs = observation_inputs(obs, policy.input_spec)
-    batch = {k: torch.from_numpy(v) for k, v in inputs.items()}
     with torch.autocast("cpu", dtype=torch.bfloat16):
-        return policy(batch)[0].double().numpy()
+        return policy(batch_of(policy, obs))[0].double().numpy()
 
 
-def latency_ms(act, obs: dict, repeats: int) -> float:
+def latencies_ms(steps: list[Callable[[], object]], repeats: int) -> list[float]:
+    """Median milliseconds of each step, called in turn ``repeats`` times after a warm-up
+    (interleaved, so drifts in machine speed hit every step alike)."""
     for _ in range(10):
-        act(obs)
-    times = []
+        for step in steps:
+            step()
+    times = [[] for _ in steps]
     for _ in range(repeats):
-        start = time.perf_counter()
-        act(obs)
-        times.append(time.perf_counter() - start)
-    return 1000 * float(np.median(times))
+        for step, samples in zip(steps, times, strict=True):
+            start = time.perf_counter()
+            step()
+            samples.append(time.perf_counter() - start)
+    return [1000 * float(np.median(samples)) for samples in times]
 
 
-def main() -> None:
+def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=200)
+    parser.add_argument("--models", nargs="+", default=list(MODELS), choices=MODELS)
     args = parser.parse_args()
-    with ReachingEnv("scene1") as env:
+    with make_env(Task()) as env:
         obs = env.reset(EpisodeSpec((0.1, -0.1, 0.0, 0.05, 0.0, 0.3)))
     print(f"torch threads: {torch.get_num_threads()}")
-    print(f"{'model':24s} {'fp32 ms':>8s} {'bf16 ms':>8s} {'bf16 action error':>18s}")
-    for name, make in MODELS.items():
+    print(
+        f"{'model':24s} {'act ms':>8s} {'bare ms':>8s} {'bare/act':>9s} {'bf16 ms':>8s} "
+        f"{'bf16 action error':>18s}"
+    )
+    ratios = {}
+    for name in args.models:
         torch.manual_seed(0)
-        policy = make().eval()
+        policy = MODELS[name]().eval()
         fp32, bf16 = policy.act(obs), act_bf16(policy, obs)
         error = np.abs(bf16 - fp32).max() / np.abs(fp32).max()
-        fp32_ms = latency_ms(policy.act, obs, args.repeats)
-        bf16_ms = latency_ms(lambda o, p=policy: act_bf16(p, o), obs, args.repeats)
-        print(f"{name:24s} {fp32_ms:8.2f} {bf16_ms:8.2f} {100 * error:17.2f}%")
+        batch = batch_of(policy, obs)  # preprocessed once, outside the bare forward's timing
+
+        @torch.no_grad()
+        def bare(policy=policy, batch=batch):
+            return policy(batch)
+
+        act_ms, bare_ms, bf16_ms = latencies_ms(
+            [lambda p=policy: p.act(obs), bare, lambda p=policy: act_bf16(p, obs)], args.repeats
+        )
+        ratios[name] = bare_ms / act_ms
+        print(
+            f"{name:24s} {act_ms:8.2f} {bare_ms:8.2f} {ratios[name]:9.2f} {bf16_ms:8.2f} "
+            f"{100 * error:17.2f}%",
+            flush=True,
+        )
+    return exit_code(
+        check(f"inference {name} bare forward / act", ratio, INFERENCE_ACT)
+        for name, ratio in ratios.items()
+    )
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

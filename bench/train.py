@@ -11,11 +11,12 @@ DataModule's training split, batch 32), alternating for ``--repeats`` rounds, be
 - ``lightning``: ``Trainer.fit`` with the default precision of ``lit_attention.precision``
   (its epochs timed, not the trainer's set-up).
 
-Budgets: Lightning at least 3x the fp32 loop for the full 128x96 image and 1.5x for CoordConv
-32x24 hard attention, and at least 0.9x the project's bare loop for every CNN family (the
-Lightning loop adds no cost of its own). The script exits non-zero when a budget is missed,
-and skips with one line on a CPU without native bf16, where bf16 is emulated and fp32 is the
-default.
+Budgets (bench/budgets.py, assigned to families in ``FAMILIES``): Lightning at least 3x the
+fp32 loop for the full 128x96 image and 1.5x for CoordConv 32x24 hard attention, and at least
+0.9x the project's bare loop for every CNN family (the Lightning loop adds no cost of its own).
+Prints an ``ok`` / ``MISSED`` line per budget and exits 1 when one is missed; exits 2 with a
+one-line error when the dataset is missing; skips with one line (exit 0) on a CPU without
+native bf16, where bf16 is emulated and fp32 is the default.
 
     python bench/train.py [--data data/scene1] [--repeats 3] [--families full_128x96 ...]
 """
@@ -31,8 +32,17 @@ from dataclasses import dataclass
 
 import lightning as L
 import torch
+from budgets import (
+    TRAIN_OVERHEAD,
+    TRAIN_SPEEDUP_ATTENTION_COORD_32X24,
+    TRAIN_SPEEDUP_FULL_128X96,
+    check,
+    exit_code,
+    no_dataset,
+)
 
 from datamodules.demonstrations import DemonstrationDataModule, batch_loader
+from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
@@ -46,7 +56,7 @@ class Family:
     speedup_budget: float | None = None  # Lightning / bare fp32
     # Lightning / bare bf16 loop. Not for the relative baseline: its whole step is about a
     # millisecond, so Lightning's fixed per-step cost dominates (its training takes seconds).
-    overhead_budget: float | None = 0.9
+    overhead_budget: float | None = TRAIN_OVERHEAD
 
 
 FAMILIES = {
@@ -54,13 +64,17 @@ FAMILIES = {
         lambda channels_last: RelativeBaseline(), batches=130, overhead_budget=None
     ),
     "attention_coord_32x24": Family(
-        lambda cl: HardAttentionPolicy(32, 24, "coord", channels_last=cl), 130, speedup_budget=1.5
+        lambda cl: HardAttentionPolicy(32, 24, "coord", channels_last=cl),
+        batches=130,
+        speedup_budget=TRAIN_SPEEDUP_ATTENTION_COORD_32X24,
     ),
     "attention_coord_64x48": Family(
         lambda cl: HardAttentionPolicy(64, 48, "coord", channels_last=cl), batches=60
     ),
     "full_128x96": Family(
-        lambda cl: FullImagePolicy(128, 96, channels_last=cl), batches=20, speedup_budget=3.0
+        lambda cl: FullImagePolicy(128, 96, channels_last=cl),
+        batches=20,
+        speedup_budget=TRAIN_SPEEDUP_FULL_128X96,
     ),
     "full_128x96_coord": Family(
         lambda cl: FullImagePolicy(128, 96, coord=True, channels_last=cl), batches=20
@@ -114,7 +128,8 @@ def lightning_loop(model, datamodule, batches: int, precision: str) -> float:
     return timer.rates[-1]  # the first epoch warms up like the bare loops' warm-up
 
 
-def measure(name: str, family: Family, data: str, repeats: int) -> bool:
+def measure(name: str, family: Family, data: str, repeats: int) -> list[bool]:
+    """Print the family's row of rates, then check its budgets; the checks' results."""
     datamodule = DemonstrationDataModule(root=data)
     datamodule.prepare_data()
     datamodule.input_spec = family.make(True).input_spec
@@ -134,19 +149,18 @@ def measure(name: str, family: Family, data: str, repeats: int) -> bool:
         lit.append(lightning_loop(family.make(True), datamodule, family.batches, precision))
     fp32_rate, project_rate, lit_rate = max(fp32), max(project), max(lit)
     speedup, overhead = lit_rate / fp32_rate, lit_rate / project_rate
-    missed = []
-    if family.speedup_budget is not None and speedup < family.speedup_budget:
-        missed.append(f"speed-up {speedup:.2f}x < {family.speedup_budget}x")
-    if family.overhead_budget is not None and overhead < family.overhead_budget:
-        missed.append(f"overhead {overhead:.2f} < {family.overhead_budget}")
     budgets = f"{family.speedup_budget or '-'}/{family.overhead_budget or '-'}"
     print(
         f"{name:22s} {precision:>10s} {fp32_rate:8.0f} {project_rate:8.0f} {lit_rate:10.0f} "
-        f"{speedup:7.2f}x {overhead:9.2f} {budgets:>8s} "
-        f"{'ok' if not missed else 'MISSED: ' + ', '.join(missed)}",
+        f"{speedup:7.2f}x {overhead:9.2f} {budgets:>8s}",
         flush=True,
     )
-    return not missed
+    results = []
+    if family.speedup_budget is not None:
+        results.append(check(f"train {name} speed-up", speedup, family.speedup_budget))
+    if family.overhead_budget is not None:
+        results.append(check(f"train {name} overhead", overhead, family.overhead_budget))
+    return results
 
 
 def main() -> int:
@@ -155,6 +169,10 @@ def main() -> int:
     parser.add_argument("--repeats", type=int, default=3, help="alternating rounds; best kept")
     parser.add_argument("--families", nargs="+", default=list(FAMILIES), choices=FAMILIES)
     args = parser.parse_args()
+    try:
+        open_dataset(args.data, verify=False)  # else the DataModule would generate one
+    except DatasetError as error:
+        return no_dataset(args.data, error)
     precision, reason = default_precision("cpu")
     if precision != BF16_MIXED:
         print(f"skip: default precision is {precision} because {reason}; the budgets are for bf16")
@@ -165,8 +183,11 @@ def main() -> int:
         f"{'speedup':>8s} {'overhead':>9s} {'budgets':>8s}   (samples/s; speedup = lightning / "
         "fp32, overhead = lightning / project loop)"
     )
-    results = [measure(name, FAMILIES[name], args.data, args.repeats) for name in args.families]
-    return 0 if all(results) else 1
+    return exit_code(
+        result
+        for name in args.families
+        for result in measure(name, FAMILIES[name], args.data, args.repeats)
+    )
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:
-        if "weights_only" in str(error) or "Unsupported global" in str(error):
+        if "global" in str(error).lower():  # names a function or class to import and call
             raise CheckpointError(
                 f"{path} holds objects other than tensors and plain data; refused, since "
                 "unpickling them could run arbitrary code"

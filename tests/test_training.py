@@ -9,43 +9,14 @@ import sys
 from pathlib import Path
 
 import pytest
-import yaml
 
 from lit_attention.cli import main
+from tests.tiny import tiny_config, tiny_override
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted(c for c in (ROOT / "configs").glob("*.yaml") if c.name != "base.yaml")
 RESULT_KEYS = {"success_rate", "mean_final_distance", "threshold_curve", "episodes"}
 EPISODE_KEYS = {"final_distance", "min_distance", "success"}
-
-
-def tiny_override(dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **checkpoint) -> Path:
-    """An override config (after the model's) pointing at the tiny dataset, with two cheap
-    validation rollouts, logs in tmp and ``checkpoint`` changes to the ModelCheckpoint."""
-    base = yaml.safe_load((ROOT / "configs/base.yaml").read_text())
-    callbacks = base["trainer"]["callbacks"]
-    for callback in callbacks:
-        if callback["class_path"].endswith("RolloutEvaluation"):
-            callback["init_args"].update(episodes=2, workers=1, every_n_epochs=every_n_epochs)
-        if callback["class_path"].endswith("ModelCheckpoint"):
-            callback["init_args"].update(checkpoint)
-    override = {
-        "data": {"init_args": {"root": str(dataset), "demos": None, "test_trajectories": None}},
-        "trainer": {
-            "logger": {"init_args": {"save_dir": str(tmp_path / "runs")}},
-            "enable_progress_bar": False,
-            "callbacks": callbacks,
-        },
-    }
-    path = tmp_path / "tiny.yaml"
-    path.write_text(yaml.safe_dump(override))
-    return path
-
-
-def tiny_config(source: Path, dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **ckpt):
-    """``--config`` arguments: a model config, then the tiny override."""
-    override = tiny_override(dataset, tmp_path, every_n_epochs, **ckpt)
-    return ["--config", str(source), "--config", str(override)]
 
 
 def test_configs_cover_the_thesis_table():

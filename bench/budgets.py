@@ -1,0 +1,69 @@
+"""The budgets of the benchmarks in bench/, in one place, and how a benchmark reports them.
+
+Every budget is a ratio that must be at least the constant below (larger is better). A
+benchmark calls :func:`check` for each measured ratio, which prints one ``ok`` or ``MISSED``
+line with the budget's name, the ratio and the budget, and ends with
+``sys.exit(exit_code(results))``: 0 when every budget was met, 1 when one was missed.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Iterable
+from pathlib import Path
+
+from lit_attention.data.cache import partial_path
+
+# bench/generate.py: images/s of `generate`.
+GENERATE_ONE_WORKER = 0.8  # one worker / the bare render loop
+GENERATE_TWO_WORKERS = 1.6  # two workers / one worker
+
+# bench/rollout.py: closed-loop steps/s of RolloutRunner.
+ROLLOUT_ONE_WORKER = 0.85  # one worker (inline) / the bare render + forward loop
+ROLLOUT_TWO_WORKERS = 1.6  # two workers (processes) / one worker
+
+# bench/inference.py: batch-1 latency, bare forward ms / act(obs) ms, for every model
+# (act's preprocessing and conversions cost at most 1.5x the forward pass itself).
+INFERENCE_ACT = 0.4
+
+# bench/train.py: training samples/s, Lightning / a bare fp32 loop ("speed-up") for two
+# families, and Lightning / the project's own bare loop ("overhead") for every CNN family.
+TRAIN_SPEEDUP_ATTENTION_COORD_32X24 = 1.5
+TRAIN_SPEEDUP_FULL_128X96 = 3.0
+TRAIN_OVERHEAD = 0.9
+
+MISSED_EXIT = 1  # a budget was missed
+NO_DATA_EXIT = 2  # the benchmark's dataset is missing or unreadable
+
+
+def check(name: str, ratio: float, budget: float) -> bool:
+    """Whether ``ratio`` meets ``budget`` (``ratio >= budget``); prints one line saying so."""
+    met = ratio >= budget
+    status = "ok" if met else "MISSED"
+    print(f"{status:6s} {name}: {ratio:.2f} (budget >= {budget:.2f})", flush=True)
+    return met
+
+
+def exit_code(results: Iterable[bool]) -> int:
+    """0 when every check passed, else 1 (after a line counting the misses)."""
+    results = list(results)
+    missed = results.count(False)
+    if missed:
+        print(f"{missed} of {len(results)} budgets missed", flush=True)
+        return MISSED_EXIT
+    print(f"all {len(results)} budgets met", flush=True)
+    return 0
+
+
+def no_dataset(root: str | Path, error: Exception) -> int:
+    """Report a missing or unreadable dataset in one line (on stderr); returns exit code 2."""
+    root = Path(root)
+    if root.exists() or partial_path(root).exists():
+        message = str(error)  # damaged, unfinished or outdated: the library says how to fix it
+    else:
+        message = (
+            f"no dataset at {root}; create it with: "
+            f"lit-attention generate --scene scene1 --out {root}"
+        )
+    print(f"error: {message}", file=sys.stderr)
+    return NO_DATA_EXIT

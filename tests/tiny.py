@@ -1,0 +1,39 @@
+"""Tiny test configs: an override after a model config that points it at a tiny dataset."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import yaml
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def tiny_override(dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **checkpoint) -> Path:
+    """An override config (after the model's) pointing at the tiny dataset, with two cheap
+    validation rollouts, logs in tmp and ``checkpoint`` changes to the ModelCheckpoint."""
+    base = yaml.safe_load((ROOT / "configs/base.yaml").read_text())
+    callbacks = base["trainer"]["callbacks"]
+    for callback in callbacks:
+        if callback["class_path"].endswith("RolloutEvaluation"):
+            callback["init_args"].update(episodes=2, workers=1, every_n_epochs=every_n_epochs)
+        if callback["class_path"].endswith("ModelCheckpoint"):
+            callback["init_args"].update(checkpoint)
+    override = {
+        "data": {"init_args": {"root": str(dataset), "demos": None, "test_trajectories": None}},
+        "trainer": {
+            "logger": {"init_args": {"save_dir": str(tmp_path / "runs")}},
+            "enable_progress_bar": False,
+            "default_root_dir": str(tmp_path),  # where fast_dev_run's checkpoints go
+            "callbacks": callbacks,
+        },
+    }
+    path = tmp_path / "tiny.yaml"
+    path.write_text(yaml.safe_dump(override))
+    return path
+
+
+def tiny_config(source: Path, dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **ckpt):
+    """``--config`` arguments: a model config, then the tiny override."""
+    override = tiny_override(dataset, tmp_path, every_n_epochs, **ckpt)
+    return ["--config", str(source), "--config", str(override)]
