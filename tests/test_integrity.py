@@ -117,7 +117,8 @@ def test_the_lightning_entry_point_exits_non_zero(tiny_dataset, tmp_path, monkey
     [
         (["--model.windw_width", "3"],
          "unknown key 'HardAttentionPolicy.windw_width'; did you mean 'window_width'?"),
-        (["--trainer.max_epochz", "3"], "unknown key 'trainer.max_epochz'; did you mean 'max_epochs'?"),
+        (["--trainer.max_epochz", "3"],
+         "unknown key 'trainer.max_epochz'; did you mean 'max_epochs'?"),
         (["--model.window_width", "abc"], "window_width: Expected a <class 'int'>"),
         (["--trainer.max_epochs", "abc"], "trainer.max_epochs: expected int, got 'abc'"),
     ],

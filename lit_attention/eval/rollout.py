@@ -5,8 +5,10 @@ its model): anything with ``reset()`` / ``act(obs)`` runs the episodes of a :cla
 To reach worker processes a policy travels as a *snapshot* (:func:`snapshot_of`): its own
 ``snapshot()`` if it has one, else class path, hyperparameters and weights for a module, else
 the pickled object. Workers rebuild it on the CPU with one thread, so they never compete for
-cores. A worker that dies is replaced and its episodes rerun once; an episode that runs past
-``episode_timeout`` ends the evaluation with :class:`RolloutError` instead of a hang.
+cores. When a worker dies the pool is replaced and the episodes that were in flight rerun,
+once; an episode that runs past ``episode_timeout`` (timed from its own start, read from memory
+the workers share) ends the evaluation with :class:`RolloutError` instead of a hang. A failed
+evaluation kills its pool, so no worker outlives it.
 """
 
 from __future__ import annotations
@@ -15,7 +17,8 @@ import contextlib
 import multiprocessing
 import time
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
+from concurrent.futures import TimeoutError as FutureTimeoutError
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -44,6 +47,9 @@ _EPISODES_PER_TASK = 4
 EPISODE_TIMEOUT_S = 120.0
 """Longest an episode may take in a worker (29 steps take about a second; a stuck renderer or
 policy would otherwise hang the evaluation)."""
+WORKER_START_TIMEOUT_S = 300.0
+"""Longest a rollout worker may take to start (imports, environment) and build the policy
+before its first episode; generous, since a loaded machine starts processes slowly."""
 
 
 class RolloutError(RuntimeError):
@@ -215,18 +221,27 @@ def snapshot_of(policy: Any) -> PolicySnapshot:
 _WORKER: dict = {}
 
 
-def _init_worker(task: Task) -> None:
+def _init_worker(task: Task, clock) -> None:
     import torch
 
     torch.set_num_threads(1)
     _WORKER["env"] = make_env(task)
     _WORKER["task"] = task
+    _WORKER["clock"] = clock
 
 
-def _run_chunk(snapshot: PolicySnapshot, specs: list[EpisodeSpec]) -> list[EpisodeResult]:
+def _run_chunk(
+    snapshot: PolicySnapshot, slot: int, specs: list[EpisodeSpec]
+) -> list[EpisodeResult]:
+    """Run ``specs`` in this worker, writing each episode's start time to ``clock[slot]`` (the
+    parent's watchdog reads it: shared memory, no lock a dying worker could leave held)."""
     policy = snapshot.build()
-    steps = _WORKER["task"].episode_steps
-    return [run_episode(_WORKER["env"], policy, spec, steps) for spec in specs]
+    env, clock, steps = _WORKER["env"], _WORKER["clock"], _WORKER["task"].episode_steps
+    results = []
+    for spec in specs:
+        clock[slot] = time.time()
+        results.append(run_episode(env, policy, spec, steps))
+    return results
 
 
 @dataclass
@@ -234,7 +249,12 @@ class _Chunk:
     start: int  # index of its first episode
     specs: list[EpisodeSpec]
     attempts: int = 0
-    deadline: float = 0.0
+    slot: int = 0  # its place in the pool's clock while it runs
+    submitted: float = 0.0  # time.time() when it was handed to the pool
+
+    @property
+    def span(self) -> str:
+        return f"{self.start}..{self.start + len(self.specs) - 1}"
 
 
 class RolloutRunner:
@@ -242,7 +262,9 @@ class RolloutRunner:
 
     The pool is created on first use and kept for later evaluations (a rollout callback calls
     :meth:`run` every epoch); call :meth:`close` when done. In a pool every episode is bounded
-    by ``episode_timeout`` seconds, and a worker that dies is replaced once per chunk.
+    by ``episode_timeout`` seconds (a worker has :data:`WORKER_START_TIMEOUT_S` to start and
+    build the policy). When a worker dies the pool is replaced and the episodes that were in
+    flight run again, once; an evaluation that fails kills the pool, so no worker outlives it.
     """
 
     def __init__(self, task: Task, workers: int = 1, episode_timeout: float = EPISODE_TIMEOUT_S):
@@ -254,6 +276,7 @@ class RolloutRunner:
         self.workers = workers
         self.episode_timeout = episode_timeout
         self._pool: ProcessPoolExecutor | None = None
+        self._clock: Any = None  # the pool's shared episode start times, one slot per chunk
         self._env: ReachingEnv | None = None
 
     def run(
@@ -266,63 +289,115 @@ class RolloutRunner:
         if self.workers == 1:
             return list(self._run_inline(policy, episodes, progress))
         snapshot = snapshot_of(policy)
-        queue = [
-            _Chunk(i, list(episodes[i : i + _EPISODES_PER_TASK]))
-            for i in range(0, len(episodes), _EPISODES_PER_TASK)
-        ]
+        # Chunks of at most _EPISODES_PER_TASK, small enough that every worker gets one.
+        size = max(1, min(_EPISODES_PER_TASK, -(-len(episodes) // self.workers)))
+        queue = [_Chunk(i, list(episodes[i : i + size])) for i in range(0, len(episodes), size)]
         results: dict[int, list[EpisodeResult]] = {}
         running: dict[Future, _Chunk] = {}
-        while queue or running:
-            while queue and len(running) < self.workers:  # one chunk per worker: deadlines hold
-                chunk = queue.pop(0)
-                chunk.deadline = time.monotonic() + self.episode_timeout * len(chunk.specs)
-                running[self._executor().submit(_run_chunk, snapshot, chunk.specs)] = chunk
-            timeout = max(0.0, min(c.deadline for c in running.values()) - time.monotonic())
-            done, _ = wait(running, timeout=timeout, return_when=FIRST_COMPLETED)
-            if not done:
-                self._kill_pool()
-                raise RolloutError(
-                    f"an episode ran longer than {self.episode_timeout:g} s in a rollout worker "
-                    "(a stuck renderer or policy); the evaluation was stopped"
+        try:
+            while queue or running:
+                while queue and len(running) < self.workers:  # one chunk per worker
+                    self._submit(snapshot, queue.pop(0), running)
+                done, _ = wait(
+                    running, timeout=self._time_left(running), return_when=FIRST_COMPLETED
                 )
-            for future in done:
-                chunk = running.pop(future)
-                try:
-                    results[chunk.start] = future.result()
-                except BrokenProcessPool:
-                    queue.insert(0, self._retry(chunk))
+                if not done:
+                    self._check_deadlines(running)
                     continue
-                if progress:
-                    progress(len(chunk.specs))
+                broken = self._collect(done, running, results, progress)
+                if broken:
+                    self._kill_pool()  # a broken pool accepts no more work
+                    # every other chunk in flight ran in the same pool and has now ended too
+                    wait(running, timeout=30)
+                    broken += self._collect(list(running), running, results, progress)
+                    queue[:0] = self._retry(broken)
+        except BaseException:
+            self._kill_pool()
+            raise
         return [result for start in sorted(results) for result in results[start]]
 
-    def _retry(self, chunk: _Chunk) -> _Chunk:
-        """A chunk whose worker died goes again on a fresh pool, once."""
-        chunk.attempts += 1
-        if chunk.attempts > 1:
-            self._kill_pool()
+    def _submit(self, snapshot: PolicySnapshot, chunk: _Chunk, running: dict) -> None:
+        pool = self._executor()
+        chunk.slot = min(set(range(self.workers)) - {c.slot for c in running.values()})
+        self._clock[chunk.slot] = 0.0
+        chunk.submitted = time.time()
+        running[pool.submit(_run_chunk, snapshot, chunk.slot, chunk.specs)] = chunk
+
+    def _deadline(self, chunk: _Chunk) -> float:
+        started = self._clock[chunk.slot]  # the start of its latest episode, 0 before the first
+        if started > 0.0:
+            return started + self.episode_timeout
+        return chunk.submitted + WORKER_START_TIMEOUT_S
+
+    def _time_left(self, running: dict[Future, _Chunk]) -> float:
+        return max(0.0, min(self._deadline(c) for c in running.values()) - time.time())
+
+    def _check_deadlines(self, running: dict[Future, _Chunk]) -> None:
+        now = time.time()
+        for chunk in running.values():
+            if self._deadline(chunk) > now:
+                continue
+            if self._clock[chunk.slot] > 0.0:
+                raise RolloutError(
+                    f"an episode ran longer than {self.episode_timeout:g} s in a rollout worker "
+                    f"(episodes {chunk.span}; a stuck renderer or policy); the evaluation was "
+                    "stopped"
+                )
             raise RolloutError(
-                f"a rollout worker died twice running episodes {chunk.start}.."
-                f"{chunk.start + len(chunk.specs) - 1}; the evaluation was stopped"
+                f"a rollout worker did not start episodes {chunk.span} within "
+                f"{WORKER_START_TIMEOUT_S:g} s (a stuck worker start or policy build); the "
+                "evaluation was stopped"
             )
-        self._kill_pool()  # a broken pool accepts no more work
-        return chunk
+
+    @staticmethod
+    def _collect(futures, running, results, progress) -> list[_Chunk]:
+        """Take finished ``futures`` out of ``running`` into ``results``; the chunks whose
+        worker died come back. Any other error (the policy's own) is raised."""
+        broken = []
+        for future in futures:
+            chunk = running.pop(future)
+            try:
+                results[chunk.start] = future.result(timeout=0)
+            except (BrokenProcessPool, CancelledError, FutureTimeoutError):
+                broken.append(chunk)
+                continue
+            if progress:
+                progress(len(chunk.specs))
+        return broken
+
+    @staticmethod
+    def _retry(broken: list[_Chunk]) -> list[_Chunk]:
+        """Chunks in flight when a worker died go again on a fresh pool, once."""
+        for chunk in broken:
+            chunk.attempts += 1
+        if failed := [c for c in broken if c.attempts > 1]:
+            raise RolloutError(
+                "a rollout worker died twice (killed, out of memory, or a crash in the "
+                f"simulator or policy) while running episodes {', '.join(c.span for c in failed)}"
+                "; the evaluation was stopped"
+            )
+        return sorted(broken, key=lambda c: c.start)
 
     def _executor(self) -> ProcessPoolExecutor:
         if self._pool is None:
             context = multiprocessing.get_context("spawn")  # pybullet and torch dislike fork
+            self._clock = context.RawArray("d", self.workers)
             self._pool = ProcessPoolExecutor(
-                self.workers, mp_context=context, initializer=_init_worker, initargs=(self.task,)
+                self.workers,
+                mp_context=context,
+                initializer=_init_worker,
+                initargs=(self.task, self._clock),
             )
         return self._pool
 
     def _kill_pool(self) -> None:
+        """Kill every worker now and wait until they are gone."""
         if self._pool is None:
             return
-        for process in list(getattr(self._pool, "_processes", {}).values()):
+        for process in list((getattr(self._pool, "_processes", None) or {}).values()):
             process.kill()
         self._pool.shutdown(wait=True, cancel_futures=True)
-        self._pool = None
+        self._pool, self._clock = None, None
 
     @contextlib.contextmanager
     def _inline(self, policy: Policy) -> Iterator[ReachingEnv]:
@@ -354,7 +429,7 @@ class RolloutRunner:
     def close(self) -> None:
         if self._pool is not None:
             self._pool.shutdown(wait=True)
-            self._pool = None
+            self._pool, self._clock = None, None
         if self._env is not None:
             self._env.close()
             self._env = None
