@@ -16,6 +16,7 @@ import lightning as L
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torchmetrics.regression import MeanSquaredError
 
 from lit_attention import keys
 from lit_attention.checkpoints import CheckpointError, init_kwargs, read_checkpoint
@@ -99,6 +100,12 @@ class BasePolicy(L.LightningModule):
         self.lr = lr
         self.weight_decay = weight_decay
         self.align_weight = align_weight
+        # Which part of the action the controller gets wrong: the squared error of each
+        # component (vx, vy, vz, rx, ry, rz) over a whole split, reduced over DDP ranks.
+        components = len(keys.ACTION_COMPONENTS)
+        self.component_mse = torch.nn.ModuleDict(
+            {stage: MeanSquaredError(num_outputs=components) for stage in ("val", "test")}
+        )
         self.on_train_epoch_start()
 
     # --- subclasses ---------------------------------------------------------------------
@@ -143,12 +150,20 @@ class BasePolicy(L.LightningModule):
         for name, value in losses.items():
             self.log(f"{stage}/{name}", value, batch_size=size, prog_bar=name == "loss",
                      sync_dist=True)  # fmt: skip
-        # Which part of the action the controller gets wrong: the squared error of each
-        # component (vx, vy, vz, rx, ry, rz), averaged over the split.
-        errors = (predicted - target).pow(2).mean(0)
-        for name, value in zip(keys.ACTION_COMPONENTS, errors, strict=True):
-            self.log(f"{stage}/mse_{name}", value, batch_size=size, sync_dist=True)
+        self.component_mse[stage].update(predicted, target)
         return losses["loss"]
+
+    def _log_component_errors(self, stage: str) -> None:
+        metric = self.component_mse[stage]
+        for name, value in zip(keys.ACTION_COMPONENTS, metric.compute(), strict=True):
+            self.log(f"{stage}/mse_{name}", value)
+        metric.reset()
+
+    def on_validation_epoch_end(self) -> None:
+        self._log_component_errors("val")
+
+    def on_test_epoch_end(self) -> None:
+        self._log_component_errors("test")
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         return self._evaluation_step(batch, "val")
