@@ -1,1 +1,10 @@
-"""Closed-loop evaluation: rollouts, metrics, visualisations and seed reports."""
+"""Closed-loop evaluation: rollouts, metrics, visualisations and seed reports.
+
+``evaluate_policy(policy, task, episodes, workers)`` runs anything with ``reset()`` and
+``act(obs)``; ``summarise(results)`` turns its results into the ``result.json`` payload.
+"""
+
+from lit_attention.eval.metrics import EpisodeResult, summarise
+from lit_attention.eval.rollout import RolloutError, evaluate_policy, test_episodes
+
+__all__ = ["EpisodeResult", "RolloutError", "evaluate_policy", "summarise", "test_episodes"]
