@@ -6,7 +6,8 @@ fp32. The bare forward is ``policy(batch)`` under ``torch.no_grad`` on the tenso
 interleaved on one real observation (from ``make_env(Task())``), medians kept, with the
 number of torch threads reported; the thesis reports 3-11 ms per image on a GTX 1080
 (table 9.6). Budget (bench/budgets.py), per model: bare forward ms / act ms at least 0.4 (act
-costs at most 2.5x the forward it wraps). Prints an ``ok`` / ``MISSED`` line per model and
+costs at most 2.5x the forward it wraps); the relative baseline, whose forward is a 0.04 ms
+MLP, is shown but not budgeted. Prints an ``ok`` / ``MISSED`` line per model and
 exits 1 when one is missed.
 
 Beside them, for information: the same ``act`` step with the forward pass under bf16 autocast,
@@ -32,6 +33,10 @@ from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.preprocess import observation_inputs
 from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task, make_env
+
+UNBUDGETED = ("relative_baseline",)
+"""Its forward pass is a 5K-parameter MLP of about 0.04 ms, so reading the six pose numbers
+out of the observation dominates ``act`` whatever it does; its rollout step is rendering."""
 
 MODELS = {
     "relative_baseline": RelativeBaseline,
@@ -103,9 +108,10 @@ def main() -> int:
         act_ms, bare_ms, bf16_ms = latencies_ms(
             [lambda p=policy: p.act(obs), bare, lambda p=policy: act_bf16(p, obs)], args.repeats
         )
-        ratios[name] = bare_ms / act_ms
+        if name not in UNBUDGETED:
+            ratios[name] = bare_ms / act_ms
         print(
-            f"{name:24s} {act_ms:8.2f} {bare_ms:8.2f} {ratios[name]:9.2f} {bf16_ms:8.2f} "
+            f"{name:24s} {act_ms:8.2f} {bare_ms:8.2f} {bare_ms / act_ms:9.2f} {bf16_ms:8.2f} "
             f"{100 * error:17.2f}%",
             flush=True,
         )
