@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -180,3 +181,14 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert Path(result["checkpoint"]).is_file()  # repointed at the renamed folder
     assert main(args) == 0  # finished runs are not trained again
     assert capsys.readouterr().out.count("done already") == 2
+    # A run killed after its first epoch resumes from last.ckpt; one killed before restarts.
+    killed, early = out / name / "seed1.partial", out / name / "seed0.partial"
+    (out / name / "seed1").rename(killed)
+    (killed / "result.json").unlink()
+    (out / name / "seed0").rename(early)
+    shutil.rmtree(early / "checkpoints")
+    assert main(args) == 0
+    printed = capsys.readouterr().out
+    assert f"seed 1: resuming from {killed / 'checkpoints' / 'last.ckpt'}" in printed
+    assert f"{name} seed 0: training" in printed
+    assert sorted(p.name for p in (out / name).iterdir()) == ["seed0", "seed1"]

@@ -42,6 +42,7 @@ TEST_DISTRACTORS = ("dataset", "scene", "random")
 afresh; ``random``: the episodes' distractors plus three random ones each."""
 _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
 _EPISODES_PER_TASK = 4
+_WATCH_S = 0.25  # how often the parent reads the workers' episode start times
 
 
 EPISODE_TIMEOUT_S = 120.0
@@ -296,7 +297,7 @@ class RolloutRunner:
         running: dict[Future, _Chunk] = {}
         try:
             while queue or running:
-                while queue and len(running) < self.workers:  # one chunk per worker
+                while queue and len(running) < self.workers:  # at most a chunk per worker
                     self._submit(snapshot, queue.pop(0), running)
                 done, _ = wait(
                     running, timeout=self._time_left(running), return_when=FIRST_COMPLETED
@@ -330,7 +331,10 @@ class RolloutRunner:
         return chunk.submitted + WORKER_START_TIMEOUT_S
 
     def _time_left(self, running: dict[Future, _Chunk]) -> float:
-        return max(0.0, min(self._deadline(c) for c in running.values()) - time.time())
+        """How long to wait for a result: until the first deadline, but at most
+        :data:`_WATCH_S`, since a worker starting an episode moves its chunk's deadline."""
+        left = min(self._deadline(c) for c in running.values()) - time.time()
+        return min(max(0.0, left), _WATCH_S)
 
     def _check_deadlines(self, running: dict[Future, _Chunk]) -> None:
         now = time.time()
