@@ -14,8 +14,10 @@ evaluation kills its pool, so no worker outlives it.
 from __future__ import annotations
 
 import contextlib
+import io
 import multiprocessing
 import time
+import uuid
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessPoolExecutor, wait
 from concurrent.futures import TimeoutError as FutureTimeoutError
@@ -41,7 +43,7 @@ TEST_DISTRACTORS = ("dataset", "scene", "random")
 """``dataset``: the episodes' own distractors; ``scene``: the scene's fixed distractors placed
 afresh; ``random``: the episodes' distractors plus three random ones each."""
 _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
-_EPISODES_PER_TASK = 4
+_EPISODES_PER_TASK = 1  # one episode a task: the workers stay evenly loaded to the end
 _WATCH_S = 0.25  # how often the parent reads the workers' episode start times
 
 
@@ -180,22 +182,33 @@ class PolicySnapshot(Protocol):
 
 @dataclass(frozen=True)
 class ModuleSnapshot:
-    """A torch module policy as class path, init kwargs and CPU weights."""
+    """A torch module policy as class path, init kwargs and its weights, serialised.
+
+    The weights travel as ``torch.save`` bytes, not tensors: multiprocessing pickles tensors
+    through shared memory, and after that the training process's own steps ran at half speed
+    (measured: 150 CoordConv 32x24 steps took 2.2 s instead of 1.1 s with the pool idle).
+    """
 
     class_path: str
     init_kwargs: dict
-    state_dict: dict
+    weights: bytes
 
     @classmethod
     def of(cls, policy: Any) -> ModuleSnapshot:
-        state = {k: v.detach().cpu().clone() for k, v in policy.state_dict().items()}
+        import torch
+
+        buffer = io.BytesIO()
+        torch.save({k: v.detach().cpu() for k, v in policy.state_dict().items()}, buffer)
         # LightningCLI records private keys such as ``_class_path`` beside the init kwargs.
         kwargs = {k: v for k, v in policy.hparams.items() if not k.startswith("_")}
-        return cls(qualified_name(type(policy)), kwargs, state)
+        return cls(qualified_name(type(policy)), kwargs, buffer.getvalue())
 
     def build(self) -> Policy:
+        import torch
+
         policy = import_class(self.class_path)(**self.init_kwargs)
-        policy.load_state_dict(self.state_dict)
+        state = torch.load(io.BytesIO(self.weights), map_location="cpu", weights_only=True)
+        policy.load_state_dict(state)
         return policy.eval()
 
 
@@ -231,12 +244,19 @@ def _init_worker(task: Task, clock) -> None:
     _WORKER["clock"] = clock
 
 
+def _policy(snapshot: PolicySnapshot, token: str) -> Policy:
+    """The policy of evaluation ``token``, built once per worker and evaluation."""
+    if _WORKER.get("token") != token:
+        _WORKER["policy"], _WORKER["token"] = snapshot.build(), token
+    return _WORKER["policy"]
+
+
 def _run_chunk(
-    snapshot: PolicySnapshot, slot: int, specs: list[EpisodeSpec]
+    snapshot: PolicySnapshot, token: str, slot: int, specs: list[EpisodeSpec]
 ) -> list[EpisodeResult]:
     """Run ``specs`` in this worker, writing each episode's start time to ``clock[slot]`` (the
     parent's watchdog reads it: shared memory, no lock a dying worker could leave held)."""
-    policy = snapshot.build()
+    policy = _policy(snapshot, token)
     env, clock, steps = _WORKER["env"], _WORKER["clock"], _WORKER["task"].episode_steps
     results = []
     for spec in specs:
@@ -289,7 +309,7 @@ class RolloutRunner:
         """Results of every episode, in order; ``progress(n)`` after each finished chunk."""
         if self.workers == 1:
             return list(self._run_inline(policy, episodes, progress))
-        snapshot = snapshot_of(policy)
+        snapshot, token = snapshot_of(policy), uuid.uuid4().hex
         # Chunks of at most _EPISODES_PER_TASK, small enough that every worker gets one.
         size = max(1, min(_EPISODES_PER_TASK, -(-len(episodes) // self.workers)))
         queue = [_Chunk(i, list(episodes[i : i + size])) for i in range(0, len(episodes), size)]
@@ -298,7 +318,7 @@ class RolloutRunner:
         try:
             while queue or running:
                 while queue and len(running) < self.workers:  # at most a chunk per worker
-                    self._submit(snapshot, queue.pop(0), running)
+                    self._submit(snapshot, token, queue.pop(0), running)
                 done, _ = wait(
                     running, timeout=self._time_left(running), return_when=FIRST_COMPLETED
                 )
@@ -317,12 +337,12 @@ class RolloutRunner:
             raise
         return [result for start in sorted(results) for result in results[start]]
 
-    def _submit(self, snapshot: PolicySnapshot, chunk: _Chunk, running: dict) -> None:
+    def _submit(self, snapshot: PolicySnapshot, token: str, chunk: _Chunk, running: dict) -> None:
         pool = self._executor()
         chunk.slot = min(set(range(self.workers)) - {c.slot for c in running.values()})
         self._clock[chunk.slot] = 0.0
         chunk.submitted = time.time()
-        running[pool.submit(_run_chunk, snapshot, chunk.slot, chunk.specs)] = chunk
+        running[pool.submit(_run_chunk, snapshot, token, chunk.slot, chunk.specs)] = chunk
 
     def _deadline(self, chunk: _Chunk) -> float:
         started = self._clock[chunk.slot]  # the start of its latest episode, 0 before the first
