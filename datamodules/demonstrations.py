@@ -16,7 +16,14 @@ from pathlib import Path
 import lightning as L
 import numpy as np
 import torch
-from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
+from torch.utils.data import (
+    BatchSampler,
+    DataLoader,
+    Dataset,
+    RandomSampler,
+    Sampler,
+    SequentialSampler,
+)
 
 from lit_attention import keys
 from lit_attention.data.cache import Dataset as CacheDataset
@@ -57,6 +64,30 @@ def batch_loader(dataset: TensorDictDataset, batch_size: int, shuffle: bool) -> 
     return DataLoader(
         dataset, sampler=BatchSampler(sampler, batch_size, drop_last=False), batch_size=None
     )
+
+
+class DemoBatchSampler(Sampler[list[int]]):
+    """Batches of whole demonstrations, each in frame order, packed in order up to
+    ``batch_size`` frames (a longer demonstration is a batch of its own); with ``shuffle``
+    the batches come in a new order each epoch. For losses over consecutive frames (g_slow).
+    """
+
+    def __init__(self, demo_index: torch.Tensor, batch_size: int, shuffle: bool):
+        bounds = (torch.nonzero(demo_index[1:] != demo_index[:-1]).flatten() + 1).tolist()
+        self.batches: list[list[int]] = []
+        for start, end in zip([0, *bounds], [*bounds, len(demo_index)], strict=True):
+            if self.batches and len(self.batches[-1]) + end - start <= batch_size:
+                self.batches[-1] += range(start, end)
+            else:
+                self.batches.append(list(range(start, end)))
+        self.shuffle = shuffle
+
+    def __iter__(self):
+        order = torch.randperm(len(self.batches)).tolist() if self.shuffle else range(len(self))
+        return (self.batches[i] for i in order)
+
+    def __len__(self) -> int:
+        return len(self.batches)
 
 
 def _block_ends(num_demos: int) -> tuple[int, int]:
@@ -109,6 +140,9 @@ class DemonstrationDataModule(L.LightningDataModule):
         image_height: image height in pixels.
         supersample: render oversampling of the images.
         workers: generation worker processes.
+        batch_by_demo: batches of whole demonstrations in frame order, with each frame's
+            ``demo_index`` and ``target_pixel`` (in the network input's pixels), for models
+            whose loss spans consecutive frames (the DSAE's g_slow).
     """
 
     def __init__(
@@ -126,6 +160,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         image_height: int | None = None,
         supersample: int | None = None,
         workers: int = 2,
+        batch_by_demo: bool = False,
     ):
         super().__init__()
         if batch_size < 1:
@@ -144,6 +179,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.required = {k: v for k, v in options.items() if v is not None}
         self.generation = replace(GENERATION_DEFAULTS, **self.required)
         self.workers = workers
+        self.batch_by_demo = batch_by_demo
         self.input_spec: InputSpec | None = None
         self.window_centres: WindowCentres | None = None
         self.dataset: CacheDataset | None = None
@@ -194,6 +230,9 @@ class DemonstrationDataModule(L.LightningDataModule):
         inputs = network_inputs(images, centres, arrays[keys.RELATIVE_POSE], spec)
         tensors = {key: torch.from_numpy(value) for key, value in inputs.items()}
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
+        if self.batch_by_demo:
+            tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))
+            tensors[keys.TARGET_PIXEL] = torch.from_numpy(_input_pixels(pixels, images, spec))
         slices = self.dataset.demo_slices()
         demos = split_demos(len(slices), self.train_fraction)
         for name, indices in zip(("train", "val", "test"), demos, strict=True):
@@ -212,11 +251,24 @@ class DemonstrationDataModule(L.LightningDataModule):
     def split(self, name: str) -> TensorDictDataset:
         return self._splits[name]
 
+    def _loader(self, name: str, shuffle: bool) -> DataLoader:
+        split = self._splits[name]
+        if not self.batch_by_demo:
+            return batch_loader(split, self.batch_size, shuffle)
+        sampler = DemoBatchSampler(split.tensors[keys.DEMO_INDEX], self.batch_size, shuffle)
+        return DataLoader(split, sampler=sampler, batch_size=None)
+
     def train_dataloader(self) -> DataLoader:
-        return batch_loader(self._splits["train"], self.batch_size, shuffle=True)
+        return self._loader("train", shuffle=True)
 
     def val_dataloader(self) -> DataLoader:
-        return batch_loader(self._splits["val"], self.batch_size, shuffle=False)
+        return self._loader("val", shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
-        return batch_loader(self._splits["test"], self.batch_size, shuffle=False)
+        return self._loader("test", shuffle=False)
+
+
+def _input_pixels(pixels: np.ndarray, images: np.ndarray, spec: InputSpec) -> np.ndarray:
+    """Target pixels of the stored images in the pixels of a full-image network input."""
+    scale = np.array([spec.width / images.shape[2], spec.height / images.shape[1]])
+    return (np.asarray(pixels, dtype=np.float64) * scale).astype(np.float32)

@@ -1,0 +1,169 @@
+"""``DeepSpatialAutoencoder``: keypoints learnt from demonstrations (thesis chapter 6).
+
+The encoder's spatial soft-argmax gives ``k`` keypoints per frame; three weighted losses
+shape them (original code sections 3-4): reconstruction of a 32x24 grayscale image from the
+keypoints alone, g_slow (keypoints should move smoothly: the squared acceleration over
+frames t-1, t, t+1 of a demonstration, boundary frames duplicated) and the expert action from
+a small head. Each term is summed over its elements and divided by the batch size, as in the
+original. The thesis's final weights are (0, 1, 1).
+
+Batches must hold whole demonstrations in frame order with each frame's ``demo_index``
+(``DemonstrationDataModule(batch_by_demo=True)``), so every frame is encoded once per step.
+It is not a policy: it trains through ``lit-attention fit --config configs/dsae.yaml`` and its
+encoder is then used by keypoint-based controllers.
+"""
+
+from __future__ import annotations
+
+import lightning as L
+import torch
+import torch.nn.functional as F
+from torchmetrics import Metric
+
+from lit_attention import keys
+from lit_attention.nn.spatial import (
+    DSAE_KEYPOINTS,
+    RECONSTRUCTION_SIZE,
+    ActionHead,
+    DSAEDecoder,
+    DSAEEncoder,
+    keypoint_pixels,
+)
+from lit_attention.preprocess import BASE_SIZE, InputSpec
+
+DSAE_LEARNING_RATE = 1e-3  # Adam 1e-3 (original code section 4)
+THESIS_WEIGHTS = (0.0, 1.0, 1.0)  # reconstruction, g_slow, action: the final runs'
+_GRAY = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
+
+
+def grayscale_target(images: torch.Tensor, size: tuple[int, int] = RECONSTRUCTION_SIZE):
+    """The reconstruction target: ``(B, 3, H, W)`` images in [-1, 1] as area-averaged
+    ``(B, 1, h, w)`` grayscale in [-1, 1]."""
+    weights = torch.tensor(_GRAY, dtype=images.dtype, device=images.device).view(1, 3, 1, 1)
+    gray = (images * weights).sum(dim=1, keepdim=True)
+    return F.adaptive_avg_pool2d(gray, (size[1], size[0]))
+
+
+def slowness(latent: torch.Tensor, demo_index: torch.Tensor) -> torch.Tensor:
+    """g_slow summed over a batch: ``sum ||f(t+1) - 2 f(t) + f(t-1)||^2`` within each
+    demonstration, a frame at a demonstration's start or end standing in for its missing
+    neighbour (the original's duplicated boundary frames). Frames must be in order."""
+    index = torch.arange(len(latent), device=latent.device)
+    same_before = torch.zeros_like(index, dtype=torch.bool)
+    same_before[1:] = demo_index[1:] == demo_index[:-1]
+    previous = torch.where(same_before, index - 1, index)
+    same_after = torch.zeros_like(same_before)
+    same_after[:-1] = same_before[1:]
+    following = torch.where(same_after, index + 1, index)
+    acceleration = latent[following] - 2 * latent + latent[previous]
+    return acceleration.pow(2).sum()
+
+
+class KeypointDistance(Metric):
+    """Mean pixel distance of every keypoint to the target pixel over a split; ``compute``
+    gives the per-keypoint means (thesis table 6.1 reports the smallest)."""
+
+    full_state_update = False
+
+    def __init__(self, keypoints: int):
+        super().__init__()
+        self.add_state("total", default=torch.zeros(keypoints, dtype=torch.float64),
+                       dist_reduce_fx="sum")  # fmt: skip
+        self.add_state("count", default=torch.tensor(0.0, dtype=torch.float64),
+                       dist_reduce_fx="sum")  # fmt: skip
+
+    def update(self, pixels: torch.Tensor, target: torch.Tensor) -> None:
+        distance = (pixels - target[:, None, :]).norm(dim=-1)  # (B, k)
+        finite = torch.isfinite(target).all(dim=1)  # the target may be behind the camera
+        self.total += distance[finite].double().sum(dim=0)
+        self.count += finite.sum()
+
+    def compute(self) -> torch.Tensor:
+        return self.total / self.count.clamp(min=1)
+
+
+class DeepSpatialAutoencoder(L.LightningModule):
+    """Deep spatial autoencoder on the full 128x96 image.
+
+    Args:
+        keypoints: number of keypoints k (64 in the thesis: 128 numbers).
+        reconstruction_weight: weight of the grayscale reconstruction loss.
+        slow_weight: weight of g_slow.
+        action_weight: weight of the action loss.
+        lr: Adam learning rate (original code: 1e-3).
+        channels_last: keep the encoder in channels-last memory format (faster on the CPU).
+    """
+
+    def __init__(
+        self,
+        keypoints: int = DSAE_KEYPOINTS,
+        reconstruction_weight: float = THESIS_WEIGHTS[0],
+        slow_weight: float = THESIS_WEIGHTS[1],
+        action_weight: float = THESIS_WEIGHTS[2],
+        lr: float = DSAE_LEARNING_RATE,
+        channels_last: bool = True,
+    ):
+        super().__init__()
+        weights = (reconstruction_weight, slow_weight, action_weight)
+        if min(weights) < 0 or max(weights) == 0:
+            raise ValueError(f"loss weights must be >= 0 and not all zero, got {weights}")
+        if lr <= 0:
+            raise ValueError(f"lr must be positive, got {lr}")
+        self.save_hyperparameters()
+        self.weights = dict(zip(("reconstruction", "slow", "action"), weights, strict=True))
+        self.lr = lr
+        self.input_spec = InputSpec("full", *BASE_SIZE)
+        self.encoder = DSAEEncoder(keypoints, channels_last=channels_last)
+        self.decoder = DSAEDecoder(self.encoder.latent_dim)
+        self.head = ActionHead(self.encoder.latent_dim, hidden_layers=1)
+        self.keypoint_distance = KeypointDistance(keypoints)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        """The keypoints ``(B, 2k)`` in [-1, 1] (x0, y0, x1, y1, ...)."""
+        return self.encoder(batch[keys.INPUT])
+
+    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        images = batch[keys.INPUT]
+        latent = self(batch)  # fp32: the soft-argmax runs outside autocast
+        size = len(images)
+        terms = {
+            "reconstruction": (self.decoder(latent).float() - grayscale_target(images))
+            .pow(2)
+            .sum(),
+            "slow": slowness(latent, batch[keys.DEMO_INDEX]),
+            "action": (self.head(latent).float() - batch[keys.ACTION]).pow(2).sum(),
+        }
+        losses = {name: value / size for name, value in terms.items()}
+        losses["loss"] = sum(self.weights[name] * losses[name] for name in terms)
+        return losses, latent
+
+    def _log(self, stage: str, losses: dict[str, torch.Tensor], size: int) -> None:
+        for name, value in losses.items():
+            self.log(f"{stage}/{name}", value, batch_size=size, on_step=False, on_epoch=True,
+                     prog_bar=name == "loss", sync_dist=True)  # fmt: skip
+
+    def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        losses, _ = self.losses(batch)
+        self._log("train", losses, len(batch[keys.INPUT]))
+        return losses["loss"]
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        losses, latent = self.losses(batch)
+        self._log("val", losses, len(batch[keys.INPUT]))
+        pixels = keypoint_pixels(latent, self.input_spec.width, self.input_spec.height)
+        self.keypoint_distance.update(pixels, batch[keys.TARGET_PIXEL])
+        return losses["loss"]
+
+    def on_validation_epoch_end(self) -> None:
+        distances = self.keypoint_distance.compute()
+        self.log("val/keypoint_min_distance_px", distances.min().float())
+        self.log("val/keypoint_best_index", distances.argmin().float())
+        self.keypoint_distance.reset()
+
+    def configure_optimizers(self) -> torch.optim.Optimizer:
+        return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)
+
+    def keypoints_px(self, images: torch.Tensor) -> torch.Tensor:
+        """Keypoints of network-input images as ``(B, k, 2)`` pixels of the 128x96 image."""
+        latent = self.encoder(images)
+        return keypoint_pixels(latent, self.input_spec.width, self.input_spec.height)

@@ -1,0 +1,131 @@
+"""Spatial features: the soft-argmax, the DSAE's parts and losses, whole-demonstration batches."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from datamodules.demonstrations import DemoBatchSampler, DemonstrationDataModule
+from lit_attention import keys
+from lit_attention.cli import main
+from lit_attention.models.dsae import DeepSpatialAutoencoder, grayscale_target, slowness
+from lit_attention.nn.backbone import count_parameters
+from lit_attention.nn.spatial import (
+    DSAEDecoder,
+    DSAEEncoder,
+    SpatialSoftArgmax,
+    keypoint_pixels,
+    map_size,
+)
+from tests.tiny import ROOT, tiny_override
+
+
+def test_soft_argmax_finds_a_peak_in_unit_coordinates():
+    maps = torch.zeros(1, 2, 5, 9)
+    maps[0, 0, 0, 0] = 100.0  # top-left
+    maps[0, 1, 4, 8] = 100.0  # bottom-right
+    points = SpatialSoftArgmax()(maps)
+    assert torch.allclose(points, torch.tensor([[[-1.0, -1.0], [1.0, 1.0]]]), atol=1e-4)
+
+
+def test_soft_argmax_stays_fp32_under_bf16_and_learns_its_temperature():
+    softargmax = SpatialSoftArgmax()
+    maps = torch.randn(2, 3, 7, 11, requires_grad=True)
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        points = softargmax(maps.bfloat16())
+    assert points.dtype == torch.float32
+    assert torch.allclose(points, softargmax(maps), atol=0.05)
+    points.sum().backward()
+    assert softargmax.temperature.grad is not None and maps.grad is not None
+
+
+def test_dsae_encoder_matches_the_original_architecture():
+    encoder = DSAEEncoder(64)
+    assert count_parameters(encoder) == 1_062_977  # 256, 128, 64 channels + the temperature
+    assert encoder.feature_maps(torch.zeros(2, 3, 96, 128)).shape == (2, 64, 37, 53)
+    assert (map_size(128), map_size(96)) == (53, 37)
+    latent = encoder(torch.zeros(2, 3, 96, 128))
+    assert latent.shape == (2, 128) and latent.abs().max() <= 1
+    assert DSAEDecoder(128)(latent).shape == (2, 1, 24, 32)
+
+
+def test_keypoints_map_to_the_receptive_field_centres():
+    corners = keypoint_pixels(torch.tensor([[-1.0, -1.0, 1.0, 1.0]]), 128, 96)
+    assert corners.tolist() == [[[11.5, 11.5], [115.5, 83.5]]]
+
+
+def test_g_slow_costs_only_the_ends_of_a_linear_track_and_never_joins_demos():
+    steps = torch.arange(6, dtype=torch.float32)[:, None]
+    track = torch.cat([steps * 0.1, steps * -0.2], dim=1)  # constant velocity (0.1, -0.2)
+    one_demo = torch.zeros(6, dtype=torch.long)
+    assert slowness(track, one_demo).item() == pytest.approx(2 * (0.1**2 + 0.2**2))
+    two_demos = torch.cat([track, track + 5.0])  # a jump between demos is not an acceleration
+    index = torch.tensor([0] * 6 + [1] * 6)
+    assert slowness(two_demos, index).item() == pytest.approx(4 * (0.1**2 + 0.2**2))
+
+
+def test_grayscale_target_is_an_area_average():
+    images = torch.full((1, 3, 96, 128), 0.5)
+    target = grayscale_target(images)
+    assert target.shape == (1, 1, 24, 32) and torch.allclose(target, torch.full_like(target, 0.5))
+
+
+def test_demo_batches_hold_whole_demos_in_order():
+    demo_index = torch.tensor([0] * 5 + [1] * 3 + [2] * 7 + [3] * 2)
+    sampler = DemoBatchSampler(demo_index, batch_size=8, shuffle=True)
+    batches = list(sampler)
+    assert len(batches) == len(sampler) == 3
+    assert sorted(i for b in batches for i in b) == list(range(17))
+    for batch in batches:
+        assert batch == sorted(batch)  # frames in order
+        demos = demo_index[batch].unique()
+        assert sum((demo_index == d).sum().item() for d in demos) == len(batch)  # whole demos
+
+
+def test_dsae_batches_carry_demo_index_and_input_pixels(tiny_dataset):
+    model = DeepSpatialAutoencoder(keypoints=8)
+    datamodule = DemonstrationDataModule(root=str(tiny_dataset), batch_size=64, batch_by_demo=True)
+    datamodule.input_spec = model.input_spec
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.train_dataloader()))
+    assert batch[keys.INPUT].shape[1:] == (3, 96, 128)
+    assert keys.DEMO_INDEX in batch and batch[keys.TARGET_PIXEL].shape[1] == 2
+    stored = torch.from_numpy(datamodule.dataset.arrays[keys.TARGET_PIXEL][:40])
+    train = datamodule.split("train").tensors[keys.TARGET_PIXEL][:40]  # rows in dataset order
+    assert torch.allclose(train, 2 * stored)  # 64x48 frames, pixels of the 128x96 input
+    losses, _ = model.losses(batch)
+    assert set(losses) == {"loss", "reconstruction", "slow", "action"}
+    optimiser = model.configure_optimizers()
+    first = losses["loss"]
+    for _ in range(5):
+        optimiser.zero_grad()
+        loss = model.losses(batch)[0]["loss"]
+        loss.backward()
+        optimiser.step()
+    assert model.losses(batch)[0]["loss"] < first
+
+
+def test_bad_dsae_weights_are_refused():
+    with pytest.raises(ValueError, match="not all zero"):
+        DeepSpatialAutoencoder(reconstruction_weight=0, slow_weight=0, action_weight=0)
+
+
+def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
+    override = tiny_override(tiny_dataset, tmp_path)
+    small = tmp_path / "small.yaml"
+    small.write_text(
+        "model:\n  init_args:\n    keypoints: 8\ndata:\n  init_args:\n    batch_by_demo: true\n"
+        "trainer:\n  callbacks:\n    - class_path: lightning.pytorch.callbacks.ModelCheckpoint\n"
+        "      init_args:\n        monitor: val/loss\n        save_last: true\n"
+    )
+    args = ["fit", "--config", str(ROOT / "configs/dsae.yaml"), "--config", str(override),
+            "--config", str(small), "--trainer.max_epochs", "1"]  # fmt: skip
+    assert main(args) == 0
+    (run,) = (tmp_path / "runs" / "dsae").iterdir()
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run))
+    events.Reload()
+    tags = set(events.Tags()["scalars"])
+    assert {"train/slow", "val/action", "val/keypoint_min_distance_px"} <= tags
+    assert list((run / "checkpoints").glob("last.ckpt"))
