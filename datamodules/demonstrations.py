@@ -33,6 +33,9 @@ from lit_attention.preprocess import InputSpec, network_inputs
 
 _OPTION_NAMES = {"width": "image_width", "height": "image_height"}
 """DataModule names of generation options (a policy's ``width`` means its input's width)."""
+FrozenFeatures = Callable[[torch.Tensor], torch.Tensor]
+"""A policy's frozen feature extractor: network-input images to features, computed once."""
+FEATURE_BATCH = 128  # frames per forward pass when computing frozen features
 WindowCentres = Callable[[np.ndarray, np.ndarray], np.ndarray]
 """A policy's ``window_centres(images, target_pixels)``: where each crop is centred."""
 
@@ -124,7 +127,9 @@ class DemonstrationDataModule(L.LightningDataModule):
     them (``None``: the ``generate`` default), and an existing one whose manifest differs from
     an option that is set is refused, naming both values.
     Before ``setup`` the policy's ``input_spec`` and ``window_centres`` are set (the CLI does
-    it; ``window_centres`` defaults to the target pixel).
+    it; ``window_centres`` defaults to the target pixel), and for a policy on a frozen
+    network its ``frozen_features`` and ``feature_key``: every frame's features are then
+    computed once and cached in ``ROOT/features/KEY.npy`` (a new key for new weights).
 
     Args:
         root: dataset directory.
@@ -182,9 +187,11 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.batch_by_demo = batch_by_demo
         self.input_spec: InputSpec | None = None
         self.window_centres: WindowCentres | None = None
+        self.frozen_features: FrozenFeatures | None = None
+        self.feature_key: str | None = None
         self.dataset: CacheDataset | None = None
         self._splits: dict[str, TensorDictDataset] = {}
-        self._prepared_for: InputSpec | None = None
+        self._prepared_for: tuple[InputSpec, str | None] | None = None
 
     # --- data ---------------------------------------------------------------------------
     def prepare_data(self) -> None:
@@ -222,13 +229,15 @@ class DemonstrationDataModule(L.LightningDataModule):
         spec = self.input_spec
         if spec is None:
             raise ValueError("set datamodule.input_spec (the policy's) before setup")
-        if self._prepared_for == spec:
+        if self._prepared_for == (spec, self.feature_key):
             return
         arrays = {key: np.asarray(value) for key, value in self.open().arrays.items()}
         images, pixels = arrays[keys.IMAGE], arrays[keys.TARGET_PIXEL]
         centres = pixels if self.window_centres is None else self.window_centres(images, pixels)
         inputs = network_inputs(images, centres, arrays[keys.RELATIVE_POSE], spec)
         tensors = {key: torch.from_numpy(value) for key, value in inputs.items()}
+        if self.frozen_features is not None:
+            tensors[keys.INPUT] = self._features(tensors.pop(keys.INPUT))
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
         if self.batch_by_demo:
             tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))
@@ -239,7 +248,28 @@ class DemonstrationDataModule(L.LightningDataModule):
             rows = np.concatenate([np.arange(slices[i].start, slices[i].stop) for i in indices])
             index = torch.from_numpy(rows)
             self._splits[name] = TensorDictDataset({k: v[index] for k, v in tensors.items()})
-        self._prepared_for = spec
+        self._prepared_for = (spec, self.feature_key)
+
+    def _features(self, inputs: torch.Tensor) -> torch.Tensor:
+        """Frozen features of every frame, read from the cache or computed and cached."""
+        if self.feature_key is None:
+            raise ValueError("set datamodule.feature_key with datamodule.frozen_features")
+        path = self.root / "features" / f"{self.feature_key}.npy"
+        if path.is_file():
+            cached = np.load(path, allow_pickle=False)
+            if len(cached) == len(inputs):
+                return torch.from_numpy(cached)
+        chunks = [
+            self.frozen_features(inputs[i : i + FEATURE_BATCH]).cpu()
+            for i in range(0, len(inputs), FEATURE_BATCH)
+        ]
+        features = torch.cat(chunks).float()
+        path.parent.mkdir(exist_ok=True)
+        tmp = path.with_name(f".{path.name}.tmp")
+        with open(tmp, "wb") as handle:
+            np.save(handle, features.numpy(), allow_pickle=False)
+        tmp.replace(path)
+        return features
 
     def state_dict(self) -> dict:
         # Saved in every checkpoint: evaluation refuses a dataset rendered another way.

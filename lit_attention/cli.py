@@ -156,7 +156,7 @@ def _cli_class():
         def instantiate_classes(self) -> None:
             super().instantiate_classes()
             # The policy chooses what the DataModule prepares: its input and its window.
-            for name in ("input_spec", "window_centres"):
+            for name in ("input_spec", "window_centres", "frozen_features", "feature_key"):
                 if hasattr(self.model, name) and hasattr(self.datamodule, name):
                     setattr(self.datamodule, name, getattr(self.model, name))
             self._align_rollout_checkpoints()

@@ -2,6 +2,11 @@
 
 from __future__ import annotations
 
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
 import pytest
 import torch
 
@@ -9,6 +14,7 @@ from datamodules.demonstrations import DemoBatchSampler, DemonstrationDataModule
 from lit_attention import keys
 from lit_attention.cli import main
 from lit_attention.models.dsae import DeepSpatialAutoencoder, grayscale_target, slowness
+from lit_attention.models.keypoints import KeypointPolicy, load_dsae_encoder
 from lit_attention.nn.backbone import count_parameters
 from lit_attention.nn.spatial import (
     DSAEDecoder,
@@ -129,3 +135,63 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
     tags = set(events.Tags()["scalars"])
     assert {"train/slow", "val/action", "val/keypoint_min_distance_px"} <= tags
     assert list((run / "checkpoints").glob("last.ckpt"))
+
+
+# --- the keypoint controller ---------------------------------------------------------------
+@pytest.fixture(scope="module")
+def dsae_checkpoint(tmp_path_factory) -> Path:
+    torch.manual_seed(0)
+    model = DeepSpatialAutoencoder(keypoints=4)
+    path = tmp_path_factory.mktemp("dsae") / "dsae.ckpt"
+    torch.save({"hyper_parameters": dict(model.hparams), "state_dict": model.state_dict()}, path)
+    return path
+
+
+def test_a_dsae_checkpoint_of_another_size_is_refused(dsae_checkpoint, tmp_path):
+    with pytest.raises(ValueError, match="has 4 keypoints, the config says 64"):
+        load_dsae_encoder(dsae_checkpoint, keypoints=64)
+    other = tmp_path / "other.ckpt"
+    torch.save({"hyper_parameters": {}, "state_dict": {}}, other)
+    with pytest.raises(ValueError, match="is not a DeepSpatialAutoencoder checkpoint"):
+        load_dsae_encoder(other)
+
+
+def test_keypoint_features_are_cached_per_dsae_and_match_act(dsae_checkpoint, tiny_dataset):
+    policy = KeypointPolicy(str(dsae_checkpoint)).eval()
+    datamodule = DemonstrationDataModule(root=str(tiny_dataset))
+    datamodule.input_spec, datamodule.feature_key = policy.input_spec, policy.feature_key
+    datamodule.frozen_features = policy.frozen_features
+    datamodule.setup("fit")
+    features = datamodule.split("train").tensors[keys.INPUT]
+    assert features.shape[1] == 8  # 4 keypoints
+    cache = tiny_dataset / "features" / f"{policy.feature_key}.npy"
+    assert cache.is_file()
+
+    def must_not_run(images):
+        raise AssertionError("the cached features should have been used")
+
+    again = DemonstrationDataModule(root=str(tiny_dataset))
+    again.input_spec, again.feature_key = policy.input_spec, policy.feature_key
+    again.frozen_features = must_not_run
+    again.setup("fit")
+    assert torch.equal(again.split("train").tensors[keys.INPUT], features)
+    # act on a raw cached frame gives what training sees for it
+    dataset = datamodule.dataset
+    obs = {key: np.asarray(dataset.arrays[key][3]) for key in
+           (keys.IMAGE, keys.TARGET_PIXEL, keys.RELATIVE_POSE)}  # fmt: skip
+    with torch.no_grad():
+        expected = policy.head(features[3:4])[0].double().numpy()
+    assert np.allclose(policy.act(obs), expected, atol=1e-5)
+    shutil.rmtree(tiny_dataset / "features")
+
+
+def test_the_keypoint_controller_trains_and_rolls_out(dsae_checkpoint, tiny_dataset, tmp_path):
+    override = tiny_override(tiny_dataset, tmp_path)
+    args = ["fit", "--config", str(ROOT / "configs/keypoint_controller.yaml"),
+            "--config", str(override), "--model.dsae_checkpoint", str(dsae_checkpoint),
+            "--trainer.max_epochs", "1"]  # fmt: skip
+    assert main(args) == 0
+    (run,) = (tmp_path / "runs" / "keypoint_controller").iterdir()
+    result = json.loads((run / "result.json").read_text())
+    assert result["policy"] == "lit_attention.models.keypoints.KeypointPolicy"
+    shutil.rmtree(tiny_dataset / "features")
