@@ -1,6 +1,13 @@
-"""Lightning callbacks: closed-loop rollout evaluation and the non-finite guard."""
+"""Lightning callbacks: closed-loop rollout evaluation, keypoint tracks, the non-finite guard."""
 
 from callbacks.guard import NonFiniteError, NonFiniteGuard
+from callbacks.keypoints import KeypointTracks
 from callbacks.rollout import RolloutEvaluation, RolloutMetrics
 
-__all__ = ["NonFiniteError", "NonFiniteGuard", "RolloutEvaluation", "RolloutMetrics"]
+__all__ = [
+    "KeypointTracks",
+    "NonFiniteError",
+    "NonFiniteGuard",
+    "RolloutEvaluation",
+    "RolloutMetrics",
+]

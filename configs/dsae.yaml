@@ -30,3 +30,6 @@ trainer:
         save_top_k: 1
         save_last: true
         filename: best-{epoch}
+    - class_path: callbacks.keypoints.KeypointTracks
+      init_args:
+        shown: 3

@@ -91,11 +91,6 @@ def _class_paths(node) -> Iterator[str]:
             yield from _class_paths(item)
 
 
-def _callbacks_named(trainer_config, suffix: str) -> list:
-    callbacks = trainer_config.get("callbacks") or []
-    return [c for c in callbacks if str(c.get("class_path", "")).endswith(suffix)]
-
-
 def _cli_class():
     """The LightningCLI subclass (built lazily: importing Lightning costs seconds)."""
     from lightning.pytorch.callbacks import ModelCheckpoint
@@ -119,9 +114,10 @@ def _cli_class():
                     )
             self._set_precision(config)
             data_root = config.data.init_args.get("root") if config.get("data") else None
-            for callback in _callbacks_named(config.trainer, "RolloutEvaluation"):
-                if callback.init_args.get("data_root") is None:
-                    callback.init_args.data_root = data_root  # roll out where the data lives
+            for callback in config.trainer.get("callbacks") or []:
+                args = callback.get("init_args")
+                if args is not None and "data_root" in args and args.data_root is None:
+                    args.data_root = data_root  # roll out (or draw) where the data lives
             if self.subcommand == "fit" and config.get("ckpt_path"):
                 self._resume_in_run_folder(config)
 

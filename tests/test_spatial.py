@@ -123,6 +123,7 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
         "model:\n  init_args:\n    keypoints: 8\ndata:\n  init_args:\n    batch_by_demo: true\n"
         "trainer:\n  callbacks:\n    - class_path: lightning.pytorch.callbacks.ModelCheckpoint\n"
         "      init_args:\n        monitor: val/loss\n        save_last: true\n"
+        "    - class_path: callbacks.keypoints.KeypointTracks\n"
     )
     args = ["fit", "--config", str(ROOT / "configs/dsae.yaml"), "--config", str(override),
             "--config", str(small), "--trainer.max_epochs", "1"]  # fmt: skip
@@ -135,6 +136,8 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
     tags = set(events.Tags()["scalars"])
     assert {"train/slow", "val/action", "val/keypoint_min_distance_px"} <= tags
     assert list((run / "checkpoints").glob("last.ckpt"))
+    assert "val/keypoint_tracks" in events.Tags()["images"]
+    assert (run / "keypoints" / "epoch_0000.png").is_file()
 
 
 # --- the keypoint controller ---------------------------------------------------------------

@@ -84,3 +84,19 @@ def threshold_figure(summary: dict):
     axis.grid(alpha=0.3)
     figure.tight_layout()
     return figure
+
+
+def keypoint_tracks(image: np.ndarray, tracks: np.ndarray, scale: int = 4) -> np.ndarray:
+    """A frame (uint8 ``(H, W, 3)``) upscaled by ``scale`` with keypoint tracks drawn on it
+    (thesis fig. 6.1): ``tracks`` ``(K, T, 2)`` pixels of that image; each track goes from red
+    at its first frame to green at its last, and ends in a cross."""
+    frame = cv2.resize(np.asarray(image), None, fx=scale, fy=scale,
+                       interpolation=cv2.INTER_NEAREST)  # fmt: skip
+    for track in np.asarray(tracks, dtype=np.float64):
+        points = (track * scale).round().astype(int)
+        steps = max(1, len(points) - 1)
+        for t, (start, end) in enumerate(zip(points[:-1], points[1:], strict=True)):
+            colour = (int(255 * (1 - t / steps)), int(255 * t / steps), 0)
+            cv2.line(frame, tuple(start), tuple(end), colour, 1, cv2.LINE_AA)
+        draw_marker(frame, track[-1], colour=(0, 255, 0), scale=scale)
+    return frame

@@ -117,6 +117,7 @@ class DeepSpatialAutoencoder(L.LightningModule):
         self.decoder = DSAEDecoder(self.encoder.latent_dim)
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=1)
         self.keypoint_distance = KeypointDistance(keypoints)
+        self.keypoint_distances: torch.Tensor | None = None  # per keypoint, last validation
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """The keypoints ``(B, 2k)`` in [-1, 1] (x0, y0, x1, y1, ...)."""
@@ -158,6 +159,7 @@ class DeepSpatialAutoencoder(L.LightningModule):
         distances = self.keypoint_distance.compute()
         self.log("val/keypoint_min_distance_px", distances.min().float())
         self.log("val/keypoint_best_index", distances.argmin().float())
+        self.keypoint_distances = distances.detach()  # ranks the keypoints (KeypointTracks)
         self.keypoint_distance.reset()
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
