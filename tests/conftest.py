@@ -24,6 +24,18 @@ def tiny_dataset(tmp_path_factory) -> Path:
     return generate_dataset(TINY, root)
 
 
+@pytest.fixture(scope="session")
+def tiny_dsae(tmp_path_factory) -> Path:
+    """An untrained 4-keypoint DSAE checkpoint (for the controllers built on one)."""
+    from lit_attention.models.dsae import DeepSpatialAutoencoder
+
+    torch.manual_seed(0)
+    model = DeepSpatialAutoencoder(keypoints=4)
+    path = tmp_path_factory.mktemp("dsae") / "dsae.ckpt"
+    torch.save({"hyper_parameters": dict(model.hparams), "state_dict": model.state_dict()}, path)
+    return path
+
+
 def synthetic_batch(policy, batch: int = 4) -> dict[str, torch.Tensor]:
     """Random frames, target pixels, poses and actions, preprocessed for ``policy``."""
     rng = np.random.default_rng(0)

@@ -13,8 +13,9 @@ import torch
 from datamodules.demonstrations import DemoBatchSampler, DemonstrationDataModule
 from lit_attention import keys
 from lit_attention.cli import main
+from lit_attention.data.cache import open_dataset
 from lit_attention.models.dsae import DeepSpatialAutoencoder, grayscale_target, slowness
-from lit_attention.models.keypoints import KeypointPolicy, load_dsae_encoder
+from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy, load_dsae_encoder
 from lit_attention.nn.backbone import count_parameters
 from lit_attention.nn.spatial import (
     DSAEDecoder,
@@ -23,6 +24,7 @@ from lit_attention.nn.spatial import (
     keypoint_pixels,
     map_size,
 )
+from lit_attention.preprocess import InputSpec, network_inputs
 from tests.tiny import ROOT, tiny_override
 
 
@@ -141,13 +143,9 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
 
 
 # --- the keypoint controller ---------------------------------------------------------------
-@pytest.fixture(scope="module")
-def dsae_checkpoint(tmp_path_factory) -> Path:
-    torch.manual_seed(0)
-    model = DeepSpatialAutoencoder(keypoints=4)
-    path = tmp_path_factory.mktemp("dsae") / "dsae.ckpt"
-    torch.save({"hyper_parameters": dict(model.hparams), "state_dict": model.state_dict()}, path)
-    return path
+@pytest.fixture
+def dsae_checkpoint(tiny_dsae) -> Path:
+    return tiny_dsae
 
 
 def test_a_dsae_checkpoint_of_another_size_is_refused(dsae_checkpoint, tmp_path):
@@ -198,3 +196,21 @@ def test_the_keypoint_controller_trains_and_rolls_out(dsae_checkpoint, tiny_data
     result = json.loads((run / "result.json").read_text())
     assert result["policy"] == "lit_attention.models.keypoints.KeypointPolicy"
     shutil.rmtree(tiny_dataset / "features")
+
+
+def test_the_heuristic_crop_follows_a_keypoint_not_the_target(dsae_checkpoint, tiny_dataset):
+    from lit_attention.eval.rollout import ModuleSnapshot
+
+    policy = HeuristicCropPolicy(str(dsae_checkpoint), feature_index=2).eval()
+    dataset = open_dataset(tiny_dataset)
+    images = np.asarray(dataset.arrays[keys.IMAGE][:6])
+    centres = policy.window_centres(images, np.full((6, 2), np.nan))
+    with torch.no_grad():
+        inputs = network_inputs(images, centres, np.zeros((6, 6)), InputSpec("full", 128, 96))
+        expected = policy.locator(torch.from_numpy(inputs[keys.INPUT]))
+    pixels = keypoint_pixels(expected, 128, 96)[:, 2].double().numpy() / 2  # 64x48 frames
+    assert np.allclose(centres, pixels, atol=1e-4)
+    rebuilt = ModuleSnapshot.of(policy).build()  # workers rebuild it from its hparams
+    assert rebuilt.feature_index == 2 and rebuilt.input_spec == policy.input_spec
+    with pytest.raises(ValueError, match="feature_index 9 is not a keypoint of the DSAE"):
+        HeuristicCropPolicy(str(dsae_checkpoint), feature_index=9)

@@ -29,10 +29,17 @@ def test_configs_cover_the_thesis_table():
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
-def test_every_config_runs_fast_dev_run(config, tiny_dataset, tmp_path, capsys):
+def test_every_config_runs_fast_dev_run(config, tiny_dataset, tiny_dsae, tmp_path, capsys):
     args = tiny_config(config, tiny_dataset, tmp_path)
+    if "dsae_checkpoint" in config.read_text():
+        args += ["--model.dsae_checkpoint", str(tiny_dsae)]
+    if config.stem == "dsae":  # not a policy: it keeps its own callbacks and rolls nothing out
+        args = ["--config", str(config), "--data.root", str(tiny_dataset),
+                "--model.keypoints", "4", "--trainer.default_root_dir", str(tmp_path),
+                "--trainer.logger.init_args.save_dir", str(tmp_path / "runs")]  # fmt: skip
     assert main(["fit", *args, "--trainer.fast_dev_run", "1"]) == 0
-    assert "validation rollouts epoch 0" in capsys.readouterr().out
+    if config.stem != "dsae":
+        assert "validation rollouts epoch 0" in capsys.readouterr().out
 
 
 @pytest.fixture(scope="module")
