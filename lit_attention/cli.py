@@ -290,6 +290,21 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _sweep(args: argparse.Namespace) -> int:
+    from lit_attention.sweeps import run_sweep
+
+    try:
+        run_sweep(
+            args.kind, args.config, args.out, trials=args.trials, storage=args.storage,
+            study_name=args.study, workers=1 if args.worker else args.workers,
+            fit_args=args.extra, keypoints=args.keypoints, seed=args.seed,
+            evaluate=not args.no_evaluate, worker_only=args.worker,
+        )  # fmt: skip
+    except _lightning_errors() as error:
+        raise UsageError(config_error_line(error)) from None
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -360,6 +375,27 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     rep.set_defaults(func=_reproduce)
 
+    sw = commands.add_parser(
+        "sweep", help="Optuna sweep of a crop network's window size or of its DSAE keypoint"
+    )
+    sw.add_argument("kind", help="what the trials vary: window-size or feature-index")
+    sw.add_argument("--config", required=True, help="the model config each trial trains")
+    sw.add_argument("--out", required=True, help="trials, study, results and plots go here")
+    sw.add_argument("--trials", type=int, help="trials in all (default: 64, or one per keypoint)")
+    sw.add_argument(
+        "--storage", help="an Optuna RDB URL shared by workers on several machines "
+        "(default: a journal file in --out)",
+    )  # fmt: skip
+    sw.add_argument("--study", help="study name (default: the sweep and config names)")
+    sw.add_argument("--workers", type=int, default=1, help="local worker processes")
+    sw.add_argument(
+        "--keypoints", type=int, default=64, help="the DSAE's keypoints (feature-index)"
+    )
+    sw.add_argument("--seed", type=int, default=0, help="sampler seed")
+    sw.add_argument("--no-evaluate", action="store_true", help="skip the best trial's rollouts")
+    sw.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    sw.set_defaults(func=_sweep, extra=[])  # `fit` arguments after `--` (see main)
+
     for name in LIGHTNING_COMMANDS:
         commands.add_parser(name, help=f"LightningCLI {name} (see `lit-attention {name} --help`)")
     return parser
@@ -429,7 +465,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         # Let LightningCLI read sys.argv itself when it is ours: DDP relaunches the same argv.
         return _run_lightning(None if from_command_line else argv)
     parser = build_parser()
+    extra: list[str] = []
+    if argv and argv[0] == "sweep" and "--" in argv:  # after the kind, argparse cannot split
+        split = argv.index("--")
+        argv, extra = argv[:split], argv[split + 1 :]
     args = parser.parse_args(argv)
+    if extra:
+        args.extra = extra
     try:
         return args.func(args)
     except user_errors() as error:

@@ -1,0 +1,354 @@
+"""Optuna sweeps over a crop network's window size or its keypoint (thesis chapter 6).
+
+``run_sweep("window-size", ...)``: width and height offsets in [0, 1] mapped to [24, 128] x
+[24, 96] pixels (rounded), 5 random trials then Optuna's Gaussian-process sampler (the thesis
+used Ax's GP with expected improvement), objective the best validation loss, hopeless trials
+pruned from the per-epoch validation loss. ``run_sweep("feature-index", ...)``: one trial per
+keypoint of the DSAE (grid sampler), objective the same.
+
+Each trial trains the config through the same LightningCLI as ``fit`` (with the sweep's fit
+arguments), in ``OUT/trials/trial_N``, without rollouts; the best trial's checkpoint is then
+evaluated closed-loop on the test trajectories. The study lives in a storage: by default a
+journal file in ``OUT`` (a killed sweep resumes where it stopped, and ``workers`` local
+processes share it), or any Optuna RDB URL (``postgresql://...``) that workers on other
+machines join by running the same command with the same ``--storage``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import optuna
+from optuna.trial import TrialState
+
+from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
+
+SWEEPS = ("window-size", "feature-index")
+WINDOW_WIDTHS = (24, 128)  # the window-size search space (original code section 4)
+WINDOW_HEIGHTS = (24, 96)
+RANDOM_TRIALS = 5  # random trials before the Gaussian process (original code: 5 Sobol trials)
+WINDOW_TRIALS = 64  # original code: 64 trials
+COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
+JOURNAL = "study.journal"
+
+
+class SweepError(ValueError):
+    """A sweep that cannot run as asked; the message says why in one line."""
+
+
+def window_size(width_offset: float, height_offset: float) -> tuple[int, int]:
+    """Offsets in [0, 1] as a window in pixels of the 128x96 image."""
+    (w0, w1), (h0, h1) = WINDOW_WIDTHS, WINDOW_HEIGHTS
+    return round(w0 + width_offset * (w1 - w0)), round(h0 + height_offset * (h1 - h0))
+
+
+@dataclass(frozen=True)
+class Space:
+    """What a sweep varies: the trial's fit arguments, its sampler and its default length."""
+
+    kind: str
+    keypoints: int = 64
+
+    def fit_args(self, trial: optuna.Trial) -> list[str]:
+        if self.kind == "window-size":
+            width, height = window_size(
+                trial.suggest_float("width_offset", 0.0, 1.0),
+                trial.suggest_float("height_offset", 0.0, 1.0),
+            )
+            trial.set_user_attr("window", [width, height])
+            return ["--model.window_width", str(width), "--model.window_height", str(height)]
+        index = trial.suggest_int("feature_index", 0, self.keypoints - 1)
+        return ["--model.feature_index", str(index)]
+
+    def sampler(self, seed: int) -> optuna.samplers.BaseSampler:
+        if self.kind == "window-size":
+            return optuna.samplers.GPSampler(seed=seed, n_startup_trials=RANDOM_TRIALS)
+        return optuna.samplers.GridSampler({"feature_index": list(range(self.keypoints))}, seed)
+
+    def default_trials(self) -> int:
+        return WINDOW_TRIALS if self.kind == "window-size" else self.keypoints
+
+
+def open_study(
+    space: Space, out: Path, storage: str | None, name: str, definition: dict, seed: int
+) -> optuna.Study:
+    """The sweep's study, created or joined; refuses a study of that name defined otherwise."""
+    try:
+        if storage is None:
+            out.mkdir(parents=True, exist_ok=True)
+            backend = optuna.storages.journal.JournalFileBackend(str(out / JOURNAL))
+            store: optuna.storages.BaseStorage = optuna.storages.JournalStorage(backend)
+        else:
+            store = optuna.storages.RDBStorage(
+                storage, heartbeat_interval=60, grace_period=180,
+                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(),
+            )  # fmt: skip
+        study = optuna.create_study(
+            study_name=name, storage=store, direction="minimize", load_if_exists=True,
+            sampler=space.sampler(seed), pruner=optuna.pruners.MedianPruner(RANDOM_TRIALS, 3),
+        )  # fmt: skip
+    except (ImportError, ValueError, RuntimeError, OSError) as error:
+        raise SweepError(f"cannot open the study storage {storage or out / JOURNAL}: "
+                         f"{str(error).splitlines()[0]}") from None  # fmt: skip
+    except Exception as error:  # SQLAlchemy's OperationalError: an unreachable server
+        raise SweepError(f"cannot reach the study storage {storage}: "
+                         f"{str(error).splitlines()[0]}") from None  # fmt: skip
+    stored = study.user_attrs.get("definition")
+    if stored is None:
+        study.set_user_attr("definition", definition)
+    elif stored != definition:
+        differing = sorted(k for k in definition if stored.get(k) != definition[k])
+        raise SweepError(
+            f"a study named {name!r} already exists with other parameters ("
+            + ", ".join(f"{k}: {stored.get(k)!r} there, {definition[k]!r} here" for k in differing)
+            + "); pass another --study name or --out directory"
+        )
+    return study
+
+
+def fail_dead_trials(study: optuna.Study) -> int:
+    """Mark RUNNING trials whose worker process on this machine is gone as FAIL (a killed
+    sweep), so that a resumed sweep runs them again; returns how many."""
+    host, failed = socket.gethostname(), 0
+    for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+        pid = trial.user_attrs.get("pid")
+        if trial.user_attrs.get("host") == host and pid is not None and not _alive(pid):
+            study._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
+            failed += 1
+    return failed
+
+
+def _alive(pid: int) -> bool:
+    if pid == os.getpid():
+        return True
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    stat = Path(f"/proc/{pid}/stat")  # a zombie (killed, not yet reaped) is not alive
+    return not (stat.is_file() and stat.read_text().split(") ")[-1].startswith("Z"))
+
+
+class PruneOnValidation:
+    """Lightning callback factory: reports ``val/loss`` after every validation epoch to the
+    trial and stops a hopeless trial (Optuna's median pruner decides)."""
+
+    def __new__(cls, trial: optuna.Trial):
+        import lightning as L
+
+        class _Pruning(L.Callback):
+            def on_validation_end(self, trainer, pl_module) -> None:
+                value = trainer.callback_metrics.get("val/loss")
+                if trainer.sanity_checking or value is None:
+                    return
+                trial.report(float(value), trainer.current_epoch)
+                if trial.should_prune():
+                    trainer.should_stop = True
+                    trial.set_user_attr("pruned_at_epoch", trainer.current_epoch)
+
+        return _Pruning()
+
+
+def train_trial(trial: optuna.Trial, space: Space, base_args: list[str], out: Path) -> float:
+    """Train one trial through the LightningCLI; returns its best validation loss."""
+    from callbacks.rollout import RolloutEvaluation
+    from lit_attention.cli import cli_main
+
+    args = [
+        *base_args, *space.fit_args(trial), "--trainer.enable_progress_bar", "false",
+        "--trainer.logger.init_args.save_dir", str(out), "--trainer.logger.init_args.name",
+        "trials", "--trainer.logger.init_args.version", f"trial_{trial.number}",
+    ]  # fmt: skip
+    cli = cli_main(args, run=False)
+    trainer = cli.trainer
+    trainer.callbacks[:] = [c for c in trainer.callbacks if not isinstance(c, RolloutEvaluation)]
+    trainer.callbacks.append(PruneOnValidation(trial))
+    start = time.monotonic()
+    trainer.fit(cli.model, datamodule=cli.datamodule)
+    checkpoint = trainer.checkpoint_callback
+    if checkpoint is None or checkpoint.best_model_score is None:
+        raise SweepError("a sweep's config needs a ModelCheckpoint monitoring val/loss")
+    trial.set_user_attr("checkpoint", checkpoint.best_model_path)
+    trial.set_user_attr("epochs", trainer.current_epoch)
+    trial.set_user_attr("seconds", round(time.monotonic() - start, 1))
+    if "pruned_at_epoch" in trial.user_attrs:
+        raise optuna.TrialPruned()
+    return float(checkpoint.best_model_score)
+
+
+def work(study: optuna.Study, space: Space, base_args: list[str], out: Path, trials: int,
+         log: Callable[[str], None] = print) -> None:  # fmt: skip
+    """Run trials until the study holds ``trials`` of them (finished, pruned or running)."""
+    while len(study.get_trials(deepcopy=False, states=COUNTED)) < trials:
+        trial = study.ask()
+        trial.set_user_attr("pid", os.getpid())
+        trial.set_user_attr("host", socket.gethostname())
+        ahead = [t for t in study.get_trials(deepcopy=False, states=COUNTED)
+                 if t.number < trial.number]  # fmt: skip
+        if len(ahead) >= trials:  # another worker took the last trial meanwhile
+            study.tell(trial, state=TrialState.FAIL)
+            break
+        try:
+            value = train_trial(trial, space, base_args, out)
+        except optuna.TrialPruned:
+            study.tell(trial, state=TrialState.PRUNED)
+            log(f"trial {trial.number}: pruned {trial.params}")
+            continue
+        except Exception:
+            study.tell(trial, state=TrialState.FAIL)
+            raise
+        study.tell(trial, value)
+        log(f"trial {trial.number}: val/loss {value:.5f} {trial.params}")
+
+
+def run_sweep(
+    kind: str,
+    config: str | Path,
+    out: str | Path,
+    trials: int | None = None,
+    storage: str | None = None,
+    study_name: str | None = None,
+    workers: int = 1,
+    fit_args: Sequence[str] = (),
+    keypoints: int = 64,
+    seed: int = 0,
+    evaluate: bool = True,
+    worker_only: bool = False,
+    log: Callable[[str], None] = print,
+) -> dict:
+    """Run (or resume, or join) a sweep and summarise it; returns the summary."""
+    if kind not in SWEEPS:
+        raise SweepError(f"unknown sweep {kind!r}; choose one of {', '.join(SWEEPS)}")
+    config, out = Path(config), Path(out)
+    if not config.is_file():
+        raise SweepError(f"config {config} does not exist")
+    if workers < 1:
+        raise SweepError(f"--workers must be at least 1, got {workers}")
+    space = Space(kind, keypoints)
+    trials = space.default_trials() if trials is None else trials
+    if trials < 1:
+        raise SweepError(f"--trials must be at least 1, got {trials}")
+    name = study_name or f"{kind}-{config.stem}"
+    base_args = ["--config", str(config), *fit_args]
+    definition = {"sweep": kind, "config": str(config), "fit_args": list(fit_args),
+                  "trials": trials, "keypoints": keypoints}  # fmt: skip
+    study = open_study(space, out, storage, name, definition, seed)
+    if (dead := fail_dead_trials(study)) and not worker_only:
+        log(f"{dead} trials of a killed sweep will run again")
+    if workers == 1:
+        work(study, space, base_args, out, trials, log)
+    else:
+        _run_workers(kind, config, out, trials, storage, name, workers, fit_args, keypoints, seed)
+    if worker_only:
+        return {}
+    return summarise(study, space, out, evaluate, log)
+
+
+def _run_workers(kind, config, out, trials, storage, name, workers, fit_args, keypoints, seed):
+    """``workers`` local processes on the same study, each with a share of the cores."""
+
+    def command(worker: int) -> list[str]:
+        return [
+            sys.executable, "-m", "lit_attention", "sweep", kind, "--config", str(config),
+            "--out", str(out), "--trials", str(trials), "--study", name, "--keypoints",
+            str(keypoints), "--seed", str(seed + worker),  # each worker samples its own
+            "--worker", *(["--storage", storage] if storage else []), "--", *fit_args,
+        ]  # fmt: skip
+
+    threads = str(max(1, (os.cpu_count() or 1) // workers))
+    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+    processes = [subprocess.Popen(command(i), env=env) for i in range(workers)]
+    codes = [process.wait() for process in processes]
+    if any(codes):
+        raise SweepError(f"sweep workers exited with {codes}; see the output above")
+
+
+def summarise(study: optuna.Study, space: Space, out: Path, evaluate: bool, log) -> dict:
+    """The results table, the plots and (once) the best trial's closed-loop evaluation."""
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if not complete:
+        raise SweepError(f"the study {study.study_name!r} has no completed trial")
+    best = study.best_trial
+    summary = {
+        "study": study.study_name,
+        "best_trial": best.number,
+        "best_value": best.value,
+        "best_params": best.params,
+        "best_window": best.user_attrs.get("window"),
+        "best_checkpoint": best.user_attrs.get("checkpoint"),
+        "trials": [_trial_row(t) for t in study.get_trials(deepcopy=False)],
+    }
+    result_path = out / "best_result.json"
+    if evaluate and best.user_attrs.get("checkpoint"):
+        from lit_attention.experiments import evaluate_checkpoint
+
+        if (
+            not result_path.is_file()
+            or json.loads(result_path.read_text()).get("checkpoint")
+            != best.user_attrs["checkpoint"]
+        ):
+            evaluate_checkpoint(best.user_attrs["checkpoint"], out=result_path, workers=2)
+        result = json.loads(result_path.read_text())
+        summary["best_success_rate"] = result["success_rate"]
+    atomic_write_json(out / "sweep.json", summary)
+    atomic_write_bytes(out / "results.md", _table(summary).encode())
+    _plots(study, space, out)
+    log(_table(summary) + f"wrote {out / 'results.md'}")
+    return summary
+
+
+def _trial_row(trial: optuna.trial.FrozenTrial) -> dict:
+    return {
+        "number": trial.number, "state": trial.state.name, "value": trial.value,
+        "params": trial.params, "window": trial.user_attrs.get("window"),
+        "epochs": trial.user_attrs.get("epochs"), "seconds": trial.user_attrs.get("seconds"),
+    }  # fmt: skip
+
+
+def _table(summary: dict) -> str:
+    lines = [
+        "| trial | state | parameters | val/loss | epochs | seconds |",
+        "|---|---|---|---|---|---|",
+    ]
+    for row in summary["trials"]:
+        window = row["window"]
+        params = f"{window[0]}x{window[1]}" if window else row["params"]
+        value = "-" if row["value"] is None else f"{row['value']:.5f}"
+        lines.append(f"| {row['number']} | {row['state']} | {params} | {value} | "
+                     f"{row['epochs'] if row['epochs'] is not None else '-'} | "
+                     f"{row['seconds'] if row['seconds'] is not None else '-'} |")  # fmt: skip
+    best = f"best: trial {summary['best_trial']}, val/loss {summary['best_value']:.5f}"
+    if "best_success_rate" in summary:
+        best += f", closed-loop success {summary['best_success_rate']:.3f} (best_result.json)"
+    return "\n".join(lines) + f"\n\n{best}\n"
+
+
+def _plots(study: optuna.Study, space: Space, out: Path) -> None:
+    """Optuna's optimisation history and (window size) contour plots, as PNG."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from optuna.visualization import matplotlib as plots
+
+    figures = {"optimization_history.png": lambda: plots.plot_optimization_history(study)}
+    if space.kind == "window-size":
+        figures["contour.png"] = lambda: plots.plot_contour(study)
+    for filename, draw in figures.items():
+        try:
+            axes = draw()
+        except (ValueError, TypeError, RuntimeError):
+            continue  # too few completed trials for this plot
+        figure = axes.flat[0].figure if hasattr(axes, "flat") else axes.figure
+        figure.savefig(out / filename, dpi=100, bbox_inches="tight")
+        plt.close(figure)

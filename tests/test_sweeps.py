@@ -1,0 +1,111 @@
+"""Optuna sweeps: window sizes and keypoints, shared storage, resume after a kill, bad input."""
+
+from __future__ import annotations
+
+import json
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import optuna
+import pytest
+
+from lit_attention.cli import main
+from lit_attention.sweeps import JOURNAL, window_size
+from tests.tiny import ROOT
+
+COORD = ROOT / "configs/attention_coord_32x24.yaml"
+
+
+def tiny_fit_args(dataset: Path, tmp_path: Path, epochs: int = 1) -> list[str]:
+    override = tmp_path / "sweep_tiny.yaml"
+    override.write_text(
+        f"data:\n  init_args:\n    root: {dataset}\n"
+        f"trainer:\n  max_epochs: {epochs}\n  default_root_dir: {tmp_path}\n"
+    )
+    return ["--config", str(override)]
+
+
+def journal_study(out: Path, name: str) -> optuna.Study:
+    backend = optuna.storages.journal.JournalFileBackend(str(out / JOURNAL))
+    return optuna.load_study(study_name=name, storage=optuna.storages.JournalStorage(backend))
+
+
+def test_window_offsets_map_to_the_thesis_range():
+    assert window_size(0.0, 0.0) == (24, 24)
+    assert window_size(1.0, 1.0) == (128, 96)
+    assert window_size(0.5, 0.5) == (76, 60)
+
+
+def test_two_workers_share_one_study_without_losing_or_repeating_trials(tiny_dataset, tmp_path):
+    out = tmp_path / "sweep"
+    fit = tiny_fit_args(tiny_dataset, tmp_path)
+    args = ["sweep", "window-size", "--config", str(COORD), "--out", str(out), "--trials", "3",
+            "--workers", "2", "--no-evaluate", "--", *fit]  # fmt: skip
+    assert main(args) == 0
+    study = journal_study(out, "window-size-attention_coord_32x24")
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    assert sorted(t.number for t in complete) == [0, 1, 2]
+    assert len({tuple(t.params.values()) for t in complete}) == 3  # each worker samples its own
+    summary = json.loads((out / "sweep.json").read_text())
+    assert summary["best_value"] == min(t.value for t in complete)
+    assert (out / "results.md").is_file() and (out / "optimization_history.png").is_file()
+    for trial in complete:
+        assert Path(trial.user_attrs["checkpoint"]).is_file()
+
+
+@pytest.mark.slow
+def test_a_killed_sweep_resumes_and_completes(tiny_dataset, tmp_path):
+    out = tmp_path / "sweep"
+    command = [str(Path(sys.executable).with_name("lit-attention")), "sweep", "window-size",
+               "--config", str(COORD), "--out", str(out), "--trials", "3", "--no-evaluate",
+               "--", *tiny_fit_args(tiny_dataset, tmp_path, epochs=4)]  # fmt: skip
+    process = subprocess.Popen(command, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    name = "window-size-attention_coord_32x24"
+    deadline = time.monotonic() + 240
+    running = []
+    while time.monotonic() < deadline and process.poll() is None:
+        time.sleep(0.3)
+        if (out / JOURNAL).is_file():
+            trials = journal_study(out, name).get_trials()
+            running = [t for t in trials if t.number >= 1 and t.state.name == "RUNNING"]
+            if running:
+                break
+    assert running, "the sweep never reached its second trial"
+    process.send_signal(signal.SIGKILL)
+    process.wait()
+    resumed = subprocess.run(command, capture_output=True, text=True, timeout=600)
+    assert resumed.returncode == 0, resumed.stderr[-2000:]
+    states = {t.number: t.state.name for t in journal_study(out, name).get_trials()}
+    assert states[running[0].number] == "FAIL"  # the killed trial, run again as a new one
+    assert list(states.values()).count("COMPLETE") == 3
+
+
+def test_a_feature_index_sweep_tries_one_keypoint_per_trial(tiny_dataset, tiny_dsae, tmp_path):
+    out = tmp_path / "features"
+    fit = [*tiny_fit_args(tiny_dataset, tmp_path), "--model.dsae_checkpoint", str(tiny_dsae)]
+    args = ["sweep", "feature-index", "--config", str(ROOT / "configs/heuristic_32x24.yaml"),
+            "--out", str(out), "--keypoints", "4", "--trials", "2", "--no-evaluate", "--", *fit]  # fmt: skip
+    assert main(args) == 0
+    summary = json.loads((out / "sweep.json").read_text())
+    indices = [row["params"]["feature_index"] for row in summary["trials"]]
+    assert len(set(indices)) == 2 and all(0 <= i < 4 for i in indices)
+
+
+def test_bad_sweep_input_is_one_line(tiny_dataset, tmp_path, capsys):
+    fit = tiny_fit_args(tiny_dataset, tmp_path)
+    base = ["sweep", "window-size", "--config", str(COORD), "--no-evaluate"]
+    assert main([*base, "--out", str(tmp_path / "a"), "--trials", "1", "--", *fit]) == 0
+    capsys.readouterr()
+    assert main([*base, "--out", str(tmp_path / "a"), "--trials", "2", "--", *fit]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert "a study named 'window-size-attention_coord_32x24' already exists with other" in error
+    unreachable = f"sqlite:///{tmp_path}/missing/dir/study.db"
+    assert main([*base, "--out", str(tmp_path / "b"), "--storage", unreachable, "--", *fit]) == 2
+    assert "cannot reach the study storage" in capsys.readouterr().err
+    assert main(["sweep", "size", "--config", str(COORD), "--out", str(tmp_path / "c")]) == 2
+    assert (
+        "unknown sweep 'size'; choose one of window-size, feature-index" in capsys.readouterr().err
+    )
