@@ -86,8 +86,9 @@ def test_a_killed_sweep_resumes_and_completes(tiny_dataset, tmp_path):
 def test_a_feature_index_sweep_tries_one_keypoint_per_trial(tiny_dataset, tiny_dsae, tmp_path):
     out = tmp_path / "features"
     fit = [*tiny_fit_args(tiny_dataset, tmp_path), "--model.dsae_checkpoint", str(tiny_dsae)]
-    args = ["sweep", "feature-index", "--config", str(ROOT / "configs/heuristic_32x24.yaml"),
-            "--out", str(out), "--keypoints", "4", "--trials", "2", "--no-evaluate", "--", *fit]  # fmt: skip
+    config = ROOT / "configs/heuristic_32x24.yaml"
+    args = ["sweep", "feature-index", "--config", str(config), "--out", str(out),
+            "--keypoints", "4", "--trials", "2", "--no-evaluate", "--", *fit]  # fmt: skip
     assert main(args) == 0
     summary = json.loads((out / "sweep.json").read_text())
     indices = [row["params"]["feature_index"] for row in summary["trials"]]
