@@ -110,3 +110,64 @@ def test_bad_sweep_input_is_one_line(tiny_dataset, tmp_path, capsys):
     assert (
         "unknown sweep 'size'; choose one of window-size, feature-index" in capsys.readouterr().err
     )
+
+
+def _postgres_bin() -> Path | None:
+    found = sorted(Path("/usr/lib/postgresql").glob("*/bin/pg_ctl"))
+    return found[-1].parent if found else None
+
+
+@pytest.fixture
+def postgres_url():
+    """A PostgreSQL server of the distribution's packages, in a temporary directory, on a free
+    local port; stopped afterwards. Skipped where PostgreSQL is not installed (.ci/run
+    installs it)."""
+    import os
+    import pwd
+    import shutil
+    import socket
+    import tempfile
+
+    binaries = _postgres_bin()
+    if binaries is None:
+        pytest.skip("PostgreSQL is not installed (apt-get install postgresql)")
+    root = Path(tempfile.mkdtemp(prefix="lit-attention-postgres-"))  # pytest's tmp is 0700
+    data, sockets = root / "data", root / "sockets"
+    sockets.mkdir()
+    as_user: list[str] = []
+    if os.geteuid() == 0:  # initdb refuses to run as root
+        user = pwd.getpwnam("postgres")
+        for path in (root, sockets):
+            os.chown(path, user.pw_uid, user.pw_gid)
+        as_user = ["runuser", "-u", "postgres", "--"]
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        port = probe.getsockname()[1]
+
+    def run(*command: str) -> None:  # no pipes: the server would hold them open
+        subprocess.run([*as_user, *command], check=True, timeout=120,
+                       stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+
+    run(str(binaries / "initdb"), "-D", str(data), "-A", "trust", "-U", "postgres")
+    options = f"-p {port} -k {sockets} -c listen_addresses=127.0.0.1"
+    log = str(root / "server.log")
+    run(str(binaries / "pg_ctl"), "-D", str(data), "-o", options, "-l", log, "-w", "start")
+    try:
+        yield f"postgresql://postgres@127.0.0.1:{port}/postgres"
+    finally:
+        run(str(binaries / "pg_ctl"), "-D", str(data), "-m", "fast", "-w", "stop")
+        shutil.rmtree(root, ignore_errors=True)
+
+
+@pytest.mark.slow
+def test_workers_share_a_study_on_a_postgresql_server(tiny_dataset, tmp_path, postgres_url):
+    out = tmp_path / "sweep"
+    fit = tiny_fit_args(tiny_dataset, tmp_path)
+    args = ["sweep", "window-size", "--config", str(COORD), "--out", str(out), "--trials", "3",
+            "--workers", "2", "--storage", postgres_url, "--no-evaluate", "--", *fit]  # fmt: skip
+    assert main(args) == 0
+    study = optuna.load_study(study_name="window-size-attention_coord_32x24", storage=postgres_url)
+    complete = study.get_trials(states=(optuna.trial.TrialState.COMPLETE,))
+    assert sorted(t.number for t in complete) == [0, 1, 2]
+    assert json.loads((out / "sweep.json").read_text())["best_value"] == study.best_value
+    assert not (out / JOURNAL).exists()  # the server holds the study
