@@ -43,7 +43,6 @@ TEST_DISTRACTORS = ("dataset", "scene", "random")
 """``dataset``: the episodes' own distractors; ``scene``: the scene's fixed distractors placed
 afresh; ``random``: the episodes' distractors plus three random ones each."""
 _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
-_EPISODES_PER_TASK = 1  # one episode a task: the workers stay evenly loaded to the end
 _WATCH_S = 0.25  # how often the parent reads the workers' episode start times
 
 
@@ -310,9 +309,9 @@ class RolloutRunner:
         if self.workers == 1:
             return list(self._run_inline(policy, episodes, progress))
         snapshot, token = snapshot_of(policy), uuid.uuid4().hex
-        # Chunks of at most _EPISODES_PER_TASK, small enough that every worker gets one.
-        size = max(1, min(_EPISODES_PER_TASK, -(-len(episodes) // self.workers)))
-        queue = [_Chunk(i, list(episodes[i : i + size])) for i in range(0, len(episodes), size)]
+        # One episode a chunk, the policy built once per worker: the workers stay evenly
+        # loaded to the end.
+        queue = [_Chunk(i, [spec]) for i, spec in enumerate(episodes)]
         results: dict[int, list[EpisodeResult]] = {}
         running: dict[Future, _Chunk] = {}
         try:

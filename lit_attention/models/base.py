@@ -50,11 +50,6 @@ def family_mismatch(stored: str, wanted: str) -> str:
     )
 
 
-def stored_policy_class(checkpoint_path: str | Path) -> str | None:
-    """The policy class recorded in a checkpoint file (``None`` if it records none)."""
-    return read_checkpoint(checkpoint_path).get(POLICY_CLASS_KEY)
-
-
 def policy_from_checkpoint(
     checkpoint: dict[str, Any], expected: type[BasePolicy] | None = None
 ) -> BasePolicy:
