@@ -36,6 +36,9 @@ TRAIN_OVERHEAD = 0.9
 # episodes (2 workers) for CoordConv 32x24: an epoch with rollouts costs at most 3x one without.
 EPOCH_ROLLOUT_OVERHEAD = 1 / 3
 
+# bench/sweep.py: wall time of the same window-size trials with one local worker / two.
+SWEEP_TWO_WORKERS = 1.5
+
 MISSED_EXIT = 1  # a budget was missed
 NO_DATA_EXIT = 2  # the benchmark's dataset is missing or unreadable
 

@@ -224,9 +224,11 @@ def run_sweep(
     seed: int = 0,
     evaluate: bool = True,
     worker_only: bool = False,
+    enqueue: Sequence[dict] = (),
     log: Callable[[str], None] = print,
 ) -> dict:
-    """Run (or resume, or join) a sweep and summarise it; returns the summary."""
+    """Run (or resume, or join) a sweep and summarise it; returns the summary. ``enqueue``:
+    parameters of the first trials of a new study (``bench/sweep.py`` fixes them)."""
     if kind not in SWEEPS:
         raise SweepError(f"unknown sweep {kind!r}; choose one of {', '.join(SWEEPS)}")
     config, out = Path(config), Path(out)
@@ -243,6 +245,9 @@ def run_sweep(
     definition = {"sweep": kind, "config": str(config), "fit_args": list(fit_args),
                   "trials": trials, "keypoints": keypoints}  # fmt: skip
     study = open_study(space, out, storage, name, definition, seed)
+    if enqueue and not study.get_trials(deepcopy=False):
+        for params in enqueue:
+            study.enqueue_trial(params)
     if (dead := fail_dead_trials(study)) and not worker_only:
         log(f"{dead} trials of a killed sweep will run again")
     if workers == 1:
