@@ -22,6 +22,7 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -36,7 +37,7 @@ WINDOW_WIDTHS = (24, 128)  # the window-size search space (original code section
 WINDOW_HEIGHTS = (24, 96)
 RANDOM_TRIALS = 5  # random trials before the Gaussian process (original code: 5 Sobol trials)
 WINDOW_TRIALS = 64  # original code: 64 trials
-COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING, TrialState.WAITING)
+COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING)  # toward --trials
 JOURNAL = "study.journal"
 
 
@@ -169,7 +170,9 @@ def train_trial(trial: optuna.Trial, space: Space, base_args: list[str], out: Pa
         "--trainer.logger.init_args.save_dir", str(out), "--trainer.logger.init_args.name",
         "trials", "--trainer.logger.init_args.version", f"trial_{trial.number}",
     ]  # fmt: skip
-    cli = cli_main(args, run=False)
+    with warnings.catch_warnings():  # the sweep's own argv is not LightningCLI's business
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+        cli = cli_main(args, run=False)
     trainer = cli.trainer
     trainer.callbacks[:] = [c for c in trainer.callbacks if not isinstance(c, RolloutEvaluation)]
     trainer.callbacks.append(PruneOnValidation(trial))
@@ -188,7 +191,8 @@ def train_trial(trial: optuna.Trial, space: Space, base_args: list[str], out: Pa
 
 def work(study: optuna.Study, space: Space, base_args: list[str], out: Path, trials: int,
          log: Callable[[str], None] = print) -> None:  # fmt: skip
-    """Run trials until the study holds ``trials`` of them (finished, pruned or running)."""
+    """Run trials until the study holds ``trials`` of them (finished, pruned or running);
+    enqueued (waiting) trials are taken first."""
     while len(study.get_trials(deepcopy=False, states=COUNTED)) < trials:
         trial = study.ask()
         trial.set_user_attr("pid", os.getpid())
