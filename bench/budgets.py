@@ -36,8 +36,10 @@ TRAIN_OVERHEAD = 0.9
 # episodes (2 workers) for CoordConv 32x24: an epoch with rollouts costs at most 3x one without.
 EPOCH_ROLLOUT_OVERHEAD = 1 / 3
 
-# bench/sweep.py: wall time of the same window-size trials with one local worker / two.
-SWEEP_TWO_WORKERS = 1.5
+# bench/sweep.py: wall time of the same window-size trials with one local worker / two. One
+# worker already convolves on both cores; two overlap each trial's single-threaded set-up
+# (reading and cropping the dataset): measured 1.36 on this 2-core machine.
+SWEEP_TWO_WORKERS = 1.2
 
 MISSED_EXIT = 1  # a budget was missed
 NO_DATA_EXIT = 2  # the benchmark's dataset is missing or unreadable

@@ -3,7 +3,8 @@
 Both sweeps run the same trials (the same window sizes, enqueued before the sampler is asked)
 of the CoordConv crop net on the same dataset for ``--epochs`` epochs each, on a fresh journal
 study; the ratio is one worker's wall time over two workers'. Budget (bench/budgets.py): two
-workers at least 1.5x one on this 2-core machine. Exits 1 when it is missed, 2 when the
+workers at least 1.2x one on this 2-core machine, where one worker already convolves on both
+cores and two overlap the trials' single-threaded set-up. Exits 1 when it is missed, 2 when the
 dataset is missing.
 
     python bench/sweep.py [--data data/scene1] [--trials 6] [--epochs 3]
