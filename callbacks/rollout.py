@@ -145,7 +145,11 @@ class RolloutEvaluation(L.Callback):
         frames = annotate_frames(observations, getattr(pl_module, "window", None))
         experiment = getattr(trainer.logger, "experiment", None)
         if hasattr(experiment, "add_figure"):  # a TensorBoard SummaryWriter
-            experiment.add_figure(f"{TAG}/threshold_curve", threshold_figure(summary), step)
+            import matplotlib.pyplot as plt  # after threshold_figure chose the Agg backend
+
+            figure = threshold_figure(summary)
+            experiment.add_figure(f"{TAG}/threshold_curve", figure, step)
+            plt.close(figure)  # a dummy logger (fast_dev_run) would leave it open
             experiment.add_image(f"{TAG}/episode", filmstrip(frames), step, dataformats="HWC")
             encoded = add_animation(experiment, f"{TAG}/animation", frames, step)
         else:
