@@ -177,11 +177,14 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     out = tmp_path / "results"
     args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
             "--override", str(override), "--seeds", "0", "1", "--out", str(out),
+            "--test-distractors", "dataset", "random",
             "--", "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(args) == 0
     name = "attention_coord_32x24+tiny"
     rows = json.loads((out / "results.json").read_text())
     assert rows[0]["name"] == name and rows[0]["runs"] == 2
+    assert rows[1]["name"] == f"{name} [random]"  # each best checkpoint, random distractors
+    assert (out / name / "seed1" / "result_random.json").is_file()
     assert f"| {name} | 2 |" in (out / "results.md").read_text()
     assert sorted(p.name for p in (out / name).iterdir()) == ["seed0", "seed1"]  # no .partial
     result = json.loads((out / name / "seed0" / "result.json").read_text())
