@@ -26,8 +26,11 @@ trainer:
         monitor: val_rollout/success_rate
         mode: max
         save_top_k: 1
-        save_last: true
         filename: best-{epoch}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        filename: last  # every epoch's weights: resume a killed fit from them
+        save_top_k: 1  # (Lightning's save_last only follows a new best checkpoint)
     - class_path: callbacks.rollout.RolloutEvaluation
       init_args:
         every_n_epochs: 1

@@ -30,8 +30,11 @@ trainer:
       init_args:
         monitor: val/loss
         save_top_k: 1
-        save_last: true  # resume a killed fit: --ckpt_path RUN/checkpoints/last.ckpt
         filename: best-{epoch}
+    - class_path: lightning.pytorch.callbacks.ModelCheckpoint
+      init_args:
+        filename: last  # every epoch's weights: resume a killed fit from them
+        save_top_k: 1  # (Lightning's save_last only follows a new best checkpoint)
     - class_path: callbacks.rollout.RolloutEvaluation
       init_args:
         every_n_epochs: 1

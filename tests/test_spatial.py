@@ -124,7 +124,9 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
     small.write_text(
         "model:\n  init_args:\n    keypoints: 8\ndata:\n  init_args:\n    batch_by_demo: true\n"
         "trainer:\n  callbacks:\n    - class_path: lightning.pytorch.callbacks.ModelCheckpoint\n"
-        "      init_args:\n        monitor: val/loss\n        save_last: true\n"
+        "      init_args:\n        monitor: val/loss\n"
+        "    - class_path: lightning.pytorch.callbacks.ModelCheckpoint\n"
+        "      init_args:\n        filename: last\n"
         "    - class_path: callbacks.keypoints.KeypointTracks\n"
     )
     args = ["fit", "--config", str(ROOT / "configs/dsae.yaml"), "--config", str(override),

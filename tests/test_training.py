@@ -161,8 +161,8 @@ def test_checkpoint_selects_on_validation_rollouts_every_third_epoch(tiny_datase
     import torch
 
     callbacks = torch.load(ckpt, weights_only=True)["callbacks"]
-    (state,) = [v for k, v in callbacks.items() if k.startswith("ModelCheckpoint")]
-    assert state["monitor"] == "val_rollout/success_rate"
+    monitors = {v["monitor"] for k, v in callbacks.items() if k.startswith("ModelCheckpoint")}
+    assert monitors == {"val_rollout/success_rate", None}  # the best, and every epoch's
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
     events = EventAccumulator(str(log_dir))
@@ -202,3 +202,15 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert f"seed 1: resuming from {killed / 'checkpoints' / 'last.ckpt'}" in printed
     assert f"{name} seed 0: training" in printed
     assert sorted(p.name for p in (out / name).iterdir()) == ["seed0", "seed1"]
+
+
+def test_last_checkpoint_follows_the_last_epoch_not_the_best(tiny_dataset, tmp_path):
+    import torch
+
+    # mode "max" keeps epoch 0 as the best while val/loss falls: last.ckpt must still move on
+    args = tiny_config(ROOT / "configs/full_32x24.yaml", tiny_dataset, tmp_path, every_n_epochs=99,
+                       mode="max")  # fmt: skip
+    assert main(["fit", *args, "--trainer.max_epochs", "3"]) == 0
+    (run,) = (tmp_path / "runs" / "full_32x24").iterdir()
+    assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 2
+    assert [p.name for p in (run / "checkpoints").glob("best-*.ckpt")] == ["best-epoch=0.ckpt"]

@@ -17,7 +17,10 @@ def tiny_override(dataset: Path, tmp_path: Path, every_n_epochs: int = 1, **chec
     for callback in callbacks:
         if callback["class_path"].endswith("RolloutEvaluation"):
             callback["init_args"].update(episodes=2, workers=1, every_n_epochs=every_n_epochs)
-        if callback["class_path"].endswith("ModelCheckpoint"):
+        if (
+            callback["class_path"].endswith("ModelCheckpoint")
+            and "monitor" in callback["init_args"]
+        ):
             callback["init_args"].update(checkpoint)
     override = {
         "data": {"init_args": {"root": str(dataset), "demos": None, "test_trajectories": None}},
