@@ -7,7 +7,6 @@ checkpoint, say) is refused instead of executed.
 
 from __future__ import annotations
 
-import hashlib
 import pickle
 import zipfile
 from pathlib import Path
@@ -39,15 +38,6 @@ def read_checkpoint(path: str | Path) -> dict[str, Any]:
     if not isinstance(checkpoint, dict):
         raise CheckpointError(f"{path} holds a {type(checkpoint).__name__}, not a checkpoint")
     return checkpoint
-
-
-def file_digest(path: str | Path) -> str:
-    """sha256 of a file's bytes (keys caches of what a checkpoint computes)."""
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        while block := handle.read(1 << 22):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def init_kwargs(checkpoint: dict[str, Any]) -> dict[str, Any]:

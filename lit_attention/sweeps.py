@@ -27,6 +27,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import lightning as L
 import optuna
 from optuna.trial import TrialState
 
@@ -140,24 +141,21 @@ def _alive(pid: int) -> bool:
     return not (stat.is_file() and stat.read_text().split(") ")[-1].startswith("Z"))
 
 
-class PruneOnValidation:
-    """Lightning callback factory: reports ``val/loss`` after every validation epoch to the
-    trial and stops a hopeless trial (Optuna's median pruner decides)."""
+class PruneOnValidation(L.Callback):
+    """Reports ``val/loss`` to the trial after every validation epoch and stops a hopeless
+    trial (Optuna's median pruner decides)."""
 
-    def __new__(cls, trial: optuna.Trial):
-        import lightning as L
+    def __init__(self, trial: optuna.Trial):
+        self.trial = trial
 
-        class _Pruning(L.Callback):
-            def on_validation_end(self, trainer, pl_module) -> None:
-                value = trainer.callback_metrics.get("val/loss")
-                if trainer.sanity_checking or value is None:
-                    return
-                trial.report(float(value), trainer.current_epoch)
-                if trial.should_prune():
-                    trainer.should_stop = True
-                    trial.set_user_attr("pruned_at_epoch", trainer.current_epoch)
-
-        return _Pruning()
+    def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        value = trainer.callback_metrics.get("val/loss")
+        if trainer.sanity_checking or value is None:
+            return
+        self.trial.report(float(value), trainer.current_epoch)
+        if self.trial.should_prune():
+            trainer.should_stop = True
+            self.trial.set_user_attr("pruned_at_epoch", trainer.current_epoch)
 
 
 def train_trial(trial: optuna.Trial, space: Space, base_args: list[str], out: Path) -> float:

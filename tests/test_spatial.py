@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import json
 import shutil
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -145,22 +144,17 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
 
 
 # --- the keypoint controller ---------------------------------------------------------------
-@pytest.fixture
-def dsae_checkpoint(tiny_dsae) -> Path:
-    return tiny_dsae
-
-
-def test_a_dsae_checkpoint_of_another_size_is_refused(dsae_checkpoint, tmp_path):
+def test_a_dsae_checkpoint_of_another_size_is_refused(tiny_dsae, tmp_path):
     with pytest.raises(ValueError, match="has 4 keypoints, the config says 64"):
-        load_dsae_encoder(dsae_checkpoint, keypoints=64)
+        load_dsae_encoder(tiny_dsae, keypoints=64)
     other = tmp_path / "other.ckpt"
     torch.save({"hyper_parameters": {}, "state_dict": {}}, other)
     with pytest.raises(ValueError, match="is not a DeepSpatialAutoencoder checkpoint"):
         load_dsae_encoder(other)
 
 
-def test_keypoint_features_are_cached_per_dsae_and_match_act(dsae_checkpoint, tiny_dataset):
-    policy = KeypointPolicy(str(dsae_checkpoint)).eval()
+def test_keypoint_features_are_cached_per_dsae_and_match_act(tiny_dsae, tiny_dataset):
+    policy = KeypointPolicy(str(tiny_dsae)).eval()
     datamodule = DemonstrationDataModule(root=str(tiny_dataset))
     datamodule.input_spec, datamodule.feature_key = policy.input_spec, policy.feature_key
     datamodule.frozen_features = policy.frozen_features
@@ -188,10 +182,10 @@ def test_keypoint_features_are_cached_per_dsae_and_match_act(dsae_checkpoint, ti
     shutil.rmtree(tiny_dataset / "features")
 
 
-def test_the_keypoint_controller_trains_and_rolls_out(dsae_checkpoint, tiny_dataset, tmp_path):
+def test_the_keypoint_controller_trains_and_rolls_out(tiny_dsae, tiny_dataset, tmp_path):
     override = tiny_override(tiny_dataset, tmp_path)
     args = ["fit", "--config", str(ROOT / "configs/keypoint_controller.yaml"),
-            "--config", str(override), "--model.dsae_checkpoint", str(dsae_checkpoint),
+            "--config", str(override), "--model.dsae_checkpoint", str(tiny_dsae),
             "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(args) == 0
     (run,) = (tmp_path / "runs" / "keypoint_controller").iterdir()
@@ -200,10 +194,10 @@ def test_the_keypoint_controller_trains_and_rolls_out(dsae_checkpoint, tiny_data
     shutil.rmtree(tiny_dataset / "features")
 
 
-def test_the_heuristic_crop_follows_a_keypoint_not_the_target(dsae_checkpoint, tiny_dataset):
+def test_the_heuristic_crop_follows_a_keypoint_not_the_target(tiny_dsae, tiny_dataset):
     from lit_attention.eval.rollout import ModuleSnapshot
 
-    policy = HeuristicCropPolicy(str(dsae_checkpoint), feature_index=2).eval()
+    policy = HeuristicCropPolicy(str(tiny_dsae), feature_index=2).eval()
     dataset = open_dataset(tiny_dataset)
     images = np.asarray(dataset.arrays[keys.IMAGE][:6])
     centres = policy.window_centres(images, np.full((6, 2), np.nan))
@@ -215,4 +209,4 @@ def test_the_heuristic_crop_follows_a_keypoint_not_the_target(dsae_checkpoint, t
     rebuilt = ModuleSnapshot.of(policy).build()  # workers rebuild it from its hparams
     assert rebuilt.feature_index == 2 and rebuilt.input_spec == policy.input_spec
     with pytest.raises(ValueError, match="feature_index 9 is not a keypoint of the DSAE"):
-        HeuristicCropPolicy(str(dsae_checkpoint), feature_index=9)
+        HeuristicCropPolicy(str(tiny_dsae), feature_index=9)

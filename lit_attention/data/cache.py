@@ -13,7 +13,6 @@ Everything is written inside ``NAME.partial/`` and renamed into place only when 
 
 from __future__ import annotations
 
-import hashlib
 import json
 import os
 import shutil
@@ -25,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from lit_attention import keys
+from lit_attention.hashing import sha256_file
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task
@@ -86,14 +86,6 @@ def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
-
-
-def sha256_file(path: Path, chunk: int = 1 << 22) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        while block := handle.read(chunk):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 # --- writing ------------------------------------------------------------------------------

@@ -198,19 +198,20 @@ class BasePolicy(L.LightningModule):
         or ``None`` when it reads the whole image (or no image)."""
         if self.input_spec.kind != "crop":
             return None
-        image = np.asarray(observation[keys.IMAGE])
-        centre = self.window_centres(image[None], np.asarray(observation[keys.TARGET_PIXEL])[None])
-        return window_boxes(centre, self.input_spec, (image.shape[1], image.shape[0]))[0]
+        height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
+        return window_boxes(self._centre(observation), self.input_spec, (width, height))[0]
+
+    def _centre(self, observation: dict[str, Any]) -> np.ndarray:
+        """:meth:`window_centres` of one observation: ``(1, 2)``."""
+        image = np.asarray(observation[keys.IMAGE])[None]
+        return self.window_centres(image, np.asarray(observation[keys.TARGET_PIXEL])[None])
 
     @torch.no_grad()
     def act(self, observation: dict[str, Any]) -> np.ndarray:
         """The action for one raw simulator observation (uint8 image, target pixel, pose)."""
         if self.training:
             self.eval()
-        centre = None
-        if self.input_spec.kind == "crop":
-            image = np.asarray(observation[keys.IMAGE])[None]
-            centre = self.window_centres(image, np.asarray(observation[keys.TARGET_PIXEL])[None])
+        centre = self._centre(observation) if self.input_spec.kind == "crop" else None
         inputs = observation_inputs(observation, self.input_spec, centre)
         batch = {k: torch.from_numpy(v).to(self.device) for k, v in inputs.items()}
         # Always fp32, even when called inside a bf16 autocast region (a callback during

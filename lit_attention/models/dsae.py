@@ -32,6 +32,7 @@ from lit_attention.nn.spatial import (
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
 DSAE_LEARNING_RATE = 1e-3  # Adam 1e-3 (original code section 4)
+DSAE_INPUT = InputSpec("full", *BASE_SIZE)  # the whole 128x96 image
 THESIS_WEIGHTS = (0.0, 1.0, 1.0)  # reconstruction, g_slow, action: the final runs'
 _GRAY = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
 
@@ -112,7 +113,7 @@ class DeepSpatialAutoencoder(L.LightningModule):
         self.save_hyperparameters()
         self.weights = dict(zip(("reconstruction", "slow", "action"), weights, strict=True))
         self.lr = lr
-        self.input_spec = InputSpec("full", *BASE_SIZE)
+        self.input_spec = DSAE_INPUT
         self.encoder = DSAEEncoder(keypoints, channels_last=channels_last)
         self.decoder = DSAEDecoder(self.encoder.latent_dim)
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=1)

@@ -18,11 +18,13 @@ import numpy as np
 import torch
 
 from lit_attention import keys
-from lit_attention.checkpoints import CheckpointError, file_digest, read_checkpoint
+from lit_attention.checkpoints import CheckpointError, read_checkpoint
+from lit_attention.hashing import sha256_file
 from lit_attention.models.base import LEARNING_RATE, BasePolicy
+from lit_attention.models.dsae import DSAE_INPUT
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.nn.spatial import ActionHead, DSAEEncoder, keypoint_pixels
-from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs
+from lit_attention.preprocess import BASE_SIZE, network_inputs
 
 KEYPOINT_LEARNING_RATE = 1e-3  # keypoint controller: Adam 1e-3 (original code section 4)
 _ENCODER_PREFIX = "encoder."
@@ -75,9 +77,9 @@ class KeypointPolicy(BasePolicy):
         self.save_hyperparameters()
         self.encoder = load_dsae_encoder(dsae_checkpoint, keypoints)
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=2)
-        self.input_spec = InputSpec("full", *BASE_SIZE)
+        self.input_spec = DSAE_INPUT
         # The DataModule's feature cache is valid for this DSAE's weights only.
-        self.feature_key = f"dsae-{file_digest(dsae_checkpoint)[:16]}"
+        self.feature_key = f"dsae-{sha256_file(dsae_checkpoint)[:16]}"
 
     def train(self, mode: bool = True) -> KeypointPolicy:
         super().train(mode)
@@ -149,12 +151,11 @@ class HeuristicCropPolicy(HardAttentionPolicy):
     @torch.no_grad()
     def window_centres(self, images: np.ndarray, target_pixels: np.ndarray) -> np.ndarray:
         """Keypoint ``feature_index`` of each frame, in the frames' pixels (never the target)."""
-        spec = InputSpec("full", *BASE_SIZE)
         centres = []
         for start in range(0, len(images), _LOCATE_BATCH):
             chunk = np.asarray(images[start : start + _LOCATE_BATCH])
             inputs = network_inputs(
-                chunk, np.zeros((len(chunk), 2)), np.zeros((len(chunk), 6)), spec
+                chunk, np.zeros((len(chunk), 2)), np.zeros((len(chunk), 6)), DSAE_INPUT
             )
             frames = torch.from_numpy(inputs[keys.INPUT]).to(self.device)
             latent = self.locator(frames)
