@@ -115,6 +115,16 @@ def test_dsae_batches_carry_demo_index_and_input_pixels(tiny_dataset):
 def test_bad_dsae_weights_are_refused():
     with pytest.raises(ValueError, match="not all zero"):
         DeepSpatialAutoencoder(reconstruction_weight=0, slow_weight=0, action_weight=0)
+    with pytest.raises(ValueError, match="temperature must be positive, got 0"):
+        DeepSpatialAutoencoder(temperature=0)
+
+
+def test_a_lower_start_temperature_sharpens_the_softmax():
+    maps = torch.zeros(1, 1, 5, 5)
+    maps[0, 0, 4, 4] = 1.0  # one weakly brighter location
+    faithful = DeepSpatialAutoencoder(keypoints=1).encoder.softargmax(maps)
+    sharp = DeepSpatialAutoencoder(keypoints=1, temperature=0.1).encoder.softargmax(maps)
+    assert sharp[0, 0, 0] > 0.99 > 0.2 > faithful[0, 0, 0] > 0  # pulled to x = 1 only when sharp
 
 
 def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):

@@ -24,6 +24,7 @@ from lit_attention import keys
 from lit_attention.nn.spatial import (
     DSAE_KEYPOINTS,
     RECONSTRUCTION_SIZE,
+    SOFTMAX_TEMPERATURE,
     ActionHead,
     DSAEDecoder,
     DSAEEncoder,
@@ -93,6 +94,8 @@ class DeepSpatialAutoencoder(L.LightningModule):
         action_weight: weight of the action loss.
         lr: Adam learning rate (original code: 1e-3).
         channels_last: keep the encoder in channels-last memory format (faster on the CPU).
+        temperature: initial soft-argmax temperature, learnt from there (original code: 1).
+            A lower start sharpens the softmax from the first step (see the README).
     """
 
     def __init__(
@@ -103,6 +106,7 @@ class DeepSpatialAutoencoder(L.LightningModule):
         action_weight: float = THESIS_WEIGHTS[2],
         lr: float = DSAE_LEARNING_RATE,
         channels_last: bool = True,
+        temperature: float = SOFTMAX_TEMPERATURE,
     ):
         super().__init__()
         weights = (reconstruction_weight, slow_weight, action_weight)
@@ -114,7 +118,7 @@ class DeepSpatialAutoencoder(L.LightningModule):
         self.weights = dict(zip(("reconstruction", "slow", "action"), weights, strict=True))
         self.lr = lr
         self.input_spec = DSAE_INPUT
-        self.encoder = DSAEEncoder(keypoints, channels_last=channels_last)
+        self.encoder = DSAEEncoder(keypoints, channels_last=channels_last, temperature=temperature)
         self.decoder = DSAEDecoder(self.encoder.latent_dim)
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=1)
         self.keypoint_distance = KeypointDistance(keypoints)

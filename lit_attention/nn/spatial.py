@@ -17,6 +17,7 @@ DSAE_KEYPOINTS = 64  # original code: 64 features, 128 numbers
 DSAE_KERNELS = (7, 5, 5)  # conv 7x7 s2, 5x5 s1, 5x5 s1, no padding (original code)
 DSAE_STRIDES = (2, 1, 1)
 RECONSTRUCTION_SIZE = (32, 24)  # grayscale width x height the decoder reconstructs
+SOFTMAX_TEMPERATURE = 1.0  # initial soft-argmax temperature, learnt from there (original code)
 
 
 class SpatialSoftArgmax(nn.Module):
@@ -27,8 +28,10 @@ class SpatialSoftArgmax(nn.Module):
     the sub-pixel precision that the keypoints are for.
     """
 
-    def __init__(self, temperature: float = 1.0):
+    def __init__(self, temperature: float = SOFTMAX_TEMPERATURE):
         super().__init__()
+        if temperature <= 0:
+            raise ValueError(f"the soft-argmax temperature must be positive, got {temperature}")
         self.temperature = nn.Parameter(torch.tensor(float(temperature)))
 
     def forward(self, features: torch.Tensor) -> torch.Tensor:
@@ -46,12 +49,16 @@ class SpatialSoftArgmax(nn.Module):
 
 class DSAEEncoder(nn.Module):
     """Conv 7x7 s2, 5x5 s1, 5x5 s1 (no padding), each BatchNorm + ReLU, with channels
-    ``(4k, 2k, k)`` for ``k`` keypoints (256, 128, 64 for 64), then the spatial soft-argmax.
-    Returns ``(B, 2k)``: x0, y0, x1, y1, ...
+    ``(4k, 2k, k)`` for ``k`` keypoints (256, 128, 64 for 64), then the spatial soft-argmax
+    starting from ``temperature``. Returns ``(B, 2k)``: x0, y0, x1, y1, ...
     """
 
     def __init__(
-        self, keypoints: int = DSAE_KEYPOINTS, in_channels: int = 3, channels_last: bool = True
+        self,
+        keypoints: int = DSAE_KEYPOINTS,
+        in_channels: int = 3,
+        channels_last: bool = True,
+        temperature: float = SOFTMAX_TEMPERATURE,
     ):
         super().__init__()
         if keypoints < 1:
@@ -63,7 +70,7 @@ class DSAEEncoder(nn.Module):
             layers += [nn.Conv2d(previous, out, kernel, stride), nn.BatchNorm2d(out), nn.ReLU()]
             previous = out
         self.convs = nn.Sequential(*layers)
-        self.softargmax = SpatialSoftArgmax()
+        self.softargmax = SpatialSoftArgmax(temperature)
         self.keypoints = keypoints
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.convs.to(memory_format=self.memory_format)
