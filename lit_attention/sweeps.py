@@ -4,7 +4,8 @@
 [24, 96] pixels (rounded), 5 random trials then Optuna's Gaussian-process sampler (the thesis
 used Ax's GP with expected improvement), objective the best validation loss, hopeless trials
 pruned from the per-epoch validation loss. ``run_sweep("feature-index", ...)``: one trial per
-keypoint of the DSAE (grid sampler), objective the same.
+keypoint of the DSAE (each keypoint queued once, so concurrent workers never repeat one),
+objective the same.
 
 Each trial trains the config through the same LightningCLI as ``fit`` (with the sweep's fit
 arguments), in ``OUT/trials/trial_N``, without rollouts; the best trial's checkpoint is then
@@ -18,6 +19,7 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import socket
 import subprocess
 import sys
@@ -73,10 +75,32 @@ class Space:
     def sampler(self, seed: int) -> optuna.samplers.BaseSampler:
         if self.kind == "window-size":
             return optuna.samplers.GPSampler(seed=seed, n_startup_trials=RANDOM_TRIALS)
-        return optuna.samplers.GridSampler({"feature_index": list(range(self.keypoints))}, seed)
+        # a grid sweep's trials are all queued (``grid``); Optuna's GridSampler is not used,
+        # as with ask-and-tell it raises once the grid is done
+        return optuna.samplers.RandomSampler(seed)
 
     def default_trials(self) -> int:
         return WINDOW_TRIALS if self.kind == "window-size" else self.keypoints
+
+    def grid(self, seed: int) -> list[dict] | None:
+        """Every point of a grid sweep in the order the trials take them (``None``: not a
+        grid)."""
+        if self.kind == "window-size":
+            return None
+        points = [{"feature_index": index} for index in range(self.keypoints)]
+        return random.Random(seed).sample(points, len(points))
+
+
+def enqueue_missing(study: optuna.Study, grid: list[dict], trials: int) -> int:
+    """Queue the grid points no trial holds yet, up to ``trials`` trials in all; returns how
+    many. Concurrent workers then take distinct points: Optuna's GridSampler alone lets two
+    workers draw the same point, and a fixed trial count would then skip others."""
+    held = study.get_trials(deepcopy=False, states=(*COUNTED, TrialState.WAITING))
+    taken = [trial.system_attrs.get("fixed_params") or trial.params for trial in held]
+    missing = [point for point in grid if point not in taken][: max(0, trials - len(held))]
+    for point in missing:
+        study.enqueue_trial(point)
+    return len(missing)
 
 
 def open_study(
@@ -242,6 +266,8 @@ def run_sweep(
     trials = space.default_trials() if trials is None else trials
     if trials < 1:
         raise SweepError(f"--trials must be at least 1, got {trials}")
+    if kind == "feature-index" and trials > keypoints:
+        raise SweepError(f"--trials {trials} exceeds the {keypoints} keypoints to try")
     name = study_name or f"{kind}-{config.stem}"
     base_args = ["--config", str(config), *fit_args]
     definition = {"sweep": kind, "config": str(config), "fit_args": list(fit_args),
@@ -252,6 +278,8 @@ def run_sweep(
             study.enqueue_trial(params)
     if (dead := fail_dead_trials(study)) and not worker_only:
         log(f"{dead} trials of a killed sweep will run again")
+    if not worker_only and (grid := space.grid(seed)) is not None:
+        enqueue_missing(study, grid, trials)
     if workers == 1:
         work(study, space, base_args, out, trials, log)
     else:

@@ -83,16 +83,19 @@ def test_a_killed_sweep_resumes_and_completes(tiny_dataset, tmp_path):
     assert list(states.values()).count("COMPLETE") == 3
 
 
-def test_a_feature_index_sweep_tries_one_keypoint_per_trial(tiny_dataset, tiny_dsae, tmp_path):
+def test_a_feature_index_sweep_tries_each_keypoint_once_across_workers(
+    tiny_dataset, tiny_dsae, tmp_path
+):
     out = tmp_path / "features"
     fit = [*tiny_fit_args(tiny_dataset, tmp_path), "--model.dsae_checkpoint", str(tiny_dsae)]
     config = ROOT / "configs/heuristic_32x24.yaml"
-    args = ["sweep", "feature-index", "--config", str(config), "--out", str(out),
-            "--keypoints", "4", "--trials", "2", "--no-evaluate", "--", *fit]  # fmt: skip
+    args = ["sweep", "feature-index", "--config", str(config), "--out", str(out), "--keypoints",
+            "4", "--trials", "3", "--workers", "2", "--no-evaluate", "--", *fit]  # fmt: skip
     assert main(args) == 0
     summary = json.loads((out / "sweep.json").read_text())
     indices = [row["params"]["feature_index"] for row in summary["trials"]]
-    assert len(set(indices)) == 2 and all(0 <= i < 4 for i in indices)
+    # two workers drawing from Optuna's grid sampler at once could both take one keypoint
+    assert len(indices) == len(set(indices)) == 3 and all(0 <= i < 4 for i in indices)
 
 
 def test_bad_sweep_input_is_one_line(tiny_dataset, tmp_path, capsys):
