@@ -13,7 +13,12 @@ from datamodules.demonstrations import DemoBatchSampler, DemonstrationDataModule
 from lit_attention import keys
 from lit_attention.cli import main
 from lit_attention.data.cache import open_dataset
-from lit_attention.models.dsae import DeepSpatialAutoencoder, grayscale_target, slowness
+from lit_attention.models.dsae import (
+    DeepSpatialAutoencoder,
+    KeypointDistance,
+    grayscale_target,
+    slowness,
+)
 from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy, load_dsae_encoder
 from lit_attention.nn.backbone import count_parameters
 from lit_attention.nn.spatial import (
@@ -69,6 +74,20 @@ def test_g_slow_costs_only_the_ends_of_a_linear_track_and_never_joins_demos():
     two_demos = torch.cat([track, track + 5.0])  # a jump between demos is not an acceleration
     index = torch.tensor([0] * 6 + [1] * 6)
     assert slowness(two_demos, index).item() == pytest.approx(4 * (0.1**2 + 0.2**2))
+
+
+def test_keypoint_distances_and_spreads_skip_frames_without_a_target():
+    metric = KeypointDistance(2)
+    target = torch.tensor([[10.0, 10.0], [13.0, 14.0], [float("nan"), 0.0]])
+    still = torch.full((3, 1, 2), 50.0)
+    metric.update(torch.cat([target[:, None].nan_to_num(99.0), still], dim=1), target)
+    assert torch.allclose(
+        metric.compute().float(),
+        torch.tensor([0.0, (2 * 40**2) ** 0.5 / 2 + (37**2 + 36**2) ** 0.5 / 2]),
+    )
+    spreads, target_spread = metric.spreads()
+    assert torch.allclose(spreads.float(), torch.tensor([2.5, 0.0]))  # the tracker moves, 5 px
+    assert torch.isclose(target_spread.float(), torch.tensor(2.5))  # over two frames: +/-2.5
 
 
 def test_grayscale_target_is_an_area_average():

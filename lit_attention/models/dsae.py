@@ -63,25 +63,39 @@ def slowness(latent: torch.Tensor, demo_index: torch.Tensor) -> torch.Tensor:
 
 class KeypointDistance(Metric):
     """Mean pixel distance of every keypoint to the target pixel over a split; ``compute``
-    gives the per-keypoint means (thesis table 6.1 reports the smallest)."""
+    gives the per-keypoint means (thesis table 6.1 reports the smallest). ``spreads`` gives
+    how far each keypoint and the target wander over the split (the root of the summed x and
+    y variances): keypoints that hardly move while the target does cannot be tracking it."""
 
     full_state_update = False
 
     def __init__(self, keypoints: int):
         super().__init__()
-        self.add_state("total", default=torch.zeros(keypoints, dtype=torch.float64),
-                       dist_reduce_fx="sum")  # fmt: skip
-        self.add_state("count", default=torch.tensor(0.0, dtype=torch.float64),
-                       dist_reduce_fx="sum")  # fmt: skip
+        for name, shape in (
+            ("total", (keypoints,)),
+            ("count", ()),
+            ("moments", (2, keypoints + 1, 2)),
+        ):
+            self.add_state(
+                name, default=torch.zeros(shape, dtype=torch.float64), dist_reduce_fx="sum"
+            )
 
     def update(self, pixels: torch.Tensor, target: torch.Tensor) -> None:
-        distance = (pixels - target[:, None, :]).norm(dim=-1)  # (B, k)
         finite = torch.isfinite(target).all(dim=1)  # the target may be behind the camera
-        self.total += distance[finite].double().sum(dim=0)
-        self.count += finite.sum()
+        pixels, target = pixels[finite].double(), target[finite].double()
+        self.total += (pixels - target[:, None, :]).norm(dim=-1).sum(dim=0)  # (k,)
+        self.count += len(target)
+        points = torch.cat([pixels, target[:, None, :]], dim=1)  # (B, k + 1, 2)
+        self.moments += torch.stack([points.sum(dim=0), points.pow(2).sum(dim=0)])
 
     def compute(self) -> torch.Tensor:
         return self.total / self.count.clamp(min=1)
+
+    def spreads(self) -> tuple[torch.Tensor, torch.Tensor]:
+        """Per-keypoint spread ``(k,)`` and the target's, in pixels."""
+        mean, square = self.moments / self.count.clamp(min=1)
+        spread = (square - mean.pow(2)).clamp(min=0).sum(dim=-1).sqrt()
+        return spread[:-1], spread[-1]
 
 
 class DeepSpatialAutoencoder(L.LightningModule):
@@ -162,8 +176,12 @@ class DeepSpatialAutoencoder(L.LightningModule):
 
     def on_validation_epoch_end(self) -> None:
         distances = self.keypoint_distance.compute()
+        spreads, target_spread = self.keypoint_distance.spreads()
         self.log("val/keypoint_min_distance_px", distances.min().float())
         self.log("val/keypoint_best_index", distances.argmin().float())
+        self.log("val/keypoint_spread_px", spreads.mean().float())  # a still keypoint: 0
+        self.log("val/target_spread_px", target_spread.float())
+        self.log("val/temperature", self.encoder.softargmax.temperature.detach().float())
         self.keypoint_distances = distances.detach()  # ranks the keypoints (KeypointTracks)
         self.keypoint_distance.reset()
 
