@@ -1,0 +1,77 @@
+"""Recurrent controllers' parts: sizes of thesis table 7.1, stepping equals the sequence pass."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lit_attention.nn.backbone import ConvEncoder, count_parameters
+from lit_attention.nn.recurrent import (
+    RECURRENT_BASELINE_HIDDEN,
+    RECURRENT_CROP_HIDDEN,
+    RECURRENT_FULL_HIDDEN,
+    SOFT_CONTEXT_HIDDEN,
+    SOFT_MASK_HIDDEN,
+    RecurrentHead,
+    SoftAttentionNet,
+)
+
+
+def recurrent_baseline_size(channels: int, width: int, height: int, hidden: int) -> int:
+    encoder = ConvEncoder(channels, width, height)
+    return count_parameters(encoder) + count_parameters(RecurrentHead(encoder.output_dim, hidden))
+
+
+def test_parameter_counts_match_thesis_table_7_1():
+    assert count_parameters(RecurrentHead(6, RECURRENT_BASELINE_HIDDEN)) == 7_558  # 8K
+    assert recurrent_baseline_size(3, 128, 96, RECURRENT_FULL_HIDDEN) == 860_694  # 860K
+    assert recurrent_baseline_size(5, 128, 96, RECURRENT_FULL_HIDDEN) == 863_894  # 863K
+    assert recurrent_baseline_size(5, 32, 24, RECURRENT_CROP_HIDDEN) == 132_374  # 132K
+    assert count_parameters(SoftAttentionNet("context", SOFT_CONTEXT_HIDDEN)) == 3_694_279
+    assert count_parameters(SoftAttentionNet("mask", SOFT_MASK_HIDDEN)) == 3_690_883  # 3.691M
+
+
+def test_the_attention_weights_are_a_distribution_or_a_mask():
+    images = torch.randn(2, 3, 5, 96, 128)
+    _, context, _ = SoftAttentionNet("context", 16)(images)
+    assert context.shape == (2, 3, 8, 12)
+    assert torch.allclose(context.sum(dim=(-2, -1)), torch.ones(2, 3))
+    _, mask, _ = SoftAttentionNet("mask", 16)(images)
+    assert ((mask > 0) & (mask < 1)).all() and not torch.allclose(
+        mask.sum((-2, -1)), context.sum((-2, -1))
+    )
+
+
+@pytest.mark.parametrize("mode", ["context", "mask"])
+def test_stepping_one_frame_at_a_time_equals_the_sequence_pass(mode):
+    torch.manual_seed(0)
+    net = SoftAttentionNet(mode, 16).eval()  # BatchNorm with running statistics
+    images = torch.randn(2, 4, 5, 96, 128)
+    with torch.no_grad():
+        whole, attention, _ = net(images)
+        state, steps = None, []
+        for t in range(4):
+            action, _, state = net(images[:, t : t + 1], state)
+            steps.append(action)
+    assert torch.allclose(torch.cat(steps, dim=1), whole, atol=1e-5)
+    assert attention.shape == (2, 4, 8, 12)
+
+
+def test_the_recurrent_head_steps_like_its_sequence_and_ignores_later_padding():
+    torch.manual_seed(0)
+    head = RecurrentHead(6, 16)
+    features = torch.randn(3, 5, 6)
+    with torch.no_grad():
+        whole, _ = head(features)
+        state, steps = None, []
+        for t in range(5):
+            action, state = head(features[:, t : t + 1], state)
+            steps.append(action)
+        padded, _ = head(torch.cat([features, torch.zeros(3, 4, 6)], dim=1))
+    assert torch.allclose(torch.cat(steps, dim=1), whole, atol=1e-6)
+    assert torch.allclose(padded[:, :5], whole, atol=1e-6)
+
+
+def test_an_unknown_attention_mode_is_refused():
+    with pytest.raises(ValueError, match="'hard' is not one of context, mask"):
+        SoftAttentionNet("hard", 16)
