@@ -1,0 +1,57 @@
+"""The sequence DataModule: whole demonstrations, padded, masked; the frame DataModule's data."""
+
+from __future__ import annotations
+
+import torch
+
+from datamodules.demonstrations import DemonstrationDataModule
+from datamodules.sequences import PaddedDemonstrations, SequenceDataModule, masked_mse
+from lit_attention import keys
+from lit_attention.preprocess import InputSpec
+
+CROP = InputSpec("crop", 32, 24, coord=True)
+
+
+def prepared(module_class, root, **kwargs):
+    datamodule = module_class(root=str(root), **kwargs)
+    datamodule.input_spec = CROP
+    datamodule.setup("fit")
+    return datamodule
+
+
+def test_sequence_batches_are_whole_padded_demonstrations_of_the_frame_splits(tiny_dataset):
+    frames = prepared(DemonstrationDataModule, tiny_dataset)
+    sequences = prepared(SequenceDataModule, tiny_dataset, batch_size=3)
+    for name in ("train", "val"):
+        demos = PaddedDemonstrations(sequences.split(name))
+        batches = [demos[list(range(i, min(i + 3, len(demos))))] for i in range(0, len(demos), 3)]
+        split = frames.split(name).tensors
+        lengths = torch.cat([batch[keys.MASK].sum(dim=1) for batch in batches])
+        assert lengths.sum() == len(split[keys.ACTION])  # every frame once
+        real = torch.cat([b[keys.INPUT][b[keys.MASK]] for b in batches])
+        assert torch.equal(real, split[keys.INPUT])  # in order, the same preprocessing
+        for batch in batches:
+            assert batch[keys.INPUT].shape[2:] == (5, 24, 32) and len(batch[keys.MASK]) <= 3
+            assert (batch[keys.ACTION][~batch[keys.MASK]] == 0).all()  # padding is zeros
+            demos = batch[keys.DEMO_INDEX][batch[keys.MASK]].unique()
+            assert len(demos) == len(batch[keys.MASK])  # one demonstration per row
+    shuffled = torch.cat([b[keys.MASK].sum(dim=1) for b in sequences.train_dataloader()])
+    train = PaddedDemonstrations(sequences.split("train"))
+    assert sorted(shuffled.tolist()) == sorted(end - start for start, end in train.runs)
+    val = list(sequences.val_dataloader())
+    assert torch.equal(torch.cat([b[keys.INPUT][b[keys.MASK]] for b in val]), split[keys.INPUT])
+
+
+def test_masked_mse_counts_only_the_real_steps():
+    target = torch.zeros(2, 3, 6)
+    predicted = torch.ones(2, 3, 6)
+    mask = torch.tensor([[True, True, False], [True, False, False]])
+    predicted[0, 2] = predicted[1, 1:] = 100.0  # padded steps: ignored
+    assert masked_mse(predicted, target, mask) == 1.0
+
+
+def test_the_sequence_batch_size_counts_demonstrations(tiny_dataset):
+    sequences = prepared(SequenceDataModule, tiny_dataset)
+    assert sequences.batch_size == 16  # original code: 16 demonstrations
+    (batch,) = list(sequences.train_dataloader())  # 8 training demonstrations: one batch
+    assert len(batch[keys.MASK]) == len(sequences.split("train").tensors[keys.DEMO_INDEX].unique())
