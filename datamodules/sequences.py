@@ -58,9 +58,13 @@ class PaddedDemonstrations(Dataset):
 class SequenceDataModule(DemonstrationDataModule):
     """Batches of whole demonstrations ``{input, action, mask, ...}``, each tensor ``(B, T,
     ...)``. Takes every argument of :class:`DemonstrationDataModule`; ``batch_size`` counts
-    demonstrations (original code: 16)."""
+    demonstrations (original code: 16), and ``batch_by_demo`` does not apply (its batches are
+    always whole demonstrations)."""
 
     def __init__(self, *args, batch_size: int = SEQUENCE_BATCH, **kwargs):
+        if kwargs.get("batch_by_demo"):
+            raise ValueError("batch_by_demo does not apply to SequenceDataModule: its batches "
+                             "are always whole demonstrations")  # fmt: skip
         kwargs["batch_by_demo"] = True  # keep each frame's demo_index to find the sequences
         super().__init__(*args, batch_size=batch_size, **kwargs)
 

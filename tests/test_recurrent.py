@@ -2,9 +2,14 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
+from datamodules.sequences import SequenceDataModule
+from lit_attention import keys
+from lit_attention.models.recurrent import RecurrentBaseline
+from lit_attention.models.soft_attention import SoftAttentionPolicy
 from lit_attention.nn.backbone import ConvEncoder, count_parameters
 from lit_attention.nn.recurrent import (
     RECURRENT_BASELINE_HIDDEN,
@@ -75,3 +80,37 @@ def test_the_recurrent_head_steps_like_its_sequence_and_ignores_later_padding():
 def test_an_unknown_attention_mode_is_refused():
     with pytest.raises(ValueError, match="'hard' is not one of context, mask"):
         SoftAttentionNet("hard", 16)
+
+
+@pytest.mark.parametrize(
+    "policy",
+    [
+        lambda: SoftAttentionPolicy("context", hidden=16),
+        lambda: SoftAttentionPolicy("mask", hidden=8),
+        lambda: RecurrentBaseline("crop"),
+        lambda: RecurrentBaseline("relative"),
+    ],
+    ids=["soft_context", "soft_mask", "recurrent_crop", "recurrent_relative"],
+)
+def test_acting_through_a_recorded_demonstration_replays_the_sequence_pass(policy, tiny_dataset):
+    torch.manual_seed(0)
+    policy = policy().eval()
+    datamodule = SequenceDataModule(root=str(tiny_dataset))
+    datamodule.input_spec = policy.input_spec
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.val_dataloader()))
+    with torch.no_grad():
+        whole = policy(batch)[0][batch[keys.MASK][0]]  # the first validation demonstration
+    arrays = datamodule.dataset.arrays
+    frames = torch.nonzero(
+        torch.from_numpy(arrays[keys.DEMO_INDEX] == batch[keys.DEMO_INDEX][0, 0].item())
+    )
+    for _ in range(2):  # reset() starts every episode from a cleared state
+        policy.reset()
+        stepped = [
+            policy.act(
+                {key: arrays[key][i] for key in (keys.IMAGE, keys.TARGET_PIXEL, keys.RELATIVE_POSE)}
+            )
+            for i in frames.flatten().tolist()
+        ]
+        assert torch.allclose(torch.tensor(np.stack(stepped)).float(), whole, atol=1e-5)

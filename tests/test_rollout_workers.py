@@ -204,3 +204,17 @@ def test_persistent_pool_gives_the_same_results_twice(episodes):
     assert second == first[::-1]
     assert third == first
     assert runner._pool is None
+
+
+def test_a_recurrent_policy_keeps_one_state_per_episode_in_the_workers(episodes):
+    import torch
+
+    from lit_attention.models.recurrent import RecurrentBaseline
+
+    torch.manual_seed(0)
+    policy = RecurrentBaseline("relative").eval()
+    inline = evaluate_policy(policy, TASK, episodes[:4], workers=1)
+    pooled = evaluate_policy(policy, TASK, episodes[:4], workers=2)
+    assert pooled == inline  # each episode starts from a cleared state, wherever it runs
+    alone = evaluate_policy(policy, TASK, episodes[2:3], workers=1)
+    assert alone[0] == inline[2]  # and carries nothing over from the episode before

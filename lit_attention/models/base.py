@@ -108,9 +108,13 @@ class BasePolicy(L.LightningModule):
         raise NotImplementedError
 
     # --- training -----------------------------------------------------------------------
-    def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def predictions(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """Predicted and expert actions ``(N, 6)`` of a batch's samples."""
         # Under bf16 mixed precision the network's output is bf16; the losses stay fp32.
-        return self.losses(self(batch).float(), batch[keys.ACTION])
+        return self(batch).float(), batch[keys.ACTION]
+
+    def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+        return self.losses(*self.predictions(batch))
 
     def losses(self, predicted: torch.Tensor, target: torch.Tensor) -> dict[str, torch.Tensor]:
         mse = F.mse_loss(predicted, target)
@@ -139,7 +143,7 @@ class BasePolicy(L.LightningModule):
                      sync_dist=True)  # fmt: skip
 
     def _evaluation_step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
-        predicted, target = self(batch).float(), batch[keys.ACTION]
+        predicted, target = self.predictions(batch)
         losses = self.losses(predicted, target)
         size = len(target)
         for name, value in losses.items():
@@ -234,3 +238,54 @@ class BasePolicy(L.LightningModule):
         ``BasePolicy`` itself this loads whatever family the checkpoint holds; on a subclass,
         a checkpoint of another family is refused."""
         return policy_from_checkpoint(read_checkpoint(checkpoint_path), cls)
+
+
+RecurrentState = Any
+"""Whatever a :class:`SequencePolicy` carries from one step to the next (``None``: start)."""
+
+
+class SequencePolicy(BasePolicy):
+    """A recurrent controller: trained on padded whole demonstrations
+    (:class:`datamodules.sequences.SequenceDataModule`, with its ``mask``), it runs one step at
+    a time in closed loop, its state carried from ``act`` to ``act`` and cleared by ``reset``
+    at the start of every episode. Subclasses implement :meth:`run`.
+    """
+
+    def __init__(self, lr: float = LEARNING_RATE, weight_decay: float = 0.0,
+                 align_weight: float = 0.0):  # fmt: skip
+        super().__init__(lr, weight_decay, align_weight)
+        self._state: RecurrentState = None
+
+    def run(
+        self, inputs: torch.Tensor, state: RecurrentState
+    ) -> tuple[torch.Tensor, RecurrentState]:
+        """Actions ``(B, T, 6)`` for network inputs ``(B, T, ...)`` from ``state``."""
+        raise NotImplementedError  # pragma: no cover
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.run(batch[keys.INPUT], None)[0]
+
+    def predictions(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The real (unpadded) steps only: masked MSE over the sequences."""
+        if keys.MASK not in batch:
+            raise ValueError(
+                f"{type(self).__name__} trains on whole demonstrations: use "
+                "data.class_path: datamodules.sequences.SequenceDataModule"
+            )
+        mask = batch[keys.MASK]
+        return self(batch).float()[mask], batch[keys.ACTION][mask]
+
+    def reset(self) -> None:
+        self._state = None
+
+    @torch.no_grad()
+    def act(self, observation: dict[str, Any]) -> np.ndarray:
+        """One step of the episode: the action, and the state advanced by this frame."""
+        if self.training:
+            self.eval()
+        centre = self._centre(observation) if self.input_spec.kind == "crop" else None
+        inputs = observation_inputs(observation, self.input_spec, centre)[keys.INPUT]
+        frame = torch.from_numpy(inputs).to(self.device)[:, None]  # (1, 1, ...): one step
+        with torch.autocast(self.device.type, enabled=False):  # fp32, as BasePolicy.act
+            actions, self._state = self.run(frame, self._state)
+        return actions[0, 0].double().cpu().numpy()
