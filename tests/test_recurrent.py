@@ -114,3 +114,31 @@ def test_acting_through_a_recorded_demonstration_replays_the_sequence_pass(polic
             for i in frames.flatten().tolist()
         ]
         assert torch.allclose(torch.tensor(np.stack(stepped)).float(), whole, atol=1e-5)
+
+
+def test_rollout_frames_overlay_the_attention_of_each_step(tiny_dataset):
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.eval.visualise import annotate_frames, overlay_attention
+
+    arrays = open_dataset(tiny_dataset).arrays
+    observations = [
+        {key: arrays[key][i] for key in (keys.IMAGE, keys.TARGET_PIXEL, keys.RELATIVE_POSE)}
+        for i in range(3)
+    ]
+    for mode, threshold in (("context", None), ("mask", 0.5)):
+        policy = SoftAttentionPolicy(mode, hidden=8).eval()
+        assert policy.attention_threshold == threshold
+        policy.reset()
+        for obs in observations[:2]:
+            policy.act(obs)
+        assert [m.shape for m in policy.attention_maps] == [(8, 12)] * 2
+        plain = annotate_frames(observations)
+        shown = annotate_frames(observations, None, policy.attention_maps, threshold)
+        assert not np.array_equal(shown[0], plain[0]) and np.array_equal(shown[2], plain[2])
+        policy.reset()
+        assert policy.attention_maps == []
+    half = np.zeros((8, 12), dtype=np.float32)
+    half[:, 6:] = 1.0  # the right half is attended
+    frame = overlay_attention(np.zeros((96, 128, 3), np.uint8), half, threshold=0.5)
+    outlined = (frame == 255).all(axis=-1)
+    assert outlined.any() and outlined[:, 64 - 8 : 64 + 8].any()  # the region's edge is drawn

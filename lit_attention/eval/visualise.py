@@ -19,12 +19,42 @@ WindowFn = Callable[[dict], "np.ndarray | None"]
 image pixels, or ``None`` when it reads the whole image."""
 
 
-def annotate_frames(observations: list[dict], window: WindowFn | None = None) -> list[np.ndarray]:
-    """Upscaled frames with the target pixel marked and the policy's window drawn."""
+def overlay_attention(
+    frame: np.ndarray, weights: np.ndarray, threshold: float | None = None
+) -> np.ndarray:
+    """``frame`` with an attention map ``(h, w)`` upsampled over it as a heat map (thesis
+    fig. 7.2), scaled to its largest weight; with ``threshold`` (a mask in [0, 1]) the region
+    above it is outlined instead of rescaled (fig. 7.3)."""
+    height, width = frame.shape[:2]
+    weights = np.asarray(weights, dtype=np.float32)
+    upsampled = cv2.resize(weights, (width, height), interpolation=cv2.INTER_LINEAR)
+    level = upsampled if threshold is not None else upsampled / max(float(upsampled.max()), 1e-8)
+    level = np.clip(level, 0.0, 1.0)
+    heat = cv2.applyColorMap((level * 255).astype(np.uint8), cv2.COLORMAP_JET)[..., ::-1]
+    alpha = 0.6 * level[..., None]  # unattended pixels keep the scene visible
+    blended = (frame * (1 - alpha) + heat * alpha).round().astype(np.uint8)
+    if threshold is not None:
+        region = (upsampled > threshold).astype(np.uint8)
+        contours, _ = cv2.findContours(region, cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_SIMPLE)
+        cv2.drawContours(blended, contours, -1, (255, 255, 255), 1)
+    return blended
+
+
+def annotate_frames(
+    observations: list[dict],
+    window: WindowFn | None = None,
+    attention: list[np.ndarray] | None = None,
+    threshold: float | None = None,
+) -> list[np.ndarray]:
+    """Upscaled frames with the target pixel marked, the policy's window drawn and, for a soft
+    attention policy, the map it attended with at that frame overlaid (``attention[t]`` for
+    frame ``t``; frames after the last map have none)."""
     frames = []
-    for obs in observations:
+    for step, obs in enumerate(observations):
         image = np.asarray(obs[keys.IMAGE])
         frame = cv2.resize(image, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST)
+        if attention is not None and step < len(attention):
+            frame = overlay_attention(frame, attention[step], threshold)
         pixel = np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64)
         draw_marker(frame, pixel, scale=SCALE)
         box = None if window is None else window(obs)

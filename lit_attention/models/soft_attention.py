@@ -11,6 +11,9 @@ Trained on whole demonstrations (``configs/soft_*.yaml``: a ``SequenceDataModule
 
 from __future__ import annotations
 
+from typing import Any
+
+import numpy as np
 import torch
 
 from lit_attention import keys
@@ -24,6 +27,7 @@ from lit_attention.nn.recurrent import (
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
 DEFAULT_HIDDEN = {"context": SOFT_CONTEXT_HIDDEN, "mask": SOFT_MASK_HIDDEN}
+MASK_REGION = 0.5  # Soft Mask overlays outline the region above this (thesis fig. 7.3)
 
 
 def attention_entropy(weights: torch.Tensor, mode: AttentionMode) -> torch.Tensor:
@@ -71,12 +75,24 @@ class SoftAttentionPolicy(SequencePolicy):
         self.net = SoftAttentionNet(mode, hidden, self.input_spec.channels, *BASE_SIZE,
                                     channels_last=channels_last)  # fmt: skip
         self.last_attention: torch.Tensor | None = None  # (B, T, 8, 12) of the latest run
+        self.attention_maps: list[np.ndarray] = []  # (8, 12) of every act() this episode
+        self.attention_threshold = MASK_REGION if mode == "mask" else None
 
     def run(
         self, inputs: torch.Tensor, state: RecurrentState
     ) -> tuple[torch.Tensor, RecurrentState]:
         actions, self.last_attention, state = self.net(inputs, state)
         return actions, state
+
+    def reset(self) -> None:
+        super().reset()
+        self.attention_maps = []
+
+    def act(self, observation: dict[str, Any]) -> np.ndarray:
+        """One step; the step's attention map is kept for the rollout overlays."""
+        action = super().act(observation)
+        self.attention_maps.append(self.last_attention[0, 0].float().cpu().numpy())
+        return action
 
     def compute_loss(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
         losses = super().compute_loss(batch)  # runs the net: last_attention is this batch's
