@@ -32,6 +32,10 @@ TRAIN_SPEEDUP_ATTENTION_COORD_32X24 = 1.5
 TRAIN_SPEEDUP_FULL_128X96 = 3.0
 TRAIN_OVERHEAD = 0.9
 
+# bench/sequences.py: Soft Context training, Lightning / a bare loop over the same padded
+# whole-demonstration batches (the sequence DataModule and the LSTM step add no cost).
+TRAIN_SEQUENCE_OVERHEAD = 0.9
+
 # bench/epoch_rollouts.py: seconds per epoch without rollouts / with the default 10 validation
 # episodes (2 workers) for CoordConv 32x24: an epoch with rollouts costs at most 3x one without.
 EPOCH_ROLLOUT_OVERHEAD = 1 / 3
