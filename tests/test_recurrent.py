@@ -142,3 +142,12 @@ def test_rollout_frames_overlay_the_attention_of_each_step(tiny_dataset):
     frame = overlay_attention(np.zeros((96, 128, 3), np.uint8), half, threshold=0.5)
     outlined = (frame == 255).all(axis=-1)
     assert outlined.any() and outlined[:, 64 - 8 : 64 + 8].any()  # the region's edge is drawn
+
+
+def test_a_recurrent_policy_refuses_frame_batches():
+    policy = RecurrentBaseline("relative")
+    frames = {keys.INPUT: torch.zeros(4, 6), keys.ACTION: torch.zeros(4, 6)}
+    with pytest.raises(ValueError, match="use data.class_path: datamodules.sequences"):
+        policy.compute_loss(frames)
+    with pytest.raises(ValueError, match="batch_by_demo does not apply"):
+        SequenceDataModule(batch_by_demo=True)
