@@ -33,6 +33,7 @@ import lightning as L
 import optuna
 from optuna.trial import TrialState
 
+from callbacks.guard import NonFiniteError
 from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
 
 SWEEPS = ("window-size", "feature-index")
@@ -229,6 +230,15 @@ def work(study: optuna.Study, space: Space, base_args: list[str], out: Path, tri
         except optuna.TrialPruned:
             study.tell(trial, state=TrialState.PRUNED)
             log(f"trial {trial.number}: pruned {trial.params}")
+            continue
+        except NonFiniteError as error:  # a diverged trial: failed, and another one runs
+            trial.set_user_attr("diverged", str(error))
+            study.tell(trial, state=TrialState.FAIL)
+            log(f"trial {trial.number}: failed {trial.params}: {error}")
+            diverged = [t for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
+                        if "diverged" in t.user_attrs]  # fmt: skip
+            if len(diverged) >= trials:
+                raise SweepError(f"{len(diverged)} trials diverged; see the lines above") from None
             continue
         except Exception:
             study.tell(trial, state=TrialState.FAIL)

@@ -28,6 +28,9 @@ FAMILIES = {
         )
         for encoding in ("v1", "v2", "tile", "coord", "pe")
     },
+    # one column wide after conv3, where torch's CPU bf16 convolution returns garbage
+    "attention_coord_24x96": lambda: HardAttentionPolicy(24, 96, "coord"),
+    "attention_tile_26x40": lambda: HardAttentionPolicy(26, 40, "tile"),
 }
 
 
@@ -62,6 +65,22 @@ def test_one_bf16_lightning_step_lowers_the_loss(make):
     assert all(s["exp_avg"].dtype == torch.float32 for s in state.values())
     policy.train()
     assert policy.compute_loss(batch)["loss"].item() < before
+
+
+@pytest.mark.parametrize("width", range(19, 28))
+def test_a_one_column_convolution_runs_in_fp32(width):
+    from lit_attention.nn.backbone import ConvEncoder
+
+    torch.manual_seed(0)
+    encoder = ConvEncoder(5, width, 48).eval()
+    assert encoder.fp32_layers == (False, False, width <= 26)
+    images = torch.randn(16, 5, 48, width)
+    with torch.no_grad():
+        reference = encoder(images)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low = encoder(images)
+    assert torch.isfinite(low).all()
+    assert (low.float() - reference).abs().max() <= BF16_TOLERANCE * reference.abs().max()
 
 
 def test_losses_are_fp32_under_autocast():

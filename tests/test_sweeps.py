@@ -174,3 +174,18 @@ def test_workers_share_a_study_on_a_postgresql_server(tiny_dataset, tmp_path, po
     assert sorted(t.number for t in complete) == [0, 1, 2]
     assert json.loads((out / "sweep.json").read_text())["best_value"] == study.best_value
     assert not (out / JOURNAL).exists()  # the server holds the study
+
+
+def test_diverged_trials_fail_and_the_sweep_goes_on_until_all_diverge(
+    tiny_dataset, tmp_path, capsys
+):
+    out = tmp_path / "sweep"
+    fit = [*tiny_fit_args(tiny_dataset, tmp_path), "--model.lr", "1e30"]  # every step blows up
+    args = ["sweep", "window-size", "--config", str(COORD), "--out", str(out), "--trials", "2",
+            "--no-evaluate", "--", *fit]  # fmt: skip
+    assert main(args) == 2
+    output = capsys.readouterr()
+    assert "trial 0: failed" in output.out and "trial 1: failed" in output.out
+    assert "error: 2 trials diverged" in output.err
+    states = [t.state.name for t in journal_study(out, "window-size-attention_coord_32x24").trials]
+    assert states == ["FAIL", "FAIL"]

@@ -53,10 +53,16 @@ class ConvEncoder(nn.Module):
         self.bn3 = nn.BatchNorm2d(c3)
         self.tile_channels = tile_channels
         w, h = width, height
+        widths = []
         for kernel in CONV_KERNELS:
             w, h = conv_output_size(w, kernel), conv_output_size(h, kernel)
+            widths.append(w)
         if w < 1 or h < 1:
             raise ValueError(f"input {width}x{height} is too small for the CNN")
+        # torch 2.13's CPU bf16 convolution returns garbage (often NaN) when its output is one
+        # column wide (5x5, stride 2, padding 1: windows 19-26 pixels wide reach conv3 so);
+        # such a layer runs in fp32 (README, Performance)
+        self.fp32_layers = tuple(width == 1 for width in widths)
         self.conv2_size = (
             conv_output_size(conv_output_size(height, k1), k2),
             conv_output_size(conv_output_size(width, k1), k2),
@@ -65,15 +71,22 @@ class ConvEncoder(nn.Module):
         self.memory_format = torch.channels_last if channels_last else torch.contiguous_format
         self.to(memory_format=self.memory_format)
 
+    def _conv(self, index: int, x: torch.Tensor) -> torch.Tensor:
+        conv = (self.conv1, self.conv2, self.conv3)[index]
+        if not self.fp32_layers[index]:
+            return conv(x)
+        with torch.autocast(x.device.type, enabled=False):
+            return conv(x.float())
+
     def forward(self, x: torch.Tensor, tile: torch.Tensor | None = None) -> torch.Tensor:
-        x = torch.relu(self.bn1(self.conv1(x.contiguous(memory_format=self.memory_format))))
-        x = self.conv2(x)
+        x = self._conv(0, x.contiguous(memory_format=self.memory_format))
+        x = self._conv(1, torch.relu(self.bn1(x)))
         if self.tile_channels:
             if tile is None:
                 raise ValueError("this encoder expects tile maps after conv2")
-            x = torch.cat([x, tile], dim=1)
+            x = torch.cat([x, tile.to(x.dtype)], dim=1)
         x = torch.relu(self.bn2(x))
-        x = torch.relu(self.bn3(self.conv3(x)))
+        x = torch.relu(self.bn3(self._conv(2, x)))
         return x.flatten(1)
 
 
