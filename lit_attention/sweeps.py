@@ -183,13 +183,23 @@ class PruneOnValidation(L.Callback):
             self.trial.set_user_attr("pruned_at_epoch", trainer.current_epoch)
 
 
-def train_trial(trial: optuna.Trial, space: Space, base_args: list[str], out: Path) -> float:
-    """Train one trial through the LightningCLI; returns its best validation loss."""
+def trained_before(study: optuna.Study, trial: optuna.Trial) -> optuna.trial.FrozenTrial | None:
+    """A finished trial that trained the same arguments: the sampler proposed offsets that
+    round to a window already trained (the GP sampler returns to its optimum often)."""
+    args = trial.user_attrs["fit_args"]
+    for other in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)):
+        if other.user_attrs.get("fit_args") == args and "repeat_of" not in other.user_attrs:
+            return other
+    return None
+
+
+def train_trial(trial: optuna.Trial, base_args: list[str], out: Path) -> float:
+    """Train one trial (its ``fit_args``) through the LightningCLI; its best validation loss."""
     from callbacks.rollout import RolloutEvaluation
     from lit_attention.cli import cli_main
 
     args = [
-        *base_args, *space.fit_args(trial), "--trainer.enable_progress_bar", "false",
+        *base_args, *trial.user_attrs["fit_args"], "--trainer.enable_progress_bar", "false",
         "--trainer.logger.init_args.save_dir", str(out), "--trainer.logger.init_args.name",
         "trials", "--trainer.logger.init_args.version", f"trial_{trial.number}",
     ]  # fmt: skip
@@ -225,8 +235,20 @@ def work(study: optuna.Study, space: Space, base_args: list[str], out: Path, tri
         if len(ahead) >= trials:  # another worker took the last trial meanwhile
             study.tell(trial, state=TrialState.FAIL)
             break
+        trial.set_user_attr("fit_args", space.fit_args(trial))
+        if (earlier := trained_before(study, trial)) is not None:  # same run, same result
+            for key in ("checkpoint", "epochs", "window"):
+                if key in earlier.user_attrs:
+                    trial.set_user_attr(key, earlier.user_attrs[key])
+            trial.set_user_attr("repeat_of", earlier.number)
+            if earlier.state == TrialState.PRUNED:
+                study.tell(trial, state=TrialState.PRUNED)
+            else:
+                study.tell(trial, earlier.value)
+            log(f"trial {trial.number}: repeats trial {earlier.number} {trial.params}")
+            continue
         try:
-            value = train_trial(trial, space, base_args, out)
+            value = train_trial(trial, base_args, out)
         except optuna.TrialPruned:
             study.tell(trial, state=TrialState.PRUNED)
             log(f"trial {trial.number}: pruned {trial.params}")

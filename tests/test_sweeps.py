@@ -189,3 +189,20 @@ def test_diverged_trials_fail_and_the_sweep_goes_on_until_all_diverge(
     assert "error: 2 trials diverged" in output.err
     states = [t.state.name for t in journal_study(out, "window-size-attention_coord_32x24").trials]
     assert states == ["FAIL", "FAIL"]
+
+
+def test_a_window_trained_before_is_not_trained_again(tiny_dataset, tmp_path):
+    from lit_attention.sweeps import run_sweep
+
+    out = tmp_path / "sweep"
+    same = {"width_offset": 0.1, "height_offset": 0.2}  # 34x38 both times
+    other = {"width_offset": 0.9, "height_offset": 0.9}
+    summary = run_sweep("window-size", COORD, out, trials=3, evaluate=False,
+                        fit_args=tiny_fit_args(tiny_dataset, tmp_path),
+                        enqueue=[same, other, same])  # fmt: skip
+    rows = {row["number"]: row for row in summary["trials"]}
+    assert rows[2]["window"] == rows[0]["window"] == [34, 38]
+    assert rows[2]["value"] == rows[0]["value"] and rows[2]["seconds"] is None  # not trained
+    trial = journal_study(out, "window-size-attention_coord_32x24").trials[2]
+    assert trial.user_attrs["repeat_of"] == 0
+    assert sorted(p.name for p in (out / "trials").iterdir()) == ["trial_0", "trial_1"]
