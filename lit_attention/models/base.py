@@ -210,14 +210,18 @@ class BasePolicy(L.LightningModule):
         image = np.asarray(observation[keys.IMAGE])[None]
         return self.window_centres(image, np.asarray(observation[keys.TARGET_PIXEL])[None])
 
-    @torch.no_grad()
-    def act(self, observation: dict[str, Any]) -> np.ndarray:
-        """The action for one raw simulator observation (uint8 image, target pixel, pose)."""
+    def _observation_batch(self, observation: dict[str, Any]) -> dict[str, torch.Tensor]:
+        """One raw observation as a network batch of one (eval mode, on the policy's device)."""
         if self.training:
             self.eval()
         centre = self._centre(observation) if self.input_spec.kind == "crop" else None
         inputs = observation_inputs(observation, self.input_spec, centre)
-        batch = {k: torch.from_numpy(v).to(self.device) for k, v in inputs.items()}
+        return {k: torch.from_numpy(v).to(self.device) for k, v in inputs.items()}
+
+    @torch.no_grad()
+    def act(self, observation: dict[str, Any]) -> np.ndarray:
+        """The action for one raw simulator observation (uint8 image, target pixel, pose)."""
+        batch = self._observation_batch(observation)
         # Always fp32, even when called inside a bf16 autocast region (a callback during
         # training): batch-1 bf16 inference is no faster for the crop nets (README).
         with torch.autocast(self.device.type, enabled=False):
@@ -251,10 +255,7 @@ class SequencePolicy(BasePolicy):
     at the start of every episode. Subclasses implement :meth:`run`.
     """
 
-    def __init__(self, lr: float = LEARNING_RATE, weight_decay: float = 0.0,
-                 align_weight: float = 0.0):  # fmt: skip
-        super().__init__(lr, weight_decay, align_weight)
-        self._state: RecurrentState = None
+    _state: RecurrentState = None  # the episode so far; reset() clears it
 
     def run(
         self, inputs: torch.Tensor, state: RecurrentState
@@ -281,11 +282,7 @@ class SequencePolicy(BasePolicy):
     @torch.no_grad()
     def act(self, observation: dict[str, Any]) -> np.ndarray:
         """One step of the episode: the action, and the state advanced by this frame."""
-        if self.training:
-            self.eval()
-        centre = self._centre(observation) if self.input_spec.kind == "crop" else None
-        inputs = observation_inputs(observation, self.input_spec, centre)[keys.INPUT]
-        frame = torch.from_numpy(inputs).to(self.device)[:, None]  # (1, 1, ...): one step
+        frame = self._observation_batch(observation)[keys.INPUT][:, None]  # (1, 1, ...)
         with torch.autocast(self.device.type, enabled=False):  # fp32, as BasePolicy.act
             actions, self._state = self.run(frame, self._state)
         return actions[0, 0].double().cpu().numpy()

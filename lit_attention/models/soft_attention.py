@@ -69,7 +69,6 @@ class SoftAttentionPolicy(SequencePolicy):
             raise ValueError(f"hidden must be >= 1 and entropy_weight >= 0, got {hidden}, "
                              f"{entropy_weight}")  # fmt: skip
         self.save_hyperparameters()
-        self.mode = mode
         self.entropy_weight = entropy_weight
         self.input_spec = InputSpec("full", *BASE_SIZE, coord=True)
         self.net = SoftAttentionNet(mode, hidden, self.input_spec.channels, *BASE_SIZE,
@@ -98,7 +97,7 @@ class SoftAttentionPolicy(SequencePolicy):
         losses = super().compute_loss(batch)  # runs the net: last_attention is this batch's
         if self.entropy_weight == 0:
             return losses
-        entropy = attention_entropy(self.last_attention[batch[keys.MASK]], self.mode).mean()
+        entropy = attention_entropy(self.last_attention[batch[keys.MASK]], self.net.mode).mean()
         losses["entropy"] = entropy
         losses["loss"] = losses["loss"] + self.entropy_weight * entropy
         return losses
