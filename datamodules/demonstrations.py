@@ -69,28 +69,125 @@ def batch_loader(dataset: TensorDictDataset, batch_size: int, shuffle: bool) -> 
     )
 
 
+class ConsecutiveFrames(TensorDictDataset):
+    """Frames with their ``demo_index``, stored in demonstration order. A batch of indices
+    also gets, for each frame, the batch positions of its neighbours in its demonstration
+    (``previous_frame``, ``next_frame``): the frame itself at a demonstration's start or end
+    (the original's duplicated boundary frames), -1 when the neighbour is not in the batch.
+    An index may come as ``(rows, context)``, ``context`` flagging the frames that are only
+    there as neighbours of others: theirs are -1 on both sides."""
+
+    def __init__(self, tensors: dict[str, torch.Tensor]):
+        super().__init__(tensors)
+        demo = tensors[keys.DEMO_INDEX]
+        self.starts = torch.ones(len(demo), dtype=torch.bool)
+        self.starts[1:] = demo[1:] != demo[:-1]
+        self.ends = torch.ones_like(self.starts)
+        self.ends[:-1] = self.starts[1:]
+
+    def __getitem__(self, index) -> dict[str, torch.Tensor]:
+        index, context = index if isinstance(index, tuple) else (index, [False] * len(index))
+        batch = super().__getitem__(index)
+        rows = torch.as_tensor(index)
+        position = torch.arange(len(rows))
+        follows = torch.zeros(len(rows), dtype=torch.bool)  # row j is row j-1's successor
+        follows[1:] = (rows[1:] == rows[:-1] + 1) & ~self.starts[rows[1:]]
+        before = torch.where(follows, position - 1, -1)
+        batch[keys.PREVIOUS_FRAME] = torch.where(self.starts[rows], position, before)
+        precedes = torch.zeros_like(follows)
+        precedes[:-1] = follows[1:]
+        after = torch.where(precedes, position + 1, -1)
+        batch[keys.NEXT_FRAME] = torch.where(self.ends[rows], position, after)
+        context = torch.as_tensor(context)
+        batch[keys.PREVIOUS_FRAME][context] = -1
+        batch[keys.NEXT_FRAME][context] = -1
+        return batch
+
+
 class DemoBatchSampler(Sampler[list[int]]):
-    """Batches of whole demonstrations, each in frame order, packed in order up to
-    ``batch_size`` frames (a longer demonstration is a batch of its own); with ``shuffle``
-    the batches come in a new order each epoch. For losses over consecutive frames (g_slow).
+    """Batches of consecutive frames in demonstration order, for losses over neighbouring
+    frames (the DSAE's g_slow).
+
+    Without ``run_length`` a batch packs whole demonstrations up to ``batch_size`` frames (a
+    longer demonstration is a batch of its own). With it, every demonstration is cut into
+    runs of ``run_length`` frames, each run carrying its neighbour frame on either side as
+    context (in the batch, not counted in ``batch_size``), and a batch holds about
+    ``batch_size`` frames of runs from different demonstrations, as the original's shuffled
+    frame batches did; such a batch comes as ``(rows, context)`` for
+    :class:`ConsecutiveFrames`. With ``shuffle`` the batches (or the runs) come in a new
+    order each epoch; the number of batches stays the same.
     """
 
-    def __init__(self, demo_index: torch.Tensor, batch_size: int, shuffle: bool):
+    def __init__(
+        self,
+        demo_index: torch.Tensor,
+        batch_size: int,
+        shuffle: bool,
+        run_length: int | None = None,
+    ):
+        if run_length is not None and not 1 <= run_length <= batch_size:
+            raise ValueError(f"run_length must be in 1..batch_size={batch_size}, got {run_length}")
         bounds = (torch.nonzero(demo_index[1:] != demo_index[:-1]).flatten() + 1).tolist()
-        self.batches: list[list[int]] = []
-        for start, end in zip([0, *bounds], [*bounds, len(demo_index)], strict=True):
-            if self.batches and len(self.batches[-1]) + end - start <= batch_size:
-                self.batches[-1] += range(start, end)
-            else:
-                self.batches.append(list(range(start, end)))
+        demos = list(zip([0, *bounds], [*bounds, len(demo_index)], strict=True))
+        self.batch_size = batch_size
         self.shuffle = shuffle
+        if run_length is None:
+            self.runs: list[tuple[list[int], list[bool]]] = []
+            self.batches = _pack_demos(demos, batch_size)
+        else:
+            self.runs = [run for start, end in demos for run in _cut(start, end, run_length)]
+            self.own = torch.tensor([context.count(False) for _, context in self.runs])
+            self.batches = self._chunk(range(len(self.runs)))
+
+    def _chunk(self, order) -> list[tuple[list[int], list[bool]]]:
+        """Runs in ``order``, the k-th batch taking those whose first own frame falls in
+        frames ``[k * batch_size, (k + 1) * batch_size)`` of the sequence and the last batch
+        the rest, so that every order gives as many batches."""
+        order = list(order)
+        first = torch.cumsum(self.own[order], 0) - self.own[order]
+        count = max(1, int(self.own.sum()) // self.batch_size)
+        batch_of = (first // self.batch_size).clamp(max=count - 1).tolist()
+        batches: list[tuple[list[int], list[bool]]] = [([], []) for _ in range(count)]
+        for run, batch in zip(order, batch_of, strict=True):
+            rows, context = self.runs[run]
+            batches[batch][0].extend(rows)
+            batches[batch][1].extend(context)
+        return batches
 
     def __iter__(self):
-        order = torch.randperm(len(self.batches)).tolist() if self.shuffle else range(len(self))
-        return (self.batches[i] for i in order)
+        if not self.shuffle:
+            return iter(self.batches)
+        if not self.runs:
+            return (self.batches[i] for i in torch.randperm(len(self.batches)).tolist())
+        return iter(self._chunk(torch.randperm(len(self.runs)).tolist()))
 
     def __len__(self) -> int:
         return len(self.batches)
+
+
+def _pack_demos(demos: list[tuple[int, int]], batch_size: int) -> list[list[int]]:
+    batches: list[list[int]] = []
+    for start, end in demos:
+        if batches and len(batches[-1]) + end - start <= batch_size:
+            batches[-1] += range(start, end)
+        else:
+            batches.append(list(range(start, end)))
+    return batches
+
+
+def _cut(start: int, end: int, run_length: int) -> list[tuple[list[int], list[bool]]]:
+    """Frames ``start..end-1`` of one demonstration as runs of ``run_length``, each with the
+    frame before and after it where the demonstration has them, flagged as context."""
+    runs = []
+    for first in range(start, end, run_length):
+        last = min(first + run_length, end)
+        before, after = (
+            list(range(max(first - 1, start), first)),
+            list(range(last, min(last + 1, end))),
+        )
+        rows = [*before, *range(first, last), *after]
+        runs.append((rows, [True] * len(before) + [False] * (last - first) + [True] * len(after)))
+    return runs
 
 
 def _block_ends(num_demos: int) -> tuple[int, int]:
@@ -145,9 +242,13 @@ class DemonstrationDataModule(L.LightningDataModule):
         image_height: image height in pixels.
         supersample: render oversampling of the images.
         workers: generation worker processes.
-        batch_by_demo: batches of whole demonstrations in frame order, with each frame's
-            ``demo_index`` and ``target_pixel`` (in the network input's pixels), for models
-            whose loss spans consecutive frames (the DSAE's g_slow).
+        batch_by_demo: batches of consecutive frames in demonstration order, with each
+            frame's ``demo_index``, ``target_pixel`` (in the network input's pixels) and the
+            batch positions of its neighbours, for models whose loss spans consecutive frames
+            (the DSAE's g_slow); whole demonstrations unless ``run_length`` is set.
+        run_length: with ``batch_by_demo``, cut demonstrations into runs of this many frames
+            (plus a neighbour frame on each side) and mix runs of many demonstrations in each
+            batch; ``None``: whole demonstrations, about one per batch of 32-64 frames.
     """
 
     def __init__(
@@ -166,12 +267,18 @@ class DemonstrationDataModule(L.LightningDataModule):
         supersample: int | None = None,
         workers: int = 2,
         batch_by_demo: bool = False,
+        run_length: int | None = None,
     ):
         super().__init__()
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         if not 0.05 <= train_fraction <= TRAIN_BLOCK:
             raise ValueError(f"train_fraction {train_fraction} must be in 0.05..{TRAIN_BLOCK}")
+        if run_length is not None and not (batch_by_demo and 1 <= run_length <= batch_size):
+            raise ValueError(
+                f"run_length {run_length} needs batch_by_demo: true and must be in "
+                f"1..batch_size={batch_size}"
+            )
         self.save_hyperparameters()
         self.root = Path(root)
         self.batch_size = batch_size
@@ -185,6 +292,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.generation = replace(GENERATION_DEFAULTS, **self.required)
         self.workers = workers
         self.batch_by_demo = batch_by_demo
+        self.run_length = run_length
         self.input_spec: InputSpec | None = None
         self.window_centres: WindowCentres | None = None
         self.frozen_features: FrozenFeatures | None = None
@@ -247,7 +355,10 @@ class DemonstrationDataModule(L.LightningDataModule):
         for name, indices in zip(("train", "val", "test"), demos, strict=True):
             rows = np.concatenate([np.arange(slices[i].start, slices[i].stop) for i in indices])
             index = torch.from_numpy(rows)
-            self._splits[name] = TensorDictDataset({k: v[index] for k, v in tensors.items()})
+            split = {k: v[index] for k, v in tensors.items()}
+            self._splits[name] = (ConsecutiveFrames if self.batch_by_demo else TensorDictDataset)(
+                split
+            )
         self._prepared_for = (spec, self.feature_key)
 
     def _features(self, inputs: torch.Tensor) -> torch.Tensor:
@@ -285,7 +396,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         split = self._splits[name]
         if not self.batch_by_demo:
             return batch_loader(split, self.batch_size, shuffle)
-        sampler = DemoBatchSampler(split.tensors[keys.DEMO_INDEX], self.batch_size, shuffle)
+        demo_index = split.tensors[keys.DEMO_INDEX]
+        sampler = DemoBatchSampler(demo_index, self.batch_size, shuffle, self.run_length)
         return DataLoader(split, sampler=sampler, batch_size=None)
 
     def train_dataloader(self) -> DataLoader:

@@ -58,13 +58,14 @@ class PaddedDemonstrations(Dataset):
 class SequenceDataModule(DemonstrationDataModule):
     """Batches of whole demonstrations ``{input, action, mask, ...}``, each tensor ``(B, T,
     ...)``. Takes every argument of :class:`DemonstrationDataModule`; ``batch_size`` counts
-    demonstrations (original code: 16), and ``batch_by_demo`` does not apply (its batches are
-    always whole demonstrations)."""
+    demonstrations (original code: 16), and ``batch_by_demo`` and ``run_length`` do not
+    apply (its batches are always whole demonstrations)."""
 
     def __init__(self, *args, batch_size: int = SEQUENCE_BATCH, **kwargs):
-        if kwargs.get("batch_by_demo"):
-            raise ValueError("batch_by_demo does not apply to SequenceDataModule: its batches "
-                             "are always whole demonstrations")  # fmt: skip
+        for name in ("batch_by_demo", "run_length"):
+            if kwargs.get(name):
+                raise ValueError(f"{name} does not apply to SequenceDataModule: its batches "
+                                 "are always whole demonstrations")  # fmt: skip
         kwargs["batch_by_demo"] = True  # keep each frame's demo_index to find the sequences
         super().__init__(*args, batch_size=batch_size, **kwargs)
 

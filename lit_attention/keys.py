@@ -41,6 +41,11 @@ CROP_BOX: Final = "crop_box"
 """Crop window as (x0, y0, x1, y1) pixels of the full image, float32 (B, 4)."""
 MASK: Final = "mask"
 """Valid-step mask for padded sequences, bool (B, T)."""
+PREVIOUS_FRAME: Final = "previous_frame"
+"""Batch position of each frame's predecessor in its demonstration, int64 (B,): the frame
+itself at the demonstration's start, -1 when the predecessor is not in the batch."""
+NEXT_FRAME: Final = "next_frame"
+"""Batch position of each frame's successor, int64 (B,), as ``PREVIOUS_FRAME``."""
 
 # Names of the per-sample arrays stored in a dataset cache, in manifest order.
 SAMPLE_ARRAYS: Final = (

@@ -151,3 +151,5 @@ def test_a_recurrent_policy_refuses_frame_batches():
         policy.compute_loss(frames)
     with pytest.raises(ValueError, match="batch_by_demo does not apply"):
         SequenceDataModule(batch_by_demo=True)
+    with pytest.raises(ValueError, match="run_length does not apply"):
+        SequenceDataModule(run_length=8)

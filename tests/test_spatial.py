@@ -9,7 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.demonstrations import DemoBatchSampler, DemonstrationDataModule
+from datamodules.demonstrations import (
+    ConsecutiveFrames,
+    DemoBatchSampler,
+    DemonstrationDataModule,
+)
 from lit_attention import keys
 from lit_attention.cli import main
 from lit_attention.data.cache import open_dataset
@@ -17,6 +21,7 @@ from lit_attention.models.dsae import (
     DeepSpatialAutoencoder,
     KeypointDistance,
     grayscale_target,
+    own_frames,
     slowness,
 )
 from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy, load_dsae_encoder
@@ -66,14 +71,53 @@ def test_keypoints_map_to_the_receptive_field_centres():
     assert corners.tolist() == [[[11.5, 11.5], [115.5, 83.5]]]
 
 
+def _frames(demo_lengths: list[int]) -> ConsecutiveFrames:
+    demo_index = torch.cat([torch.full((n,), d) for d, n in enumerate(demo_lengths)])
+    return ConsecutiveFrames({keys.DEMO_INDEX: demo_index, "row": torch.arange(len(demo_index))})
+
+
+def _g_slow(batch: dict[str, torch.Tensor], track: torch.Tensor) -> torch.Tensor:
+    """g_slow of a batch's own frames for keypoints ``track[row]``."""
+    values = slowness(track[batch["row"]], batch[keys.PREVIOUS_FRAME], batch[keys.NEXT_FRAME])
+    return values[own_frames(batch)].sum()
+
+
 def test_g_slow_costs_only_the_ends_of_a_linear_track_and_never_joins_demos():
     steps = torch.arange(6, dtype=torch.float32)[:, None]
     track = torch.cat([steps * 0.1, steps * -0.2], dim=1)  # constant velocity (0.1, -0.2)
-    one_demo = torch.zeros(6, dtype=torch.long)
-    assert slowness(track, one_demo).item() == pytest.approx(2 * (0.1**2 + 0.2**2))
-    two_demos = torch.cat([track, track + 5.0])  # a jump between demos is not an acceleration
-    index = torch.tensor([0] * 6 + [1] * 6)
-    assert slowness(two_demos, index).item() == pytest.approx(4 * (0.1**2 + 0.2**2))
+    one_demo = _frames([6])[list(range(6))]
+    assert _g_slow(one_demo, track).item() == pytest.approx(2 * (0.1**2 + 0.2**2))
+    two_demos = _frames([6, 6])[list(range(12))]  # a jump between demos is not an acceleration
+    assert _g_slow(two_demos, torch.cat([track, track + 5.0])).item() == pytest.approx(
+        4 * (0.1**2 + 0.2**2)
+    )
+
+
+def test_neighbour_positions_mark_run_context_and_demo_boundaries():
+    frames = _frames([5, 3])
+    batch = frames[[1, 2, 3, 5, 6, 7, 0]]  # a run of demo 0 with context, demo 1, a lone frame
+    assert batch[keys.PREVIOUS_FRAME].tolist() == [-1, 0, 1, 3, 3, 4, 6]
+    assert batch[keys.NEXT_FRAME].tolist() == [1, 2, -1, 4, 5, 5, -1]
+    assert own_frames(batch).tolist() == [False, True, False, True, True, True, False]
+
+
+@pytest.mark.parametrize("run_length", [1, 3, 8])
+def test_runs_give_every_frame_its_loss_once_an_epoch(run_length):
+    lengths = [5, 3, 7, 2, 9, 4]
+    frames = _frames(lengths)
+    sampler = DemoBatchSampler(frames.tensors[keys.DEMO_INDEX], 8, True, run_length)
+    track = torch.randn(sum(lengths), 4)
+    whole = _g_slow(frames[list(range(sum(lengths)))], track)
+    for _ in range(3):  # new orders, the same number of batches
+        batches = [frames[indices] for indices in sampler]
+        assert len(batches) == len(sampler) == sum(lengths) // 8
+        own_rows = torch.cat([batch["row"][own_frames(batch)] for batch in batches])
+        assert sorted(own_rows.tolist()) == list(range(sum(lengths)))  # each once
+        assert sum(_g_slow(batch, track) for batch in batches).item() == pytest.approx(
+            whole.item(), rel=1e-5
+        )
+    with pytest.raises(ValueError, match="run_length must be in 1..batch_size=8, got 9"):
+        DemoBatchSampler(frames.tensors[keys.DEMO_INDEX], 8, True, 9)
 
 
 def test_keypoint_distances_and_spreads_skip_frames_without_a_target():
@@ -106,6 +150,23 @@ def test_demo_batches_hold_whole_demos_in_order():
         assert batch == sorted(batch)  # frames in order
         demos = demo_index[batch].unique()
         assert sum((demo_index == d).sum().item() for d in demos) == len(batch)  # whole demos
+
+
+def test_run_batches_mix_demos_and_train_a_dsae(tiny_dataset):
+    model = DeepSpatialAutoencoder(keypoints=8)
+    datamodule = DemonstrationDataModule(
+        root=str(tiny_dataset), batch_size=16, batch_by_demo=True, run_length=4
+    )
+    datamodule.input_spec = model.input_spec
+    datamodule.setup("fit")
+    batch = next(iter(datamodule.train_dataloader()))
+    own = own_frames(batch)
+    assert 16 <= own.sum() < 20 and len(own) > own.sum()  # about a batch, plus context
+    assert len(batch[keys.DEMO_INDEX][own].unique()) > 1  # frames of several demonstrations
+    losses, _ = model.losses(batch)
+    assert all(torch.isfinite(value) for value in losses.values())
+    with pytest.raises(ValueError, match="run_length 4 needs batch_by_demo: true"):
+        DemonstrationDataModule(root=str(tiny_dataset), run_length=4)
 
 
 def test_dsae_batches_carry_demo_index_and_input_pixels(tiny_dataset):

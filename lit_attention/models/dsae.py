@@ -7,8 +7,9 @@ frames t-1, t, t+1 of a demonstration, boundary frames duplicated) and the exper
 a small head. Each term is summed over its elements and divided by the batch size, as in the
 original. The thesis's final weights are (0, 1, 1).
 
-Batches must hold whole demonstrations in frame order with each frame's ``demo_index``
-(``DemonstrationDataModule(batch_by_demo=True)``), so every frame is encoded once per step.
+Batches must hold consecutive frames in demonstration order with the batch positions of
+each frame's neighbours (``DemonstrationDataModule(batch_by_demo=True)``, whole
+demonstrations or runs of ``run_length`` frames), so every frame is encoded once per step.
 It is not a policy: it trains through ``lit-attention fit --config configs/dsae.yaml`` and its
 encoder is then used by keypoint-based controllers.
 """
@@ -46,19 +47,22 @@ def grayscale_target(images: torch.Tensor, size: tuple[int, int] = RECONSTRUCTIO
     return F.adaptive_avg_pool2d(gray, (size[1], size[0]))
 
 
-def slowness(latent: torch.Tensor, demo_index: torch.Tensor) -> torch.Tensor:
-    """g_slow summed over a batch: ``sum ||f(t+1) - 2 f(t) + f(t-1)||^2`` within each
-    demonstration, a frame at a demonstration's start or end standing in for its missing
-    neighbour (the original's duplicated boundary frames). Frames must be in order."""
+def slowness(latent: torch.Tensor, previous: torch.Tensor, following: torch.Tensor):
+    """Per-frame g_slow ``||f(t+1) - 2 f(t) + f(t-1)||^2`` ``(B,)``, with ``previous`` and
+    ``following`` the batch positions of each frame's neighbours (the frame itself at a
+    demonstration's start or end: the original's duplicated boundary frames). A frame whose
+    neighbour is not in the batch (-1) is context: its value is meaningless, and callers
+    leave it out (:func:`own_frames`)."""
     index = torch.arange(len(latent), device=latent.device)
-    same_before = torch.zeros_like(index, dtype=torch.bool)
-    same_before[1:] = demo_index[1:] == demo_index[:-1]
-    previous = torch.where(same_before, index - 1, index)
-    same_after = torch.zeros_like(same_before)
-    same_after[:-1] = same_before[1:]
-    following = torch.where(same_after, index + 1, index)
-    acceleration = latent[following] - 2 * latent + latent[previous]
-    return acceleration.pow(2).sum()
+    before = latent[torch.where(previous >= 0, previous, index)]
+    after = latent[torch.where(following >= 0, following, index)]
+    return (after - 2 * latent + before).pow(2).sum(dim=1)
+
+
+def own_frames(batch: dict[str, torch.Tensor]) -> torch.Tensor:
+    """Frames whose neighbours are both in the batch ``(B,)``: they carry the loss; the
+    others are a run's context, there for their neighbours' g_slow."""
+    return (batch[keys.PREVIOUS_FRAME] >= 0) & (batch[keys.NEXT_FRAME] >= 0)
 
 
 class KeypointDistance(Metric):
@@ -142,17 +146,21 @@ class DeepSpatialAutoencoder(L.LightningModule):
         """The keypoints ``(B, 2k)`` in [-1, 1] (x0, y0, x1, y1, ...)."""
         return self.encoder(batch[keys.INPUT])
 
-    def losses(self, batch: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    def losses(
+        self, batch: dict[str, torch.Tensor]
+    ) -> tuple[dict[str, torch.Tensor], torch.Tensor]:
+        """The loss terms over the batch's own frames, summed and divided by their number,
+        and the keypoints of every frame."""
         images = batch[keys.INPUT]
         latent = self(batch)  # fp32: the soft-argmax runs outside autocast
-        size = len(images)
+        own = own_frames(batch)
+        reconstruction = self.decoder(latent[own]).float() - grayscale_target(images[own])
         terms = {
-            "reconstruction": (self.decoder(latent).float() - grayscale_target(images))
-            .pow(2)
-            .sum(),
-            "slow": slowness(latent, batch[keys.DEMO_INDEX]),
-            "action": (self.head(latent).float() - batch[keys.ACTION]).pow(2).sum(),
+            "reconstruction": reconstruction.pow(2).sum(),
+            "slow": slowness(latent, batch[keys.PREVIOUS_FRAME], batch[keys.NEXT_FRAME])[own].sum(),
+            "action": (self.head(latent[own]).float() - batch[keys.ACTION][own]).pow(2).sum(),
         }
+        size = own.sum().clamp(min=1)
         losses = {name: value / size for name, value in terms.items()}
         losses["loss"] = sum(self.weights[name] * losses[name] for name in terms)
         return losses, latent
@@ -164,14 +172,15 @@ class DeepSpatialAutoencoder(L.LightningModule):
 
     def training_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         losses, _ = self.losses(batch)
-        self._log("train", losses, len(batch[keys.INPUT]))
+        self._log("train", losses, int(own_frames(batch).sum()))
         return losses["loss"]
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         losses, latent = self.losses(batch)
-        self._log("val", losses, len(batch[keys.INPUT]))
-        pixels = keypoint_pixels(latent, self.input_spec.width, self.input_spec.height)
-        self.keypoint_distance.update(pixels, batch[keys.TARGET_PIXEL])
+        own = own_frames(batch)
+        self._log("val", losses, int(own.sum()))
+        pixels = keypoint_pixels(latent[own], self.input_spec.width, self.input_spec.height)
+        self.keypoint_distance.update(pixels, batch[keys.TARGET_PIXEL][own])
         return losses["loss"]
 
     def on_validation_epoch_end(self) -> None:
