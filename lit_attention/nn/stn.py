@@ -1,0 +1,134 @@
+"""Attention spatial transformer and its samplers (thesis chapter 8; original code section 3).
+
+The transformer crops a window of the input by sampling it on the grid of
+``theta = [[s, 0, tx], [0, s, ty]]``: scale ``s`` of the input's size (0.5 gives 64x48 and
+0.25 gives 32x24 of a 128x96 image), centred at ``(tx, ty)`` in ``[-1, 1]`` coordinates.
+Two samplers take the same ``(input, grid)`` and give the same values:
+
+- :class:`BilinearSampler`: ``grid_sample``; the gradient with respect to the grid sees only
+  the four pixels around each sample point, so a window far from anything useful gets none.
+- :class:`LinearisedSampler` (linearised multi-sampling, Jiang et al. 2019): samples copies
+  of the grid jittered around each point, fits the local intensity gradient by least squares
+  and passes it back as the gradient with respect to the grid, which then sees a few pixels
+  around each point. Its forward value is the bilinear sample; its grid gradient is a
+  surrogate by design (it is not the derivative of the forward value).
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+GRID_COPIES = 8  # the sample grid and 7 jittered copies (original code section 3)
+JITTER = 0.5  # jitter std 0.5 / W and 0.5 / H in grid units, W x H the output's size
+PUSH_AWAY = 2.0  # push-away std 2 / W and 2 / H in grid units, W x H the input's size
+RIDGE = 1e-9  # times the normal matrix's trace: keeps it invertible if copies coincide
+
+
+class BilinearSampler(nn.Module):
+    """``grid_sample`` with bilinear interpolation and zero padding."""
+
+    def forward(self, input: torch.Tensor, grid: torch.Tensor) -> torch.Tensor:
+        return F.grid_sample(
+            input, grid, mode="bilinear", padding_mode="zeros", align_corners=False
+        )
+
+
+class LinearisedSampler(nn.Module):
+    """Linearised multi-sampling: forward equal to bilinear sampling, with the grid gradient
+    from a least-squares fit of the intensity around each sample point.
+
+    Args:
+        copies: grid copies, the first unjittered (original code: 8).
+        jitter: std of the jitter, times 1 / W and 1 / H of the output (original code: 0.5).
+        push_away: std of the wider push-away term, times 1 / W and 1 / H of the input
+            (original code: 2).
+    """
+
+    def __init__(
+        self, copies: int = GRID_COPIES, jitter: float = JITTER, push_away: float = PUSH_AWAY
+    ):
+        super().__init__()
+        if copies < 4:
+            raise ValueError(f"copies must be at least 4 to fit a gradient and bias, got {copies}")
+        self.copies, self.jitter, self.push_away = copies, jitter, push_away
+
+    def jittered(self, grid: torch.Tensor, input_size: tuple[int, int], generator=None):
+        """``(B, copies, h, w, 2)``: the grid, then ``copies - 1`` jittered copies."""
+        batch, height, width, _ = grid.shape
+        shape = (batch, self.copies - 1, height, width, 2)
+        scale = self.jitter / grid.new_tensor([width, height])
+        wide = self.push_away / grid.new_tensor(input_size)
+        noise = torch.randn(shape, generator=generator, dtype=grid.dtype, device=grid.device)
+        push = torch.randn(shape, generator=generator, dtype=grid.dtype, device=grid.device)
+        others = grid[:, None] + noise * scale + push * wide
+        return torch.cat([grid[:, None], others], dim=1)
+
+    def forward(self, input: torch.Tensor, grid: torch.Tensor, generator=None) -> torch.Tensor:
+        batch, channels, in_height, in_width = input.shape
+        _, height, width, _ = grid.shape
+        points = self.jittered(grid.detach(), (in_width, in_height), generator)
+        samples = F.grid_sample(
+            input.repeat_interleave(self.copies, 0),
+            points.reshape(batch * self.copies, height, width, 2),
+            mode="bilinear", padding_mode="zeros", align_corners=False,
+        ).reshape(batch, self.copies, channels, height, width)  # fmt: skip
+        centre = samples[:, 0]
+        gradient = self.fit_gradient(samples, points).detach()  # (B, h, w, 2, C)
+        offset = (grid - grid.detach())[..., None, :]  # (B, h, w, 1, 2): zero, carries grad
+        linear = (offset @ gradient)[..., 0, :]  # (B, h, w, C)
+        return centre + linear.permute(0, 3, 1, 2)
+
+    @staticmethod
+    def fit_gradient(samples: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
+        """Per output pixel the least-squares fit ``dI = g . dp + b`` of each copy's
+        intensity difference to the centre copy against its offset: ``g`` ``(B, h, w, 2, C)``
+        in intensity per grid unit."""
+        d_intensity = (samples[:, 1:] - samples[:, :1]).permute(0, 3, 4, 1, 2)  # (B,h,w,n,C)
+        d_points = (points[:, 1:] - points[:, :1]).permute(0, 2, 3, 1, 4)  # (B, h, w, n, 2)
+        design = torch.cat([d_points, torch.ones_like(d_points[..., :1])], dim=-1)
+        normal = design.transpose(-1, -2) @ design
+        trace = normal.diagonal(dim1=-2, dim2=-1).sum(-1)[..., None, None]
+        normal = normal + RIDGE * trace * torch.eye(3, dtype=normal.dtype, device=normal.device)
+        solution = torch.linalg.solve(normal, design.transpose(-1, -2) @ d_intensity)
+        return solution[..., :2, :]
+
+
+SAMPLERS = {"bilinear": BilinearSampler, "linearised": LinearisedSampler}
+
+
+def window_theta(centre: torch.Tensor, scale: torch.Tensor | float) -> torch.Tensor:
+    """``(B, 2, 3)`` affine matrices ``[[s, 0, tx], [0, s, ty]]`` for centres ``(B, 2)``."""
+    scale = torch.as_tensor(scale, dtype=centre.dtype, device=centre.device).expand(len(centre))
+    zero = torch.zeros_like(scale)
+    rows = [
+        torch.stack([scale, zero, centre[:, 0]], 1),
+        torch.stack([zero, scale, centre[:, 1]], 1),
+    ]
+    return torch.stack(rows, dim=1)
+
+
+class AttentionTransformer(nn.Module):
+    """Samples a ``width`` x ``height`` window at scale ``s`` centred at ``(tx, ty)``.
+
+    Args:
+        width: output width in pixels (64 for s = 0.5 on a 128-wide input).
+        height: output height in pixels.
+        sampler: ``bilinear`` or ``linearised``.
+    """
+
+    def __init__(self, width: int, height: int, sampler: str = "bilinear"):
+        super().__init__()
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose from {sorted(SAMPLERS)}")
+        self.width, self.height = width, height
+        self.sampler = SAMPLERS[sampler]()
+
+    def forward(
+        self, input: torch.Tensor, centre: torch.Tensor, scale: torch.Tensor | float
+    ) -> torch.Tensor:
+        theta = window_theta(centre, scale)
+        size = (len(input), input.shape[1], self.height, self.width)
+        grid = F.affine_grid(theta, list(size), align_corners=False)
+        return self.sampler(input, grid)
