@@ -5,10 +5,13 @@ from __future__ import annotations
 import pytest
 import torch
 
+from lit_attention.nn.spatial import DSAEEncoder
 from lit_attention.nn.stn import (
     AttentionTransformer,
     BilinearSampler,
+    KeypointLocalisation,
     LinearisedSampler,
+    LocalisationCNN,
     window_theta,
 )
 
@@ -89,3 +92,14 @@ def test_bad_sampler_arguments_are_refused():
         AttentionTransformer(64, 48, "nearest")
     with pytest.raises(ValueError, match="copies must be at least 4"):
         LinearisedSampler(copies=3)
+
+
+def test_localisation_networks_start_at_the_image_centre():
+    cnn = LocalisationCNN(5, 128, 96)
+    assert cnn.regressor[0].in_features == 960  # original code section 3
+    images = torch.randn(3, 5, 96, 128)
+    assert torch.equal(cnn(images), torch.zeros(3, 2))
+    keypoints = KeypointLocalisation(DSAEEncoder(4), 8, scale_input=True)
+    assert torch.equal(keypoints(images, torch.tensor(0.7)), torch.zeros(3, 2))
+    with pytest.raises(ValueError, match="takes the window scale as an input"):
+        keypoints(images)

@@ -20,6 +20,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from lit_attention.nn.backbone import HIDDEN
+
 GRID_COPIES = 8  # the sample grid and 7 jittered copies (original code section 3)
 JITTER = 0.5  # jitter std 0.5 / W and 0.5 / H in grid units, W x H the output's size
 PUSH_AWAY = 2.0  # push-away std 2 / W and 2 / H in grid units, W x H the input's size
@@ -96,6 +98,69 @@ class LinearisedSampler(nn.Module):
 
 
 SAMPLERS = {"bilinear": BilinearSampler, "linearised": LinearisedSampler}
+LOCALISATION_CHANNELS = (16, 32, 64)  # CNN localisation: 5 s4 (16), 5 s2 (32), 5 s2 (64)
+LOCALISATION_STRIDES = (4, 2, 2)  # (original code section 3); 960 features on 128x96
+
+
+def centre_regressor(in_dim: int, hidden_layers: int, hidden: int = HIDDEN) -> nn.Sequential:
+    """MLP ``in -> 64 (-> 64) -> 2`` whose last layer starts at zero: every window starts at
+    the image centre (the identity translation), as in the original."""
+    layers: list[nn.Module] = []
+    previous = in_dim
+    for _ in range(hidden_layers):
+        layers += [nn.Linear(previous, hidden), nn.ReLU()]
+        previous = hidden
+    last = nn.Linear(previous, 2)
+    nn.init.zeros_(last.weight)
+    nn.init.zeros_(last.bias)
+    return nn.Sequential(*layers, last)
+
+
+class LocalisationCNN(nn.Module):
+    """Window centres from the image: conv 5 s4 (16), 5 s2 (32), 5 s2 (64), no padding,
+    each BatchNorm + ReLU, flattened (960 on 128x96), MLP 64 -> 2 (original code section 3).
+    With ``scale_input`` the current window scale joins the flattened features."""
+
+    def __init__(self, in_channels: int, width: int, height: int, scale_input: bool = False):
+        super().__init__()
+        layers: list[nn.Module] = []
+        previous = in_channels
+        for out, stride in zip(LOCALISATION_CHANNELS, LOCALISATION_STRIDES, strict=True):
+            layers += [nn.Conv2d(previous, out, 5, stride), nn.BatchNorm2d(out), nn.ReLU()]
+            previous = out
+            width, height = (width - 5) // stride + 1, (height - 5) // stride + 1
+        if width < 1 or height < 1:
+            raise ValueError("the input is too small for the localisation CNN")
+        self.convs = nn.Sequential(*layers)
+        self.scale_input = scale_input
+        self.regressor = centre_regressor(previous * width * height + scale_input, 1)
+
+    def forward(self, images: torch.Tensor, scale: torch.Tensor | None = None) -> torch.Tensor:
+        return self.regressor(_with_scale(self.convs(images).flatten(1), scale, self.scale_input))
+
+
+class KeypointLocalisation(nn.Module):
+    """Window centres from the keypoints of a (pretrained, fine-tuned) DSAE encoder on the
+    RGB channels: ``2k`` features (+ the scale) -> 64 -> 64 -> 2 (original code section 3)."""
+
+    def __init__(self, encoder: nn.Module, latent_dim: int, scale_input: bool = False):
+        super().__init__()
+        self.encoder = encoder
+        self.scale_input = scale_input
+        self.regressor = centre_regressor(latent_dim + scale_input, 2)
+
+    def forward(self, images: torch.Tensor, scale: torch.Tensor | None = None) -> torch.Tensor:
+        keypoints = self.encoder(images[:, :3])
+        return self.regressor(_with_scale(keypoints, scale, self.scale_input))
+
+
+def _with_scale(features: torch.Tensor, scale: torch.Tensor | None, wanted: bool) -> torch.Tensor:
+    if not wanted:
+        return features
+    if scale is None:
+        raise ValueError("this localisation network takes the window scale as an input")
+    scale = torch.as_tensor(scale, dtype=features.dtype, device=features.device)
+    return torch.cat([features, scale.expand(len(features), 1)], dim=1)
 
 
 def window_theta(centre: torch.Tensor, scale: torch.Tensor | float) -> torch.Tensor:
