@@ -351,15 +351,23 @@ class DemonstrationDataModule(L.LightningDataModule):
             tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))
             tensors[keys.TARGET_PIXEL] = torch.from_numpy(_input_pixels(pixels, images, spec))
         slices = self.dataset.demo_slices()
-        demos = split_demos(len(slices), self.train_fraction)
-        for name, indices in zip(("train", "val", "test"), demos, strict=True):
-            rows = np.concatenate([np.arange(slices[i].start, slices[i].stop) for i in indices])
+        for name, indices in self.demo_splits(len(slices)).items():
+            rows = np.concatenate(
+                [np.arange(slices[i].start, slices[i].stop) for i in indices], dtype=np.int64
+            )
             index = torch.from_numpy(rows)
             split = {k: v[index] for k, v in tensors.items()}
             self._splits[name] = (ConsecutiveFrames if self.batch_by_demo else TensorDictDataset)(
                 split
             )
         self._prepared_for = (spec, self.feature_key)
+
+    def demo_splits(self, num_demos: int) -> dict[str, range]:
+        """The demonstrations of each named split: train, val and test, 80/10/10 in order
+        with ``train_fraction`` of the training block. DataModules with other splits
+        override it."""
+        demos = split_demos(num_demos, self.train_fraction)
+        return dict(zip(("train", "val", "test"), demos, strict=True))
 
     def _features(self, inputs: torch.Tensor) -> torch.Tensor:
         """Frozen features of every frame, read from the cache or computed and cached."""

@@ -1,12 +1,19 @@
-"""The MetaSTN meta step: the second-order gradient through one inner SGD step."""
+"""MetaSTN: the second-order meta step, its splits and epochs, training and rollouts."""
 
 from __future__ import annotations
 
+import numpy as np
+import pytest
 import torch
 from torch import nn
 
+from datamodules.meta import MetaDataModule
+from lit_attention import keys
+from lit_attention.cli import main
+from lit_attention.models.meta_stn import MetaSTNPolicy
 from lit_attention.nn.meta import adapted_parameters, meta_loss
 from lit_attention.nn.stn import AttentionTransformer
+from tests.tiny import ROOT, tiny_override
 
 INNER_LR = 0.5
 
@@ -76,3 +83,64 @@ def test_the_inner_step_leaves_the_controller_unchanged():
     meta_loss(controller, locate, crop, train, val, INNER_LR).backward()
     assert all(torch.equal(before[k], v) for k, v in controller.state_dict().items())
     assert all(p.grad is not None for p in locate.parameters())
+
+
+def test_meta_splits_are_in_order_and_refuse_bad_fractions(tiny_dataset):
+    datamodule = MetaDataModule(root=str(tiny_dataset))
+    assert datamodule.demo_splits(10) == {
+        "train": range(0, 4), "meta": range(4, 8), "val": range(8, 9), "test": range(9, 10)
+    }  # fmt: skip
+    assert "test" not in MetaDataModule(root=str(tiny_dataset), split=(0.6, 0.3, 0.1)).demo_splits(
+        10
+    )
+    with pytest.raises(
+        ValueError, match=r"split must be three positive fractions .* got \[0.6, 0.6, 0.1\]"
+    ):
+        MetaDataModule(root=str(tiny_dataset), split=(0.6, 0.6, 0.1))
+    with pytest.raises(ValueError, match="too small for the split"):
+        datamodule.demo_splits(2)
+
+
+def test_an_epoch_is_a_plain_pass_then_meta_pairs(tiny_dataset):
+    policy = MetaSTNPolicy()
+    datamodule = MetaDataModule(root=str(tiny_dataset), batch_size=16)
+    datamodule.input_spec = policy.input_spec
+    datamodule.setup("fit")
+    epoch = list(datamodule.train_dataloader())
+    plain = [train for train, meta in epoch if meta is None]
+    assert len(epoch) == len(datamodule.train_dataloader()) and 0 < len(plain) < len(epoch)
+    assert all(meta is None for _, meta in epoch[: len(plain)])  # the plain pass comes first
+    assert epoch[-1][1][keys.INPUT].shape[1:] == (5, 96, 128)
+
+
+def test_meta_stn_trains_with_both_optimisers_and_rolls_out_with_its_window(tiny_dataset, tmp_path):
+    override = tiny_override(tiny_dataset, tmp_path)
+    args = ["fit", "--config", str(ROOT / "configs/meta_stn.yaml"), "--config", str(override),
+            "--trainer.max_epochs", "1", "--model.sampler", "linearised"]  # fmt: skip
+    assert main(args) == 0
+    (run,) = (tmp_path / "runs" / "meta_stn").iterdir()
+    (checkpoint,) = (run / "checkpoints").glob("best-*.ckpt")
+    policy = MetaSTNPolicy.load_policy(checkpoint)
+    assert not torch.equal(  # the meta step moved the localisation network off the centre
+        policy.locate.regressor[-1].weight, torch.zeros_like(policy.locate.regressor[-1].weight)
+    )
+    observation = {
+        keys.IMAGE: np.zeros((48, 64, 3), np.uint8),
+        keys.TARGET_PIXEL: np.full(2, np.nan),  # read by nothing: no privileged input
+        keys.RELATIVE_POSE: np.zeros(6),
+    }
+    x0, y0, x1, y1 = policy.window(observation)
+    assert (x1 - x0, y1 - y0) == pytest.approx((32, 24))  # half the 64x48 frame
+
+
+def test_bad_meta_stn_arguments_are_refused(tiny_dsae):
+    with pytest.raises(ValueError, match="unknown localisation 'keypoints'; choose from"):
+        MetaSTNPolicy(localisation="keypoints")
+    with pytest.raises(ValueError, match="localisation: dsae needs model.dsae_checkpoint"):
+        MetaSTNPolicy(localisation="dsae")
+    with pytest.raises(ValueError, match="scale must be in"):
+        MetaSTNPolicy(scale=0.05)
+    assert (
+        MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae)).locate.encoder.keypoints
+        == 4
+    )

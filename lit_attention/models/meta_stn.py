@@ -1,0 +1,179 @@
+"""``MetaSTNPolicy``: hard attention whose window a meta-learned spatial transformer places
+(thesis chapter 8; original code sections 3-4).
+
+A localisation network reads the full 128x96 image (with the global CoordConv maps: 5
+channels) and puts a window's centre ``(tx, ty)``; the attention transformer samples the
+window at a fixed scale ``s`` (0.5: 64x48, 0.25: 32x24); the controller is the CoordConv crop
+network on it (the sampled coordinate maps are its CoordConv channels). Training uses manual
+optimisation (``automatic_optimization = False``), one epoch as in the original:
+
+1. the plain pass: for each ``D_train`` batch one SGD step of the controller (lr 0.1) on the
+   windows the localisation network currently places (held fixed);
+2. the meta pass: for each (``D_train``, ``D_meta``) batch pair an inner SGD step of the
+   controller taken functionally, and one step of the localisation network (SGD lr 0.01,
+   momentum 0.9, weight decay 1e-4) on the adapted controller's ``D_meta`` loss, through
+   the second-order path (:func:`lit_attention.nn.meta.meta_loss`).
+
+``ReduceLROnPlateau`` (x0.5, patience 5) on the held-out ``val/loss`` steps both optimisers;
+early stopping (patience 15) is a callback of the config. Batches come from
+:class:`datamodules.meta.MetaDataModule`. In rollouts the policy runs the localisation
+network on the raw frame (no privileged input) and reports its window for the drawn box.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+
+from lit_attention import keys
+from lit_attention.models.base import BasePolicy
+from lit_attention.models.keypoints import load_dsae_encoder
+from lit_attention.nn.backbone import ConvPolicyNet
+from lit_attention.nn.meta import meta_loss
+from lit_attention.nn.stn import (
+    SAMPLERS,
+    AttentionTransformer,
+    KeypointLocalisation,
+    LocalisationCNN,
+)
+from lit_attention.preprocess import BASE_SIZE, InputSpec
+
+CONTROLLER_LR = 0.1  # controller SGD, plain pass and inner step (original code section 4)
+LOCALISATION_LR = 0.01  # localisation SGD (original code section 4)
+LOCALISATION_MOMENTUM = 0.9
+LOCALISATION_WEIGHT_DECAY = 1e-4
+PLATEAU_FACTOR = 0.5  # ReduceLROnPlateau on the held-out loss (original code section 4)
+PLATEAU_PATIENCE = 5
+LOCALISATIONS = ("cnn", "dsae")
+STN_INPUT = InputSpec("full", *BASE_SIZE, coord=True)  # RGB + global coordinate maps
+
+
+class MetaSTNPolicy(BasePolicy):
+    """MetaSTN: a meta-learned window on the 128x96 image and a crop controller on it.
+
+    Args:
+        scale: window scale ``s`` of the image's width and height (0.5: 64x48, 0.25: 32x24).
+        localisation: ``cnn`` (conv 5 s4, 5 s2, 5 s2, MLP 64 -> 2) or ``dsae`` (a pretrained
+            DSAE's keypoints, fine-tuned, MLP 64 -> 64 -> 2).
+        dsae_checkpoint: the DSAE for ``localisation: dsae``.
+        sampler: ``bilinear`` or ``linearised`` (linearised multi-sampling).
+        controller_lr: SGD learning rate of the controller and of the inner step (0.1).
+        localisation_lr: SGD learning rate of the localisation network (0.01).
+    """
+
+    automatic_optimization = False
+    trains_faster_in_fp32 = True  # second-order gradients stay in fp32 (no bf16 autocast)
+
+    def __init__(
+        self,
+        scale: float = 0.5,
+        localisation: str = "cnn",
+        dsae_checkpoint: str | None = None,
+        sampler: str = "bilinear",
+        controller_lr: float = CONTROLLER_LR,
+        localisation_lr: float = LOCALISATION_LR,
+    ):
+        super().__init__(lr=controller_lr)
+        if localisation not in LOCALISATIONS:
+            raise ValueError(
+                f"unknown localisation {localisation!r}; choose from {list(LOCALISATIONS)}"
+            )
+        if localisation == "dsae" and dsae_checkpoint is None:
+            raise ValueError("localisation: dsae needs model.dsae_checkpoint")
+        if sampler not in SAMPLERS:
+            raise ValueError(f"unknown sampler {sampler!r}; choose from {sorted(SAMPLERS)}")
+        width, height = round(BASE_SIZE[0] * scale), round(BASE_SIZE[1] * scale)
+        if not (0 < scale <= 1 and width >= 8 and height >= 8):
+            raise ValueError(f"scale must be in (0, 1] with a window of at least 8x8, got {scale}")
+        if localisation_lr <= 0:
+            raise ValueError(f"localisation_lr must be positive, got {localisation_lr}")
+        self.save_hyperparameters()
+        self.scale = scale
+        self.localisation_lr = localisation_lr
+        self.input_spec = STN_INPUT
+        self.transformer = AttentionTransformer(width, height, sampler)
+        self.controller = ConvPolicyNet(STN_INPUT.channels, width, height)
+        if localisation == "dsae":
+            encoder = load_dsae_encoder(dsae_checkpoint).requires_grad_(True)
+            self.locate = KeypointLocalisation(encoder, encoder.latent_dim)
+        else:
+            self.locate = LocalisationCNN(STN_INPUT.channels, *BASE_SIZE)
+
+    # --- the network --------------------------------------------------------------------
+    def centres(self, images: torch.Tensor) -> torch.Tensor:
+        """Window centres ``(B, 2)`` in ``[-1, 1]`` for network-input images."""
+        return self.locate(images)
+
+    def crop(self, images: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+        return self.transformer(images, centres, self.scale)
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        images = batch[keys.INPUT]
+        return self.controller(self.crop(images, self.centres(images)))
+
+    # --- training -----------------------------------------------------------------------
+    def training_step(self, batch, batch_idx: int) -> torch.Tensor:
+        train, meta = batch
+        controller_optimiser, locate_optimiser = self.optimizers()
+        if meta is None:  # the plain pass: the controller on the current windows
+            images = train[keys.INPUT]
+            with torch.no_grad():
+                windows = self.crop(images, self.centres(images))
+            loss = self.losses(self.controller(windows), train[keys.ACTION])["loss"]
+            controller_optimiser.zero_grad()
+            self.manual_backward(loss)
+            controller_optimiser.step()
+            name = "plain"
+        else:
+            loss = meta_loss(
+                self.controller, self.centres, self.crop,
+                (train[keys.INPUT], train[keys.ACTION]), (meta[keys.INPUT], meta[keys.ACTION]),
+                inner_lr=controller_optimiser.param_groups[0]["lr"],
+            )  # fmt: skip
+            locate_optimiser.zero_grad()
+            self.manual_backward(loss)
+            locate_optimiser.step()
+            name = "meta"
+        total, count = self._pass_sums.get(name, (0.0, 0))
+        self._pass_sums[name] = (total + loss.detach(), count + 1)  # batch means
+        return loss
+
+    def on_train_epoch_start(self) -> None:
+        self._pass_sums: dict[str, tuple[torch.Tensor | float, int]] = {}
+
+    def on_train_epoch_end(self) -> None:
+        for name, (total, count) in self._pass_sums.items():  # the plain and the meta pass
+            self.log(f"train/{name}_loss", total / count, sync_dist=True)
+        loss = self.trainer.callback_metrics.get("val/loss")  # this epoch's validation
+        if loss is not None:
+            for scheduler in self.lr_schedulers():
+                scheduler.step(loss)
+
+    def configure_optimizers(self):
+        controller = torch.optim.SGD(self.controller.parameters(), lr=self.lr)
+        locate = torch.optim.SGD(
+            self.locate.parameters(), lr=self.localisation_lr,
+            momentum=LOCALISATION_MOMENTUM, weight_decay=LOCALISATION_WEIGHT_DECAY,
+        )  # fmt: skip
+        plateaus = [
+            torch.optim.lr_scheduler.ReduceLROnPlateau(
+                optimiser, factor=PLATEAU_FACTOR, patience=PLATEAU_PATIENCE
+            )
+            for optimiser in (controller, locate)
+        ]
+        return [controller, locate], plateaus
+
+    # --- policy -------------------------------------------------------------------------
+    @torch.no_grad()
+    def window(self, observation: dict[str, Any]) -> np.ndarray:
+        """The learnt window ``(x0, y0, x1, y1)`` in the observation's image pixels."""
+        images = self._observation_batch(observation)[keys.INPUT]
+        with torch.autocast(self.device.type, enabled=False):
+            centre = self.centres(images)[0].double().cpu().numpy()
+        height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
+        size = np.array([width, height], dtype=np.float64)
+        middle = (centre + 1) / 2 * size
+        half = self.scale * size / 2
+        return np.concatenate([middle - half, middle + half])
