@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import pytest
 import torch
@@ -12,7 +14,9 @@ from lit_attention import keys
 from lit_attention.cli import main
 from lit_attention.models.meta_stn import MetaSTNPolicy
 from lit_attention.nn.meta import adapted_parameters, meta_loss
+from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import AttentionTransformer
+from tests.conftest import synthetic_batch
 from tests.tiny import ROOT, tiny_override
 
 INNER_LR = 0.5
@@ -144,3 +148,23 @@ def test_bad_meta_stn_arguments_are_refused(tiny_dsae):
         MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae)).locate.encoder.keypoints
         == 4
     )
+
+
+def test_guided_initialisation_then_annealed_meta_steps(tiny_dsae, tiny_dataset, tmp_path):
+    override = tiny_override(tiny_dataset, tmp_path, every_n_epochs=100)
+    args = ["fit", "--config", str(ROOT / "configs/meta_stn.yaml"), "--config", str(override),
+            "--model.localisation", "dsae", "--model.dsae_checkpoint", str(tiny_dsae),
+            "--model.guide_keypoint", "1", "--model.guide_epochs", "1", "--model.anneal", "true",
+            "--trainer.max_epochs", "2"]  # fmt: skip
+    assert main(args) == 0
+    (run,) = (tmp_path / "runs" / "meta_stn").iterdir()
+    policy = MetaSTNPolicy.load_policy(run / "checkpoints" / "last.ckpt")
+    assert float(policy.current_scale) == pytest.approx(math.exp(-0.02))  # epoch 1
+    images = synthetic_batch(policy)[keys.INPUT]
+    with torch.no_grad():
+        pixels = keypoint_pixels(policy.locate.encoder(images[:, :3]), 128, 96)[:, 1]
+    assert torch.allclose(policy.guide_targets(images), pixels / torch.tensor([64, 48]) - 1)
+    with pytest.raises(ValueError, match="guide_keypoint 7 is not a keypoint of the DSAE"):
+        MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae), guide_keypoint=7)
+    with pytest.raises(ValueError, match="guide_keypoint needs localisation: dsae"):
+        MetaSTNPolicy(guide_keypoint=1)

@@ -101,7 +101,7 @@ class BasePolicy(L.LightningModule):
         self.component_mse = torch.nn.ModuleDict(
             {stage: MeanSquaredError(num_outputs=components) for stage in ("val", "test")}
         )
-        self.on_train_epoch_start()
+        BasePolicy.on_train_epoch_start(self)  # a subclass hook may need its own attributes
 
     # --- subclasses ---------------------------------------------------------------------
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:  # pragma: no cover

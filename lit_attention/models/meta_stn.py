@@ -15,13 +15,17 @@ optimisation (``automatic_optimization = False``), one epoch as in the original:
    the second-order path (:func:`lit_attention.nn.meta.meta_loss`).
 
 ``ReduceLROnPlateau`` (x0.5, patience 5) on the held-out ``val/loss`` steps both optimisers;
-early stopping (patience 15) is a callback of the config. Batches come from
+early stopping (patience 15) is a callback of the config. Options of the thesis: guided
+initialisation (the first epochs train only the regressor, to put the window on a chosen
+DSAE keypoint) and scale annealing (the scale shrinks from 1 to ``scale``, and the
+regressor reads it). Batches come from
 :class:`datamodules.meta.MetaDataModule`. In rollouts the policy runs the localisation
 network on the raw frame (no privileged input) and reports its window for the drawn box.
 """
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
@@ -32,6 +36,7 @@ from lit_attention.models.base import BasePolicy
 from lit_attention.models.keypoints import load_dsae_encoder
 from lit_attention.nn.backbone import ConvPolicyNet
 from lit_attention.nn.meta import meta_loss
+from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import (
     SAMPLERS,
     AttentionTransformer,
@@ -46,6 +51,9 @@ LOCALISATION_MOMENTUM = 0.9
 LOCALISATION_WEIGHT_DECAY = 1e-4
 PLATEAU_FACTOR = 0.5  # ReduceLROnPlateau on the held-out loss (original code section 4)
 PLATEAU_PATIENCE = 5
+GUIDE_EPOCHS = 10  # guided initialisation: 10 epochs of Adam 1e-3 on the regressor only
+GUIDE_LR = 1e-3
+ANNEAL_RATE = 0.02  # scale annealing: max(s, exp(-0.02 epoch)) (original code section 3)
 LOCALISATIONS = ("cnn", "dsae")
 STN_INPUT = InputSpec("full", *BASE_SIZE, coord=True)  # RGB + global coordinate maps
 
@@ -61,6 +69,13 @@ class MetaSTNPolicy(BasePolicy):
         sampler: ``bilinear`` or ``linearised`` (linearised multi-sampling).
         controller_lr: SGD learning rate of the controller and of the inner step (0.1).
         localisation_lr: SGD learning rate of the localisation network (0.01).
+        guide_keypoint: guided initialisation (``dsae`` only): for the first
+            ``guide_epochs`` epochs only the regressor trains (Adam 1e-3), to put the window
+            on this keypoint of the pretrained DSAE (the feature-index sweep's choice).
+        guide_epochs: epochs of guided initialisation (original code: 10).
+        anneal: scale annealing: the window scale starts at 1 and shrinks as
+            ``max(scale, exp(-0.02 epoch))``, fed to the regressor as an input; the window's
+            pixel size is always that of ``scale``.
     """
 
     automatic_optimization = False
@@ -74,6 +89,9 @@ class MetaSTNPolicy(BasePolicy):
         sampler: str = "bilinear",
         controller_lr: float = CONTROLLER_LR,
         localisation_lr: float = LOCALISATION_LR,
+        guide_keypoint: int | None = None,
+        guide_epochs: int = GUIDE_EPOCHS,
+        anneal: bool = False,
     ):
         super().__init__(lr=controller_lr)
         if localisation not in LOCALISATIONS:
@@ -89,35 +107,68 @@ class MetaSTNPolicy(BasePolicy):
             raise ValueError(f"scale must be in (0, 1] with a window of at least 8x8, got {scale}")
         if localisation_lr <= 0:
             raise ValueError(f"localisation_lr must be positive, got {localisation_lr}")
+        if guide_keypoint is not None and localisation != "dsae":
+            raise ValueError("guide_keypoint needs localisation: dsae (it follows a keypoint)")
+        if guide_epochs < 0:
+            raise ValueError(f"guide_epochs must be >= 0, got {guide_epochs}")
         self.save_hyperparameters()
         self.scale = scale
         self.localisation_lr = localisation_lr
+        self.anneal = anneal
+        self.guide_keypoint = guide_keypoint
+        self.guide_epochs = guide_epochs if guide_keypoint is not None else 0
         self.input_spec = STN_INPUT
+        # the scale in use, saved with the weights: annealing changes it every epoch
+        self.register_buffer("current_scale", torch.tensor(1.0 if anneal else scale))
         self.transformer = AttentionTransformer(width, height, sampler)
         self.controller = ConvPolicyNet(STN_INPUT.channels, width, height)
         if localisation == "dsae":
             encoder = load_dsae_encoder(dsae_checkpoint).requires_grad_(True)
-            self.locate = KeypointLocalisation(encoder, encoder.latent_dim)
+            if guide_keypoint is not None and not 0 <= guide_keypoint < encoder.keypoints:
+                raise ValueError(
+                    f"guide_keypoint {guide_keypoint} is not a keypoint of the DSAE "
+                    f"(0..{encoder.keypoints - 1})"
+                )
+            self.locate = KeypointLocalisation(encoder, encoder.latent_dim, scale_input=anneal)
         else:
-            self.locate = LocalisationCNN(STN_INPUT.channels, *BASE_SIZE)
+            self.locate = LocalisationCNN(STN_INPUT.channels, *BASE_SIZE, scale_input=anneal)
 
     # --- the network --------------------------------------------------------------------
     def centres(self, images: torch.Tensor) -> torch.Tensor:
         """Window centres ``(B, 2)`` in ``[-1, 1]`` for network-input images."""
-        return self.locate(images)
+        return self.locate(images, self.current_scale if self.anneal else None)
 
     def crop(self, images: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
-        return self.transformer(images, centres, self.scale)
+        return self.transformer(images, centres, self.current_scale)
+
+    def guide_targets(self, images: torch.Tensor) -> torch.Tensor:
+        """The guide keypoint of the pretrained DSAE as window centres ``(B, 2)``."""
+        with torch.no_grad():
+            latent = self.locate.encoder(images[:, :3])
+        pixels = keypoint_pixels(latent, *BASE_SIZE)[:, self.guide_keypoint]
+        return pixels / pixels.new_tensor(BASE_SIZE) * 2 - 1  # align_corners=False
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         images = batch[keys.INPUT]
         return self.controller(self.crop(images, self.centres(images)))
 
     # --- training -----------------------------------------------------------------------
+    def guiding(self) -> bool:
+        return self.current_epoch < self.guide_epochs
+
     def training_step(self, batch, batch_idx: int) -> torch.Tensor:
         train, meta = batch
-        controller_optimiser, locate_optimiser = self.optimizers()
-        if meta is None:  # the plain pass: the controller on the current windows
+        controller_optimiser, locate_optimiser, guide_optimiser = self.optimizers()
+        if self.guiding():  # guided initialisation: the regressor onto the keypoint
+            if meta is not None:
+                return None  # one pass over D_train an epoch
+            images = train[keys.INPUT]
+            loss = torch.nn.functional.mse_loss(self.centres(images), self.guide_targets(images))
+            guide_optimiser.zero_grad()
+            self.manual_backward(loss)
+            guide_optimiser.step()
+            name = "guide"
+        elif meta is None:  # the plain pass: the controller on the current windows
             images = train[keys.INPUT]
             with torch.no_grad():
                 windows = self.crop(images, self.centres(images))
@@ -142,12 +193,15 @@ class MetaSTNPolicy(BasePolicy):
 
     def on_train_epoch_start(self) -> None:
         self._pass_sums: dict[str, tuple[torch.Tensor | float, int]] = {}
+        if self.anneal:
+            self.current_scale.fill_(max(self.scale, math.exp(-ANNEAL_RATE * self.current_epoch)))
 
     def on_train_epoch_end(self) -> None:
         for name, (total, count) in self._pass_sums.items():  # the plain and the meta pass
             self.log(f"train/{name}_loss", total / count, sync_dist=True)
+        self.log("train/scale", self.current_scale)
         loss = self.trainer.callback_metrics.get("val/loss")  # this epoch's validation
-        if loss is not None:
+        if loss is not None and not self.guiding():
             for scheduler in self.lr_schedulers():
                 scheduler.step(loss)
 
@@ -157,13 +211,14 @@ class MetaSTNPolicy(BasePolicy):
             self.locate.parameters(), lr=self.localisation_lr,
             momentum=LOCALISATION_MOMENTUM, weight_decay=LOCALISATION_WEIGHT_DECAY,
         )  # fmt: skip
+        guide = torch.optim.Adam(self.locate.regressor.parameters(), lr=GUIDE_LR)
         plateaus = [
             torch.optim.lr_scheduler.ReduceLROnPlateau(
                 optimiser, factor=PLATEAU_FACTOR, patience=PLATEAU_PATIENCE
             )
             for optimiser in (controller, locate)
         ]
-        return [controller, locate], plateaus
+        return [controller, locate, guide], plateaus
 
     # --- policy -------------------------------------------------------------------------
     @torch.no_grad()
@@ -175,5 +230,5 @@ class MetaSTNPolicy(BasePolicy):
         height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
         size = np.array([width, height], dtype=np.float64)
         middle = (centre + 1) / 2 * size
-        half = self.scale * size / 2
+        half = float(self.current_scale) * size / 2
         return np.concatenate([middle - half, middle + half])
