@@ -12,7 +12,7 @@ from torch import nn
 from datamodules.meta import MetaDataModule
 from lit_attention import keys
 from lit_attention.cli import main
-from lit_attention.models.meta_stn import MetaSTNPolicy
+from lit_attention.models.meta_stn import MetaSTNPolicy, RetrainedSTNPolicy
 from lit_attention.nn.meta import adapted_parameters, meta_loss
 from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import AttentionTransformer
@@ -117,7 +117,7 @@ def test_an_epoch_is_a_plain_pass_then_meta_pairs(tiny_dataset):
     assert epoch[-1][1][keys.INPUT].shape[1:] == (5, 96, 128)
 
 
-def test_meta_stn_trains_with_both_optimisers_and_rolls_out_with_its_window(tiny_dataset, tmp_path):
+def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_dataset, tmp_path):
     override = tiny_override(tiny_dataset, tmp_path)
     args = ["fit", "--config", str(ROOT / "configs/meta_stn.yaml"), "--config", str(override),
             "--trainer.max_epochs", "1", "--model.sampler", "linearised"]  # fmt: skip
@@ -126,7 +126,8 @@ def test_meta_stn_trains_with_both_optimisers_and_rolls_out_with_its_window(tiny
     (checkpoint,) = (run / "checkpoints").glob("best-*.ckpt")
     policy = MetaSTNPolicy.load_policy(checkpoint)
     assert not torch.equal(  # the meta step moved the localisation network off the centre
-        policy.locate.regressor[-1].weight, torch.zeros_like(policy.locate.regressor[-1].weight)
+        policy.net.locate.regressor[-1].weight,
+        torch.zeros_like(policy.net.locate.regressor[-1].weight),
     )
     observation = {
         keys.IMAGE: np.zeros((48, 64, 3), np.uint8),
@@ -135,6 +136,18 @@ def test_meta_stn_trains_with_both_optimisers_and_rolls_out_with_its_window(tiny
     }
     x0, y0, x1, y1 = policy.window(observation)
     assert (x1 - x0, y1 - y0) == pytest.approx((32, 24))  # half the 64x48 frame
+
+    retrain = ["fit", "--config", str(ROOT / "configs/meta_stn_retrained.yaml"),
+               "--config", str(override), "--model.stn_checkpoint", str(checkpoint),
+               "--trainer.max_epochs", "1"]  # fmt: skip
+    assert main(retrain) == 0
+    (run,) = (tmp_path / "runs" / "meta_stn_retrained").iterdir()
+    retrained = RetrainedSTNPolicy.load_policy(next((run / "checkpoints").glob("best-*.ckpt")))
+    moved = retrained.net.locate.regressor[-1].weight != policy.net.locate.regressor[-1].weight
+    assert moved.any()  # end to end: the localisation network trained too
+    assert retrained.window(observation) == pytest.approx(
+        retrained.net.box(retrained._observation_batch(observation)[keys.INPUT], (64, 48)).numpy()
+    )
 
 
 def test_bad_meta_stn_arguments_are_refused(tiny_dsae):
@@ -145,7 +158,9 @@ def test_bad_meta_stn_arguments_are_refused(tiny_dsae):
     with pytest.raises(ValueError, match="scale must be in"):
         MetaSTNPolicy(scale=0.05)
     assert (
-        MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae)).locate.encoder.keypoints
+        MetaSTNPolicy(
+            localisation="dsae", dsae_checkpoint=str(tiny_dsae)
+        ).net.locate.encoder.keypoints
         == 4
     )
 
@@ -159,10 +174,10 @@ def test_guided_initialisation_then_annealed_meta_steps(tiny_dsae, tiny_dataset,
     assert main(args) == 0
     (run,) = (tmp_path / "runs" / "meta_stn").iterdir()
     policy = MetaSTNPolicy.load_policy(run / "checkpoints" / "last.ckpt")
-    assert float(policy.current_scale) == pytest.approx(math.exp(-0.02))  # epoch 1
+    assert float(policy.net.current_scale) == pytest.approx(math.exp(-0.02))  # epoch 1
     images = synthetic_batch(policy)[keys.INPUT]
     with torch.no_grad():
-        pixels = keypoint_pixels(policy.locate.encoder(images[:, :3]), 128, 96)[:, 1]
+        pixels = keypoint_pixels(policy.net.locate.encoder(images[:, :3]), 128, 96)[:, 1]
     assert torch.allclose(policy.guide_targets(images), pixels / torch.tensor([64, 48]) - 1)
     with pytest.raises(ValueError, match="guide_keypoint 7 is not a keypoint of the DSAE"):
         MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae), guide_keypoint=7)

@@ -30,18 +30,19 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
 from lit_attention import keys
-from lit_attention.models.base import BasePolicy
+from lit_attention.models.base import LEARNING_RATE, BasePolicy
 from lit_attention.models.keypoints import load_dsae_encoder
 from lit_attention.nn.backbone import ConvPolicyNet
 from lit_attention.nn.meta import meta_loss
 from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import (
     SAMPLERS,
-    AttentionTransformer,
     KeypointLocalisation,
     LocalisationCNN,
+    STNPolicyNet,
 )
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
@@ -118,10 +119,6 @@ class MetaSTNPolicy(BasePolicy):
         self.guide_keypoint = guide_keypoint
         self.guide_epochs = guide_epochs if guide_keypoint is not None else 0
         self.input_spec = STN_INPUT
-        # the scale in use, saved with the weights: annealing changes it every epoch
-        self.register_buffer("current_scale", torch.tensor(1.0 if anneal else scale))
-        self.transformer = AttentionTransformer(width, height, sampler)
-        self.controller = ConvPolicyNet(STN_INPUT.channels, width, height)
         if localisation == "dsae":
             encoder = load_dsae_encoder(dsae_checkpoint).requires_grad_(True)
             if guide_keypoint is not None and not 0 <= guide_keypoint < encoder.keypoints:
@@ -129,28 +126,23 @@ class MetaSTNPolicy(BasePolicy):
                     f"guide_keypoint {guide_keypoint} is not a keypoint of the DSAE "
                     f"(0..{encoder.keypoints - 1})"
                 )
-            self.locate = KeypointLocalisation(encoder, encoder.latent_dim, scale_input=anneal)
+            locate = KeypointLocalisation(encoder, encoder.latent_dim, scale_input=anneal)
         else:
-            self.locate = LocalisationCNN(STN_INPUT.channels, *BASE_SIZE, scale_input=anneal)
+            locate = LocalisationCNN(STN_INPUT.channels, *BASE_SIZE, scale_input=anneal)
+        controller = ConvPolicyNet(STN_INPUT.channels, width, height)
+        start = 1.0 if anneal else scale
+        self.net = STNPolicyNet(locate, controller, (width, height), start, sampler, anneal)
 
     # --- the network --------------------------------------------------------------------
-    def centres(self, images: torch.Tensor) -> torch.Tensor:
-        """Window centres ``(B, 2)`` in ``[-1, 1]`` for network-input images."""
-        return self.locate(images, self.current_scale if self.anneal else None)
-
-    def crop(self, images: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
-        return self.transformer(images, centres, self.current_scale)
-
     def guide_targets(self, images: torch.Tensor) -> torch.Tensor:
         """The guide keypoint of the pretrained DSAE as window centres ``(B, 2)``."""
         with torch.no_grad():
-            latent = self.locate.encoder(images[:, :3])
+            latent = self.net.locate.encoder(images[:, :3])
         pixels = keypoint_pixels(latent, *BASE_SIZE)[:, self.guide_keypoint]
         return pixels / pixels.new_tensor(BASE_SIZE) * 2 - 1  # align_corners=False
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        images = batch[keys.INPUT]
-        return self.controller(self.crop(images, self.centres(images)))
+        return self.net(batch[keys.INPUT])
 
     # --- training -----------------------------------------------------------------------
     def guiding(self) -> bool:
@@ -163,7 +155,7 @@ class MetaSTNPolicy(BasePolicy):
             if meta is not None:
                 return None  # one pass over D_train an epoch
             images = train[keys.INPUT]
-            loss = torch.nn.functional.mse_loss(self.centres(images), self.guide_targets(images))
+            loss = F.mse_loss(self.net.centres(images), self.guide_targets(images))
             guide_optimiser.zero_grad()
             self.manual_backward(loss)
             guide_optimiser.step()
@@ -171,15 +163,15 @@ class MetaSTNPolicy(BasePolicy):
         elif meta is None:  # the plain pass: the controller on the current windows
             images = train[keys.INPUT]
             with torch.no_grad():
-                windows = self.crop(images, self.centres(images))
-            loss = self.losses(self.controller(windows), train[keys.ACTION])["loss"]
+                windows = self.net.crop(images, self.net.centres(images))
+            loss = self.losses(self.net.controller(windows), train[keys.ACTION])["loss"]
             controller_optimiser.zero_grad()
             self.manual_backward(loss)
             controller_optimiser.step()
             name = "plain"
         else:
             loss = meta_loss(
-                self.controller, self.centres, self.crop,
+                self.net.controller, self.net.centres, self.net.crop,
                 (train[keys.INPUT], train[keys.ACTION]), (meta[keys.INPUT], meta[keys.ACTION]),
                 inner_lr=controller_optimiser.param_groups[0]["lr"],
             )  # fmt: skip
@@ -194,24 +186,25 @@ class MetaSTNPolicy(BasePolicy):
     def on_train_epoch_start(self) -> None:
         self._pass_sums: dict[str, tuple[torch.Tensor | float, int]] = {}
         if self.anneal:
-            self.current_scale.fill_(max(self.scale, math.exp(-ANNEAL_RATE * self.current_epoch)))
+            shrunk = math.exp(-ANNEAL_RATE * self.current_epoch)
+            self.net.current_scale.fill_(max(self.scale, shrunk))
 
     def on_train_epoch_end(self) -> None:
         for name, (total, count) in self._pass_sums.items():  # the plain and the meta pass
             self.log(f"train/{name}_loss", total / count, sync_dist=True)
-        self.log("train/scale", self.current_scale)
+        self.log("train/scale", self.net.current_scale)
         loss = self.trainer.callback_metrics.get("val/loss")  # this epoch's validation
         if loss is not None and not self.guiding():
             for scheduler in self.lr_schedulers():
                 scheduler.step(loss)
 
     def configure_optimizers(self):
-        controller = torch.optim.SGD(self.controller.parameters(), lr=self.lr)
+        controller = torch.optim.SGD(self.net.controller.parameters(), lr=self.lr)
         locate = torch.optim.SGD(
-            self.locate.parameters(), lr=self.localisation_lr,
+            self.net.locate.parameters(), lr=self.localisation_lr,
             momentum=LOCALISATION_MOMENTUM, weight_decay=LOCALISATION_WEIGHT_DECAY,
         )  # fmt: skip
-        guide = torch.optim.Adam(self.locate.regressor.parameters(), lr=GUIDE_LR)
+        guide = torch.optim.Adam(self.net.locate.regressor.parameters(), lr=GUIDE_LR)
         plateaus = [
             torch.optim.lr_scheduler.ReduceLROnPlateau(
                 optimiser, factor=PLATEAU_FACTOR, patience=PLATEAU_PATIENCE
@@ -221,14 +214,43 @@ class MetaSTNPolicy(BasePolicy):
         return [controller, locate, guide], plateaus
 
     # --- policy -------------------------------------------------------------------------
-    @torch.no_grad()
     def window(self, observation: dict[str, Any]) -> np.ndarray:
-        """The learnt window ``(x0, y0, x1, y1)`` in the observation's image pixels."""
-        images = self._observation_batch(observation)[keys.INPUT]
-        with torch.autocast(self.device.type, enabled=False):
-            centre = self.centres(images)[0].double().cpu().numpy()
-        height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
-        size = np.array([width, height], dtype=np.float64)
-        middle = (centre + 1) / 2 * size
-        half = float(self.current_scale) * size / 2
-        return np.concatenate([middle - half, middle + half])
+        return stn_window(self, self.net, observation)
+
+
+@torch.no_grad()
+def stn_window(policy: BasePolicy, net: STNPolicyNet, observation: dict[str, Any]) -> np.ndarray:
+    """The window ``(x0, y0, x1, y1)`` ``net`` places on an observation, in its image's
+    pixels: the localisation network runs on the raw frame (no privileged input)."""
+    images = policy._observation_batch(observation)[keys.INPUT]
+    height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
+    with torch.autocast(images.device.type, enabled=False):
+        return net.box(images, (width, height)).numpy()
+
+
+class RetrainedSTNPolicy(BasePolicy):
+    """The retraining stage "R" of MetaSTN (thesis chapter 8; original code section 4): the
+    spatial transformer of a trained MetaSTN checkpoint (its localisation network and final
+    scale) with a fresh controller, all trained end to end by behavioural cloning (Adam 1e-4,
+    the 80/10/10 split of :class:`datamodules.demonstrations.DemonstrationDataModule`).
+
+    Args:
+        stn_checkpoint: a ``MetaSTNPolicy`` checkpoint.
+        lr: Adam learning rate (original code: 1e-4).
+    """
+
+    def __init__(self, stn_checkpoint: str, lr: float = LEARNING_RATE):
+        super().__init__(lr)
+        self.save_hyperparameters()
+        stn = MetaSTNPolicy.load_policy(stn_checkpoint)
+        self.net = stn.net.requires_grad_(True)
+        self.net.current_scale.fill_(stn.scale)  # annealed or not, the final scale
+        width, height = self.net.transformer.width, self.net.transformer.height
+        self.net.controller = ConvPolicyNet(STN_INPUT.channels, width, height)
+        self.input_spec = STN_INPUT
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.net(batch[keys.INPUT])
+
+    def window(self, observation: dict[str, Any]) -> np.ndarray:
+        return stn_window(self, self.net, observation)

@@ -197,3 +197,43 @@ class AttentionTransformer(nn.Module):
         size = (len(input), input.shape[1], self.height, self.width)
         grid = F.affine_grid(theta, list(size), align_corners=False)
         return self.sampler(input, grid)
+
+
+class STNPolicyNet(nn.Module):
+    """A localisation network, the attention transformer and a crop controller: images
+    ``(B, C, H, W)`` to actions through a window of ``window_size`` pixels at the current
+    scale (a buffer, saved with the weights; annealing changes it, and with ``scale_input``
+    the localisation network reads it)."""
+
+    def __init__(
+        self,
+        locate: nn.Module,
+        controller: nn.Module,
+        window_size: tuple[int, int],
+        scale: float,
+        sampler: str = "bilinear",
+        scale_input: bool = False,
+    ):
+        super().__init__()
+        self.locate, self.controller = locate, controller
+        self.transformer = AttentionTransformer(*window_size, sampler)
+        self.scale_input = scale_input
+        self.register_buffer("current_scale", torch.tensor(float(scale)))
+
+    def centres(self, images: torch.Tensor) -> torch.Tensor:
+        """Window centres ``(B, 2)`` in ``[-1, 1]``."""
+        return self.locate(images, self.current_scale if self.scale_input else None)
+
+    def crop(self, images: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
+        return self.transformer(images, centres, self.current_scale)
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        return self.controller(self.crop(images, self.centres(images)))
+
+    @torch.no_grad()
+    def box(self, images: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        """The first image's window ``(x0, y0, x1, y1)`` in pixels of an image of ``size``."""
+        pixels = torch.tensor(size, dtype=torch.float64)
+        middle = (self.centres(images)[0].double().cpu() + 1) / 2 * pixels
+        half = float(self.current_scale) * pixels / 2
+        return torch.cat([middle - half, middle + half])
