@@ -305,6 +305,29 @@ def _sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _rl_crop(args: argparse.Namespace) -> int:
+    from datamodules.demonstrations import split_demos
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.rl.agent import dsae_features, train_crop_agent
+
+    if args.observation not in ("image", "keypoints"):
+        raise UsageError(f"unknown observation {args.observation!r}; choose image or keypoints")
+    if (args.observation == "keypoints") != (args.dsae_checkpoint is not None):
+        raise UsageError("--observation keypoints needs --dsae-checkpoint, and only it does")
+    train, val, _ = split_demos(len(open_dataset(args.data).demo_slices()), 0.8)
+    features = None if args.dsae_checkpoint is None else dsae_features(args.dsae_checkpoint)
+    summary = train_crop_agent(
+        args.data, (train, val), args.algo, args.timesteps, args.out, features=features,
+        inner_epochs=args.inner_epochs, every=args.every, seed=args.seed,
+        buffer_size=args.buffer_size,
+    )  # fmt: skip
+    print(
+        f"{args.algo}: validation crop-to-target distance {summary['val_pixel_distance']:.1f} px "
+        f"(the image centre: {summary['centre_pixel_distance']:.1f} px); wrote {args.out}"
+    )
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True)
@@ -395,6 +418,21 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--no-evaluate", action="store_true", help="skip the best trial's rollouts")
     sw.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     sw.set_defaults(func=_sweep, extra=[])  # `fit` arguments after `--` (see main)
+
+    rl = commands.add_parser("rl-crop", help="train the RL cropping agent (SAC or PPO)")
+    rl.add_argument(
+        "--algo", required=True, choices=("sac", "ppo"), help="stable-baselines3 algorithm"
+    )
+    rl.add_argument("--data", default="data/scene1", help="dataset directory")
+    rl.add_argument("--out", required=True, help="agent, TensorBoard logs and result.json go here")
+    rl.add_argument("--timesteps", type=int, default=100_000, help="environment steps")
+    rl.add_argument("--observation", default="keypoints", help="image or keypoints (a DSAE's)")
+    rl.add_argument("--dsae-checkpoint", help="the DSAE whose keypoints the agent observes")
+    rl.add_argument("--inner-epochs", type=int, default=3, help="CoordConv epochs per reward")
+    rl.add_argument("--every", type=int, default=25_000, help="steps between validation walks")
+    rl.add_argument("--seed", type=int, default=0, help="agent and inner-network seed")
+    rl.add_argument("--buffer-size", type=int, help="SAC replay buffer (default: 1e6)")
+    rl.set_defaults(func=_rl_crop)
 
     for name in LIGHTNING_COMMANDS:
         commands.add_parser(name, help=f"LightningCLI {name} (see `lit-attention {name} --help`)")

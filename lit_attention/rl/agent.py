@@ -1,0 +1,117 @@
+"""Training the RL cropping agent with stable-baselines3 (thesis chapter 8; original code
+section 5). ``train_crop_agent`` builds the environment over a dataset's training and
+validation demonstrations, trains SAC or PPO on it, logs the crop-to-target pixel distance
+on the validation demonstrations to the agent's TensorBoard run (thesis fig. 8.2) and saves
+the agent.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.callbacks import BaseCallback
+
+from lit_attention import keys
+from lit_attention.models.keypoints import load_dsae_encoder
+from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs
+from lit_attention.rl.crop_env import CropEnv, Features
+
+ALGORITHMS = {"sac": SAC, "ppo": PPO}
+# original code section 5: gamma 1 (the only reward comes at the end of the walk)
+HYPERPARAMETERS = {
+    "sac": {"gamma": 1.0, "buffer_size": 1_000_000, "ent_coef": "auto"},
+    "ppo": {"gamma": 1.0, "ent_coef": 0.01, "n_steps": 128, "batch_size": 32},  # 4 minibatches
+}
+DISTANCE_EVERY = 25_000  # steps between validation walks (thesis section 8.2)
+
+
+class PixelDistanceLog(BaseCallback):
+    """Every ``every`` steps, the mean pixel distance from the agent's deterministic crops
+    to the target on the validation demonstrations; at each episode's end its reward terms."""
+
+    def __init__(self, env: CropEnv, every: int):
+        super().__init__()
+        self.env, self.every = env, every
+        self.history: list[tuple[int, float]] = []
+
+    def _on_step(self) -> bool:
+        if self.num_timesteps % self.every == 0:
+            distance = self.env.pixel_distance("val", self.env.walk("val"))
+            self.logger.record("rl/val_pixel_distance", distance)
+            self.history.append((self.num_timesteps, distance))
+        for info in self.locals.get("infos", []):
+            if "val_loss" in info:
+                self.logger.record("rl/episode_val_loss", info["val_loss"])
+                self.logger.record("rl/episode_pixel_distance", info["pixel_distance"])
+        return True
+
+
+def dsae_features(checkpoint: str | Path, batch: int = 128) -> Features:
+    """The keypoints of a frozen DSAE as the agent's observation features."""
+    encoder = load_dsae_encoder(checkpoint)
+    spec = InputSpec("full", *BASE_SIZE)
+
+    @torch.no_grad()
+    def features(images: np.ndarray) -> np.ndarray:
+        chunks = []
+        for start in range(0, len(images), batch):
+            frames = images[start : start + batch]
+            inputs = network_inputs(
+                frames, np.zeros((len(frames), 2)), np.zeros((len(frames), 6)), spec
+            )
+            chunks.append(encoder(torch.from_numpy(inputs[keys.INPUT])).numpy())
+        return np.concatenate(chunks)
+
+    return features
+
+
+def train_crop_agent(
+    root: str | Path,
+    splits: tuple[range, range],
+    algo: str,
+    timesteps: int,
+    out: str | Path,
+    features: Features | None = None,
+    inner_epochs: int = 3,
+    every: int = DISTANCE_EVERY,
+    seed: int = 0,
+    buffer_size: int | None = None,
+) -> dict:
+    """Train an agent walking the ``splits`` (training and validation demonstrations) of the
+    dataset at ``root``; writes ``OUT/agent.zip``, TensorBoard logs under ``OUT/tensorboard``
+    and ``OUT/result.json`` (the validation pixel distances), and returns that summary."""
+    if algo not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose from {sorted(ALGORITHMS)}")
+    if timesteps < 1 or every < 1:
+        raise ValueError(
+            f"timesteps and the distance interval must be positive, got {timesteps}, {every}"
+        )
+    env = CropEnv(root, splits, features=features, inner_epochs=inner_epochs, seed=seed)
+    options = dict(HYPERPARAMETERS[algo])
+    if buffer_size is not None and algo == "sac":
+        options["buffer_size"] = buffer_size
+    policy = "MlpPolicy" if features is not None else "MultiInputPolicy"
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    model = ALGORITHMS[algo](
+        policy, env, seed=seed, tensorboard_log=str(out / "tensorboard"), **options
+    )
+    env.predict = lambda observation: model.predict(observation, deterministic=True)[0]
+    log = PixelDistanceLog(env, every)
+    model.learn(total_timesteps=timesteps, callback=log, tb_log_name=algo, progress_bar=False)
+    model.save(out / "agent.zip")
+    final = env.pixel_distance("val", env.walk("val"))
+    summary = {
+        "algo": algo, "timesteps": timesteps, "val_pixel_distance": final,
+        "history": log.history, "centre_pixel_distance": env.pixel_distance(
+            "val", np.zeros((len(env.frames["val"]["starts"]), 2), np.float32)
+        ),
+    }  # fmt: skip
+    tmp = out / ".result.json.tmp"
+    tmp.write_text(json.dumps(summary, indent=2))
+    tmp.replace(out / "result.json")
+    return summary

@@ -1,0 +1,68 @@
+"""The RL cropping agent: its environment and training with stable-baselines3."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env as gymnasium_check_env
+from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+from datamodules.demonstrations import split_demos
+from lit_attention.cli import main
+from lit_attention.rl.crop_env import CropEnv
+
+
+def _splits():
+    train, val, _ = split_demos(10, 0.8)  # the tiny dataset's 10 demonstrations
+    return train, val
+
+
+def _features(images: np.ndarray) -> np.ndarray:
+    return images.reshape(len(images), -1)[:, :6].astype(np.float32) / 255  # cheap, fixed
+
+
+@pytest.mark.parametrize("features", [None, _features], ids=["image", "features"])
+def test_the_environment_passes_both_checkers(tiny_dataset, features):
+    env = CropEnv(tiny_dataset, _splits(), features=features, inner_epochs=1)
+    gymnasium_check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+
+
+def test_a_walk_keeps_the_window_inside_and_ends_with_the_validation_loss(tiny_dataset):
+    env = CropEnv(tiny_dataset, _splits(), features=_features, inner_epochs=1)
+    env.reset(seed=0)
+    frames = len(env.frames["train"]["starts"])
+    for step in range(frames):
+        observation, reward, terminated, truncated, info = env.step(np.array([1.0, -1.0]))
+        assert not truncated and terminated == (step == frames - 1)
+        if not terminated:
+            assert reward == 0.0
+    limit = 1 - np.array([32 / 128, 24 / 96])
+    assert np.all(np.abs(np.stack(env._centres)) <= limit + 1e-6)  # pushed to a corner, inside
+    assert reward == -info["val_loss"] < 0 and info["pixel_distance"] > 0
+    env.predict = lambda observation: np.zeros(2, np.float32)  # an agent that never moves
+    assert env.pixel_distance("val", env.walk("val")) == info["val_pixel_distance"]
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, algo):
+    out = tmp_path / algo
+    args = ["rl-crop", "--algo", algo, "--data", str(tiny_dataset), "--out", str(out),
+            "--dsae-checkpoint", str(tiny_dsae), "--timesteps", "160", "--every", "80",
+            "--inner-epochs", "1", "--buffer-size", "1000"]  # fmt: skip
+    assert main(args) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert result["algo"] == algo and [step for step, _ in result["history"]][:2] == [80, 160]
+    assert (out / "agent.zip").is_file() and any((out / "tensorboard").rglob("events.*"))
+
+
+def test_bad_rl_crop_arguments_are_one_line_errors(tiny_dataset, tmp_path, capsys):
+    args = ["rl-crop", "--algo", "ppo", "--data", str(tiny_dataset), "--out", str(tmp_path)]
+    assert main(args) == 2  # keypoints without a DSAE
+    assert "--observation keypoints needs --dsae-checkpoint" in capsys.readouterr().err
+    assert main([*args, "--observation", "pixels"]) == 2
+    assert "unknown observation 'pixels'" in capsys.readouterr().err
+    with pytest.raises(ValueError, match="inner_epochs must be at least 1"):
+        CropEnv(tiny_dataset, _splits(), inner_epochs=0)
