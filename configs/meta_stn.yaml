@@ -1,18 +1,19 @@
-# MetaSTN (thesis chapter 8): a meta-learned window at scale 0.5 (64x48) on the CoordConv
-# 128x96 image, placed by the CNN localisation network (--model.localisation dsae
-# --model.dsae_checkpoint DSAE.ckpt for the DSAE-keypoint variant; --model.scale 0.25 for
-# 32x24; --model.sampler linearised for linearised multi-sampling). Manual optimisation: per
-# epoch a plain pass of the controller (SGD 0.1) on D_train, then one second-order meta step
-# of the localisation network (SGD 0.01, momentum 0.9, weight decay 1e-4) per (D_train,
-# D_meta) batch pair; split 40/40/10 (--data.split [0.6, 0.3, 0.1] for the thesis's),
-# batch 32, up to 200 epochs, ReduceLROnPlateau x0.5 (patience 5) and early stopping
-# (patience 15) on the held-out val/loss (original code section 4).
-# Data, trainer and other callbacks not named here: configs/base.yaml.
+# MetaSTN (thesis chapter 8; table 8.1 row 1): a meta-learned window at scale 0.5 (64x48)
+# on the CoordConv 128x96 image, placed by the CNN localisation network, sampled with
+# linearised multi-sampling. Manual optimisation: per epoch a plain pass of the controller
+# (SGD 0.1) on D_train, then one second-order meta step of the localisation network (SGD
+# 0.01, momentum 0.9, weight decay 1e-4) per (D_train, D_meta) batch pair; split 40/40/10
+# (--data.split [0.6,0.3,0.1] for the thesis's), batch 32, up to 200 epochs,
+# ReduceLROnPlateau x0.5 (patience 5) and early stopping (patience 15) on the held-out
+# val/loss (original code section 4). The other rows of table 8.1 add a file of
+# configs/meta/ after this one (README, "Meta-learned attention"); the retraining stage "R"
+# is configs/meta_stn_retrained.yaml. Trainer settings not named here: configs/base.yaml.
 model:
   class_path: lit_attention.models.meta_stn.MetaSTNPolicy
   init_args:
     scale: 0.5
     localisation: cnn
+    sampler: linearised  # as in every 0.5 row of thesis table 8.1
 data:
   class_path: datamodules.meta.MetaDataModule
   init_args:

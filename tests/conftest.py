@@ -46,3 +46,23 @@ def synthetic_batch(policy, batch: int = 4) -> dict[str, torch.Tensor]:
     out = {k: torch.from_numpy(v) for k, v in inputs.items()}
     out[keys.ACTION] = torch.from_numpy(rng.normal(size=(batch, 6)).astype(np.float32))
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_stn(tmp_path_factory) -> Path:
+    """An untrained MetaSTN checkpoint (for its retraining stage)."""
+    from lit_attention.models.base import POLICY_CLASS_KEY
+    from lit_attention.models.meta_stn import MetaSTNPolicy
+
+    torch.manual_seed(0)
+    policy = MetaSTNPolicy()
+    path = tmp_path_factory.mktemp("stn") / "stn.ckpt"
+    torch.save(
+        {
+            "hyper_parameters": dict(policy.hparams),
+            "state_dict": policy.state_dict(),
+            POLICY_CLASS_KEY: "lit_attention.models.meta_stn.MetaSTNPolicy",
+        },
+        path,
+    )
+    return path

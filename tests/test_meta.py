@@ -12,7 +12,9 @@ from torch import nn
 from datamodules.meta import MetaDataModule
 from lit_attention import keys
 from lit_attention.cli import main
+from lit_attention.models.dsae import DeepSpatialAutoencoder
 from lit_attention.models.meta_stn import MetaSTNPolicy, RetrainedSTNPolicy
+from lit_attention.nn.backbone import count_parameters
 from lit_attention.nn.meta import adapted_parameters, meta_loss
 from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import AttentionTransformer
@@ -183,3 +185,28 @@ def test_guided_initialisation_then_annealed_meta_steps(tiny_dsae, tiny_dataset,
         MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae), guide_keypoint=7)
     with pytest.raises(ValueError, match="guide_keypoint needs localisation: dsae"):
         MetaSTNPolicy(guide_keypoint=1)
+
+
+def test_parameter_counts_match_thesis_table_9_6(tmp_path):
+    dsae = DeepSpatialAutoencoder(keypoints=64)
+    path = tmp_path / "dsae64.ckpt"
+    torch.save({"hyper_parameters": dict(dsae.hparams), "state_dict": dsae.state_dict()}, path)
+    expected = {  # thesis table 9.6: 279K, 256K, 1.226M, 1.204M
+        (0.5, "cnn"): 279, (0.25, "cnn"): 256, (0.5, "dsae"): 1226, (0.25, "dsae"): 1204,
+    }  # fmt: skip
+    for (scale, localisation), thousands in expected.items():
+        checkpoint = str(path) if localisation == "dsae" else None
+        policy = MetaSTNPolicy(scale=scale, localisation=localisation, dsae_checkpoint=checkpoint)
+        assert round(count_parameters(policy.net) / 1000) == thousands
+
+
+@pytest.mark.parametrize(
+    "variant", sorted((ROOT / "configs/meta").glob("*.yaml")), ids=lambda p: p.stem
+)
+def test_every_table_8_1_variant_runs_after_meta_stn(variant, tiny_dataset, tiny_dsae, tmp_path):
+    override = tiny_override(tiny_dataset, tmp_path)
+    args = ["fit", "--config", str(ROOT / "configs/meta_stn.yaml"), "--config", str(variant),
+            "--config", str(override), "--trainer.fast_dev_run", "1"]  # fmt: skip
+    if "dsae_checkpoint" in variant.read_text():
+        args += ["--model.dsae_checkpoint", str(tiny_dsae)]
+    assert main(args) == 0

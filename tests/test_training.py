@@ -29,10 +29,14 @@ def test_configs_cover_the_thesis_table():
 
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
-def test_every_config_runs_fast_dev_run(config, tiny_dataset, tiny_dsae, tmp_path, capsys):
+def test_every_config_runs_fast_dev_run(
+    config, tiny_dataset, tiny_dsae, tiny_stn, tmp_path, capsys
+):
     args = tiny_config(config, tiny_dataset, tmp_path)
     if "dsae_checkpoint" in config.read_text():
         args += ["--model.dsae_checkpoint", str(tiny_dsae)]
+    if "stn_checkpoint" in config.read_text():
+        args += ["--model.stn_checkpoint", str(tiny_stn)]
     if config.stem == "dsae":  # not a policy: it keeps its own callbacks and rolls nothing out
         args = ["--config", str(config), "--data.root", str(tiny_dataset),
                 "--model.keypoints", "4", "--trainer.default_root_dir", str(tmp_path),
