@@ -45,6 +45,10 @@ EPOCH_ROLLOUT_OVERHEAD = 1 / 3
 # (reading and cropping the dataset): measured 1.36 on this 2-core machine.
 SWEEP_TWO_WORKERS = 1.2
 
+# bench/meta_stn.py: seconds of a CoordConv 64x48 training epoch / of a MetaSTN epoch (its
+# plain pass and second-order meta steps) on Scene 1: MetaSTN costs at most 15 such epochs.
+META_STN_EPOCH = 1 / 15
+
 MISSED_EXIT = 1  # a budget was missed
 NO_DATA_EXIT = 2  # the benchmark's dataset is missing or unreadable
 

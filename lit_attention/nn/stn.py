@@ -57,44 +57,59 @@ class LinearisedSampler(nn.Module):
         self.copies, self.jitter, self.push_away = copies, jitter, push_away
 
     def jittered(self, grid: torch.Tensor, input_size: tuple[int, int], generator=None):
-        """``(B, copies, h, w, 2)``: the grid, then ``copies - 1`` jittered copies."""
+        """``(B, copies, h, w, 2)``: the grid, then ``copies - 1`` jittered copies. The
+        jitter and the push-away term are independent Gaussians, drawn as their sum."""
         batch, height, width, _ = grid.shape
+        jitter = self.jitter / grid.new_tensor([width, height])
+        push = self.push_away / grid.new_tensor(input_size)
+        std = (jitter.pow(2) + push.pow(2)).sqrt()
         shape = (batch, self.copies - 1, height, width, 2)
-        scale = self.jitter / grid.new_tensor([width, height])
-        wide = self.push_away / grid.new_tensor(input_size)
         noise = torch.randn(shape, generator=generator, dtype=grid.dtype, device=grid.device)
-        push = torch.randn(shape, generator=generator, dtype=grid.dtype, device=grid.device)
-        others = grid[:, None] + noise * scale + push * wide
-        return torch.cat([grid[:, None], others], dim=1)
+        return torch.cat([grid[:, None], grid[:, None] + noise * std], dim=1)
 
     def forward(self, input: torch.Tensor, grid: torch.Tensor, generator=None) -> torch.Tensor:
         batch, channels, in_height, in_width = input.shape
         _, height, width, _ = grid.shape
         points = self.jittered(grid.detach(), (in_width, in_height), generator)
+        # the copies stacked along the output's height: one pass over the input, not copies
         samples = F.grid_sample(
-            input.repeat_interleave(self.copies, 0),
-            points.reshape(batch * self.copies, height, width, 2),
+            input, points.reshape(batch, self.copies * height, width, 2),
             mode="bilinear", padding_mode="zeros", align_corners=False,
-        ).reshape(batch, self.copies, channels, height, width)  # fmt: skip
-        centre = samples[:, 0]
-        gradient = self.fit_gradient(samples, points).detach()  # (B, h, w, 2, C)
-        offset = (grid - grid.detach())[..., None, :]  # (B, h, w, 1, 2): zero, carries grad
-        linear = (offset @ gradient)[..., 0, :]  # (B, h, w, C)
-        return centre + linear.permute(0, 3, 1, 2)
+        )  # fmt: skip
+        samples = samples.reshape(batch, channels, self.copies, height, width)
+        centre = samples[:, :, 0]
+        with torch.no_grad():
+            gx, gy = self.fit_gradient(samples, points)  # (B, C, h, w) each
+        offset = grid - grid.detach()  # zero, but carries the gradient to the grid
+        return (
+            centre
+            + gx * offset[None, ..., 0].transpose(0, 1)
+            + gy * offset[None, ..., 1].transpose(0, 1)
+        )
 
     @staticmethod
-    def fit_gradient(samples: torch.Tensor, points: torch.Tensor) -> torch.Tensor:
-        """Per output pixel the least-squares fit ``dI = g . dp + b`` of each copy's
-        intensity difference to the centre copy against its offset: ``g`` ``(B, h, w, 2, C)``
-        in intensity per grid unit."""
-        d_intensity = (samples[:, 1:] - samples[:, :1]).permute(0, 3, 4, 1, 2)  # (B,h,w,n,C)
-        d_points = (points[:, 1:] - points[:, :1]).permute(0, 2, 3, 1, 4)  # (B, h, w, n, 2)
-        design = torch.cat([d_points, torch.ones_like(d_points[..., :1])], dim=-1)
-        normal = design.transpose(-1, -2) @ design
-        trace = normal.diagonal(dim1=-2, dim2=-1).sum(-1)[..., None, None]
-        normal = normal + RIDGE * trace * torch.eye(3, dtype=normal.dtype, device=normal.device)
-        solution = torch.linalg.solve(normal, design.transpose(-1, -2) @ d_intensity)
-        return solution[..., :2, :]
+    def fit_gradient(samples: torch.Tensor, points: torch.Tensor):
+        """Per output pixel the least-squares fit ``dI = gx dx + gy dy + b`` of each copy's
+        intensity difference to the centre copy against its offset, solved in closed form
+        (Cramer's rule on the 3x3 normal equations): ``gx, gy`` ``(B, C, h, w)`` in
+        intensity per grid unit. ``samples`` ``(B, C, copies, h, w)``, ``points`` ``(B,
+        copies, h, w, 2)``."""
+        d_intensity = samples[:, :, 1:] - samples[:, :, :1]  # (B, C, n, h, w)
+        d_points = points[:, 1:] - points[:, :1]  # (B, n, h, w, 2)
+        dx, dy = d_points[..., 0], d_points[..., 1]  # (B, n, h, w)
+        a, b, c = dx.pow(2).sum(1), (dx * dy).sum(1), dy.pow(2).sum(1)
+        d, e, f = dx.sum(1), dy.sum(1), torch.full_like(a, dx.shape[1])
+        ridge = RIDGE * (a + c + f)
+        a, c, f = a + ridge, c + ridge, f + ridge
+        r1 = (dx[:, None] * d_intensity).sum(2)  # (B, C, h, w)
+        r2 = (dy[:, None] * d_intensity).sum(2)
+        r3 = d_intensity.sum(2)
+        cof11, cof12, cof13 = c * f - e * e, d * e - b * f, b * e - c * d
+        cof22, cof23 = a * f - d * d, b * d - a * e
+        det = (a * cof11 + b * cof12 + d * cof13)[:, None]
+        gx = (cof11[:, None] * r1 + cof12[:, None] * r2 + cof13[:, None] * r3) / det
+        gy = (cof12[:, None] * r1 + cof22[:, None] * r2 + cof23[:, None] * r3) / det
+        return gx, gy
 
 
 SAMPLERS = {"bilinear": BilinearSampler, "linearised": LinearisedSampler}
