@@ -251,6 +251,10 @@ class DemonstrationDataModule(L.LightningDataModule):
             batch; ``None``: whole demonstrations, about one per batch of 32-64 frames.
     """
 
+    carries_target_pixel = False
+    """Whether batches carry ``target_pixel`` (in the network input's pixels) for a metric of
+    where a policy looks; policies never read it (``batch_by_demo`` batches always do)."""
+
     def __init__(
         self,
         root: str = "data/scene1",
@@ -349,6 +353,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
         if self.batch_by_demo:
             tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))
+        if self.batch_by_demo or self.carries_target_pixel:
             tensors[keys.TARGET_PIXEL] = torch.from_numpy(_input_pixels(pixels, images, spec))
         slices = self.dataset.demo_slices()
         for name, indices in self.demo_splits(len(slices)).items():

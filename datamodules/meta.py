@@ -48,6 +48,8 @@ class MetaDataModule(DemonstrationDataModule):
             0.6, 0.3, 0.1); the rest is the test split.
     """
 
+    carries_target_pixel = True  # for MetaSTN's val/window_target_distance_px
+
     def __init__(self, *args, split: tuple[float, float, float] = META_SPLIT, **kwargs):
         if kwargs.get("train_fraction", TRAIN_BLOCK) != TRAIN_BLOCK:  # base.yaml sets 0.8
             raise ValueError(

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from torch import nn
 
 from datamodules.meta import MetaDataModule
@@ -125,6 +126,10 @@ def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_
             "--trainer.max_epochs", "1", "--model.sampler", "linearised"]  # fmt: skip
     assert main(args) == 0
     (run,) = (tmp_path / "runs" / "meta_stn").iterdir()
+    events = EventAccumulator(str(run))
+    events.Reload()
+    logged = set(events.Tags()["scalars"])
+    assert {"train/plain_loss", "train/meta_loss", "val/window_target_distance_px"} <= logged
     (checkpoint,) = (run / "checkpoints").glob("best-*.ckpt")
     policy = MetaSTNPolicy.load_policy(checkpoint)
     assert not torch.equal(  # the meta step moved the localisation network off the centre

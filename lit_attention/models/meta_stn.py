@@ -20,7 +20,9 @@ initialisation (the first epochs train only the regressor, to put the window on 
 DSAE keypoint) and scale annealing (the scale shrinks from 1 to ``scale``, and the
 regressor reads it). Batches come from
 :class:`datamodules.meta.MetaDataModule`. In rollouts the policy runs the localisation
-network on the raw frame (no privileged input) and reports its window for the drawn box.
+network on the raw frame (no privileged input) and reports its window for the drawn box;
+``val/window_target_distance_px`` logs how far the windows' centres are from the target
+pixel on the held-out split (a metric only: the policy never reads the target).
 """
 
 from __future__ import annotations
@@ -197,6 +199,18 @@ class MetaSTNPolicy(BasePolicy):
         if loss is not None and not self.guiding():
             for scheduler in self.lr_schedulers():
                 scheduler.step(loss)
+
+    def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
+        loss = super().validation_step(batch, batch_idx)
+        if keys.TARGET_PIXEL in batch:  # where the window looks (privileged; a metric only)
+            centres = self.net.centres(batch[keys.INPUT])
+            pixels = (centres + 1) / 2 * centres.new_tensor(BASE_SIZE)
+            target = batch[keys.TARGET_PIXEL]
+            finite = torch.isfinite(target).all(dim=1)
+            distance = (pixels[finite] - target[finite]).norm(dim=1)
+            if len(distance):
+                self.log("val/window_target_distance_px", distance.mean(), batch_size=len(distance))
+        return loss
 
     def configure_optimizers(self):
         controller = torch.optim.SGD(self.net.controller.parameters(), lr=self.lr)
