@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
+from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from datamodules.demonstrations import split_demos
 from lit_attention.cli import main
@@ -55,7 +56,12 @@ def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, al
     assert main(args) == 0
     result = json.loads((out / "result.json").read_text())
     assert result["algo"] == algo and [step for step, _ in result["history"]][:2] == [80, 160]
-    assert (out / "agent.zip").is_file() and any((out / "tensorboard").rglob("events.*"))
+    assert (out / "agent.zip").is_file()
+    (events_file,) = (out / "tensorboard").rglob("events.*")
+    events = EventAccumulator(str(events_file))
+    events.Reload()
+    distances = [event.step for event in events.Scalars("rl/val_pixel_distance")]
+    assert distances[:2] == [80, 160]  # in TensorBoard at its step, SAC's too
 
 
 def test_bad_rl_crop_arguments_are_one_line_errors(tiny_dataset, tmp_path, capsys):

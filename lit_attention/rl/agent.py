@@ -39,14 +39,19 @@ class PixelDistanceLog(BaseCallback):
         self.history: list[tuple[int, float]] = []
 
     def _on_step(self) -> bool:
+        logged = False
         if self.num_timesteps % self.every == 0:
             distance = self.env.pixel_distance("val", self.env.walk("val"))
             self.logger.record("rl/val_pixel_distance", distance)
             self.history.append((self.num_timesteps, distance))
+            logged = True
         for info in self.locals.get("infos", []):
             if "val_loss" in info:
                 self.logger.record("rl/episode_val_loss", info["val_loss"])
                 self.logger.record("rl/episode_pixel_distance", info["pixel_distance"])
+                logged = True
+        if logged:  # now, at this step: SAC writes its own logs only every 4 episodes
+            self.logger.dump(self.num_timesteps)
         return True
 
 
