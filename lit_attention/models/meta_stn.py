@@ -45,6 +45,8 @@ from lit_attention.nn.stn import (
     KeypointLocalisation,
     LocalisationCNN,
     STNPolicyNet,
+    grid_to_pixels,
+    pixels_to_grid,
 )
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
@@ -134,6 +136,7 @@ class MetaSTNPolicy(BasePolicy):
         controller = ConvPolicyNet(STN_INPUT.channels, width, height)
         start = 1.0 if anneal else scale
         self.net = STNPolicyNet(locate, controller, (width, height), start, sampler, anneal)
+        self.last_centres: torch.Tensor | None = None  # (B, 2) of the latest forward pass
 
     # --- the network --------------------------------------------------------------------
     def guide_targets(self, images: torch.Tensor) -> torch.Tensor:
@@ -141,10 +144,11 @@ class MetaSTNPolicy(BasePolicy):
         with torch.no_grad():
             latent = self.net.locate.encoder(images[:, :3])
         pixels = keypoint_pixels(latent, *BASE_SIZE)[:, self.guide_keypoint]
-        return pixels / pixels.new_tensor(BASE_SIZE) * 2 - 1  # align_corners=False
+        return pixels_to_grid(pixels, pixels.new_tensor(BASE_SIZE))
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.net(batch[keys.INPUT])
+        actions, self.last_centres = self.net(batch[keys.INPUT])
+        return actions
 
     # --- training -----------------------------------------------------------------------
     def guiding(self) -> bool:
@@ -201,10 +205,10 @@ class MetaSTNPolicy(BasePolicy):
                 scheduler.step(loss)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
-        loss = super().validation_step(batch, batch_idx)
+        loss = super().validation_step(batch, batch_idx)  # runs the net: last_centres
         if keys.TARGET_PIXEL in batch:  # where the window looks (privileged; a metric only)
-            centres = self.net.centres(batch[keys.INPUT])
-            pixels = (centres + 1) / 2 * centres.new_tensor(BASE_SIZE)
+            centres = self.last_centres
+            pixels = grid_to_pixels(centres, centres.new_tensor(BASE_SIZE))
             target = batch[keys.TARGET_PIXEL]
             finite = torch.isfinite(target).all(dim=1)
             distance = (pixels[finite] - target[finite]).norm(dim=1)
@@ -264,7 +268,7 @@ class RetrainedSTNPolicy(BasePolicy):
         self.input_spec = STN_INPUT
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.net(batch[keys.INPUT])
+        return self.net(batch[keys.INPUT])[0]
 
     def window(self, observation: dict[str, Any]) -> np.ndarray:
         return stn_window(self, self.net, observation)

@@ -113,6 +113,19 @@ class LinearisedSampler(nn.Module):
 
 
 SAMPLERS = {"bilinear": BilinearSampler, "linearised": LinearisedSampler}
+
+
+def grid_to_pixels(points, size):
+    """Grid coordinates in ``[-1, 1]`` (``align_corners=False``) as pixel positions in an
+    image of ``size`` (width, height); tensors or arrays."""
+    return (points + 1) / 2 * size
+
+
+def pixels_to_grid(pixels, size):
+    """The inverse of :func:`grid_to_pixels`."""
+    return pixels / size * 2 - 1
+
+
 LOCALISATION_CHANNELS = (16, 32, 64)  # CNN localisation: 5 s4 (16), 5 s2 (32), 5 s2 (64)
 LOCALISATION_STRIDES = (4, 2, 2)  # (original code section 3); 960 features on 128x96
 
@@ -216,9 +229,9 @@ class AttentionTransformer(nn.Module):
 
 class STNPolicyNet(nn.Module):
     """A localisation network, the attention transformer and a crop controller: images
-    ``(B, C, H, W)`` to actions through a window of ``window_size`` pixels at the current
-    scale (a buffer, saved with the weights; annealing changes it, and with ``scale_input``
-    the localisation network reads it)."""
+    ``(B, C, H, W)`` to actions (and the window centres) through a window of
+    ``window_size`` pixels at the current scale (a buffer, saved with the weights;
+    annealing changes it, and with ``scale_input`` the localisation network reads it)."""
 
     def __init__(
         self,
@@ -242,13 +255,15 @@ class STNPolicyNet(nn.Module):
     def crop(self, images: torch.Tensor, centres: torch.Tensor) -> torch.Tensor:
         return self.transformer(images, centres, self.current_scale)
 
-    def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.controller(self.crop(images, self.centres(images)))
+    def forward(self, images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Actions ``(B, 6)`` and the window centres ``(B, 2)`` they were read through."""
+        centres = self.centres(images)
+        return self.controller(self.crop(images, centres)), centres
 
     @torch.no_grad()
     def box(self, images: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
         """The first image's window ``(x0, y0, x1, y1)`` in pixels of an image of ``size``."""
         pixels = torch.tensor(size, dtype=torch.float64)
-        middle = (self.centres(images)[0].double().cpu() + 1) / 2 * pixels
+        middle = grid_to_pixels(self.centres(images)[0].double().cpu(), pixels)
         half = float(self.current_scale) * pixels / 2
         return torch.cat([middle - half, middle + half])

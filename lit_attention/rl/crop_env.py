@@ -24,6 +24,7 @@ from gymnasium import spaces
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
 from lit_attention.nn.backbone import ConvPolicyNet
+from lit_attention.nn.stn import grid_to_pixels
 from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs, resize_images
 
 INNER_LR = 1e-4  # the CoordConv crop network's Adam (original code section 4)
@@ -146,7 +147,7 @@ class CropEnv(gym.Env):
 
     def pixel_distance(self, split: str, centres: np.ndarray) -> float:
         """Mean distance in 128x96 pixels from the crop centres to the target pixel."""
-        pixels = (centres + 1) / 2 * np.array(BASE_SIZE)
+        pixels = grid_to_pixels(centres, np.array(BASE_SIZE))
         target = self.frames[split][keys.TARGET_PIXEL]
         finite = np.isfinite(target).all(axis=1)
         return float(np.linalg.norm(pixels[finite] - target[finite], axis=1).mean())
@@ -154,7 +155,7 @@ class CropEnv(gym.Env):
     # --- the reward ---------------------------------------------------------------------
     def crops(self, split: str, centres: np.ndarray) -> torch.Tensor:
         frames = self.frames[split]
-        pixels = (centres + 1) / 2 * np.array(BASE_SIZE)
+        pixels = grid_to_pixels(centres, np.array(BASE_SIZE))
         poses = np.zeros((len(pixels), 6))
         return torch.from_numpy(
             network_inputs(frames[keys.IMAGE], pixels, poses, self.input_spec)[keys.INPUT]
