@@ -7,7 +7,6 @@ import math
 import numpy as np
 import pytest
 import torch
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 from torch import nn
 
 from datamodules.meta import MetaDataModule
@@ -20,7 +19,7 @@ from lit_attention.nn.meta import adapted_parameters, meta_loss
 from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import AttentionTransformer
 from tests.conftest import synthetic_batch
-from tests.tiny import ROOT, tiny_override
+from tests.tiny import ROOT, logged_events, tiny_override
 
 INNER_LR = 0.5
 
@@ -126,9 +125,7 @@ def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_
             "--trainer.max_epochs", "1", "--model.sampler", "linearised"]  # fmt: skip
     assert main(args) == 0
     (run,) = (tmp_path / "runs" / "meta_stn").iterdir()
-    events = EventAccumulator(str(run))
-    events.Reload()
-    logged = set(events.Tags()["scalars"])
+    logged = set(logged_events(run).Tags()["scalars"])
     assert {"train/plain_loss", "train/meta_loss", "val/window_target_distance_px"} <= logged
     (checkpoint,) = (run / "checkpoints").glob("best-*.ckpt")
     policy = MetaSTNPolicy.load_policy(checkpoint)

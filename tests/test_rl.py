@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
-from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
 from datamodules.demonstrations import split_demos
 from lit_attention.cli import main
 from lit_attention.rl.crop_env import CropEnv
+from tests.tiny import logged_events
 
 
 def _splits():
@@ -58,9 +58,7 @@ def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, al
     assert result["algo"] == algo and [step for step, _ in result["history"]][:2] == [80, 160]
     assert (out / "agent.zip").is_file()
     (events_file,) = (out / "tensorboard").rglob("events.*")
-    events = EventAccumulator(str(events_file))
-    events.Reload()
-    distances = [event.step for event in events.Scalars("rl/val_pixel_distance")]
+    distances = [e.step for e in logged_events(events_file).Scalars("rl/val_pixel_distance")]
     assert distances[:2] == [80, 160]  # in TensorBoard at its step, SAC's too
 
 

@@ -34,7 +34,7 @@ from lit_attention.nn.spatial import (
     map_size,
 )
 from lit_attention.preprocess import InputSpec, network_inputs
-from tests.tiny import ROOT, tiny_override
+from tests.tiny import ROOT, logged_events, tiny_override
 
 
 def test_soft_argmax_finds_a_peak_in_unit_coordinates():
@@ -222,10 +222,7 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
             "--config", str(small), "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(args) == 0
     (run,) = (tmp_path / "runs" / "dsae").iterdir()
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    events = EventAccumulator(str(run))
-    events.Reload()
+    events = logged_events(run)
     tags = set(events.Tags()["scalars"])
     assert {"train/slow", "val/action", "val/keypoint_min_distance_px"} <= tags
     assert list((run / "checkpoints").glob("last.ckpt"))

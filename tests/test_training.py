@@ -12,7 +12,7 @@ from pathlib import Path
 import pytest
 
 from lit_attention.cli import main
-from tests.tiny import tiny_config, tiny_override
+from tests.tiny import logged_events, tiny_config, tiny_override
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIGS = sorted(c for c in (ROOT / "configs").glob("*.yaml") if c.name != "base.yaml")
@@ -62,10 +62,7 @@ def test_fit_saves_config_checkpoint_media_and_result(trained_run):
     assert list((trained_run / "rollouts").glob("epoch_*.gif"))
     result = json.loads((trained_run / "result.json").read_text())
     assert set(result) >= RESULT_KEYS and len(result["episodes"]) == 3  # every test episode
-    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
-
-    events = EventAccumulator(str(trained_run))
-    events.Reload()
+    events = logged_events(trained_run)
     tags = set(events.Tags()["scalars"])
     assert {
         "train/loss",

@@ -40,3 +40,12 @@ def tiny_config(source: Path, dataset: Path, tmp_path: Path, every_n_epochs: int
     """``--config`` arguments: a model config, then the tiny override."""
     override = tiny_override(dataset, tmp_path, every_n_epochs, **ckpt)
     return ["--config", str(source), "--config", str(override)]
+
+
+def logged_events(run: Path):
+    """The TensorBoard events a run directory (or one event file) holds, loaded."""
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    events = EventAccumulator(str(run))
+    events.Reload()
+    return events
