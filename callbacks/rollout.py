@@ -23,9 +23,9 @@ from lit_attention.eval.metrics import EpisodeResult, summarise
 from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner, validation_episodes
 from lit_attention.eval.visualise import (
     add_animation,
-    annotate_frames,
     filmstrip,
     gif_bytes,
+    policy_frames,
     threshold_figure,
 )
 
@@ -142,12 +142,7 @@ class RolloutEvaluation(L.Callback):
     def _log_media(self, trainer: L.Trainer, pl_module: L.LightningModule, summary: dict) -> None:
         step = trainer.current_epoch
         _, observations = self.runner.record(pl_module, self.specs[0])
-        frames = annotate_frames(
-            observations,
-            getattr(pl_module, "window", None),
-            getattr(pl_module, "attention_maps", None),  # soft attention: what it attended
-            getattr(pl_module, "attention_threshold", None),
-        )
+        frames = policy_frames(pl_module, observations)
         experiment = getattr(trainer.logger, "experiment", None)
         if hasattr(experiment, "add_figure"):  # a TensorBoard SummaryWriter
             import matplotlib.pyplot as plt  # after threshold_figure chose the Agg backend

@@ -255,6 +255,7 @@ def _evaluate(args: argparse.Namespace) -> int:
             args.ckpt, data=args.data, trajectories=args.trajectories,
             test_distractors=args.test_distractors, test_seed=args.test_seed,
             workers=args.workers, steps=args.steps, out=args.out, progress=bar.update,
+            films=args.films,
         )  # fmt: skip
     finally:
         bar.close()
@@ -262,6 +263,9 @@ def _evaluate(args: argparse.Namespace) -> int:
         f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
         f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
     )
+    if args.films:
+        stem = Path(args.out).with_suffix("")
+        print(f"wrote {args.films} films: {stem}_film_NN.gif and .png (NN from 00)")
     bands = summary["success_by_start_yaw"]
     phases = summary["failures_by_phase"]
     print(
@@ -378,6 +382,11 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--workers", type=int, default=1, help="rollout processes")
     ev.add_argument("--steps", type=int, help="actions per episode (default: the dataset's task)")
     ev.add_argument("--out", required=True, help="where to write result.json")
+    ev.add_argument(
+        "--films", type=int, default=0,
+        help="also record the first K episodes as OUT-STEM_film_NN.gif and .png filmstrips, "
+        "with the policy's window or attention drawn",
+    )  # fmt: skip
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=_evaluate)
 

@@ -25,7 +25,14 @@ from lit_attention.checkpoints import read_checkpoint
 from lit_attention.data.cache import atomic_write_bytes, atomic_write_json, open_dataset
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.report import aggregate, load_results, markdown_table
-from lit_attention.eval.rollout import check_render_settings, evaluate_policy, test_episodes
+from lit_attention.data.inspect import write_png
+from lit_attention.eval.rollout import (
+    RolloutRunner,
+    check_render_settings,
+    evaluate_policy,
+    test_episodes,
+)
+from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
 from lit_attention.models.base import POLICY_CLASS_KEY, policy_from_checkpoint
 
 RESULT = "result.json"
@@ -53,10 +60,14 @@ def evaluate_checkpoint(
     steps: int | None = None,
     out: str | Path = RESULT,
     progress: Callable[[int], None] | None = None,
+    films: int = 0,
 ) -> dict:
     """Closed-loop evaluation of a checkpoint on its dataset's test trajectories (or fresh
     ones from ``test_seed``); writes and returns the ``result.json`` payload. The checkpoint
-    is read once, safely; a dataset rendered unlike the training frames is refused."""
+    is read once, safely; a dataset rendered unlike the training frames is refused. With
+    ``films`` the first that many episodes are also recorded (:func:`write_films`)."""
+    if films < 0:
+        raise ValueError(f"films must be >= 0, got {films}")
     checkpoint = read_checkpoint(ckpt)
     policy = policy_from_checkpoint(checkpoint)
     root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
@@ -74,7 +85,24 @@ def evaluate_checkpoint(
         policy=checkpoint.get(POLICY_CLASS_KEY), task=task.to_dict(),
     )  # fmt: skip
     atomic_write_json(Path(out), summary)
+    write_films(policy, task, episodes[:films], Path(out))
     return summary
+
+
+def write_films(policy, task, episodes: Sequence, out: Path) -> list[Path]:
+    """Record each episode again, inline, and write it next to ``out`` as an animation
+    (``OUT-STEM_film_NN.gif``) and an 8-frame filmstrip (``.png``), with the target marked
+    and the policy's window or attention drawn. Returns the paths written."""
+    paths = []
+    with RolloutRunner(task) as runner:
+        for index, spec in enumerate(episodes):
+            _, observations = runner.record(policy, spec)
+            frames = policy_frames(policy, observations)
+            stem = out.with_name(f"{out.stem}_film_{index:02d}")
+            atomic_write_bytes(stem.with_suffix(".gif"), gif_bytes(frames))
+            write_png(stem.with_suffix(".png"), filmstrip(frames))
+            paths += [stem.with_suffix(".gif"), stem.with_suffix(".png")]
+    return paths
 
 
 @dataclass(frozen=True)

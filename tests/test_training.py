@@ -91,6 +91,24 @@ def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys)
     assert result["threshold_curve"]["0.450"] >= result["threshold_curve"]["0.030"]
 
 
+def test_evaluate_films_the_first_episodes(trained_run, tmp_path):
+    from PIL import Image
+
+    (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
+    out = tmp_path / "result.json"
+    args = ["evaluate", "--ckpt", str(ckpt), "--trajectories", "2", "--out", str(out)]
+    assert main([*args, "--films", "1", "--quiet"]) == 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "result.json", "result_film_00.gif", "result_film_00.png",
+    ]  # fmt: skip
+    with Image.open(tmp_path / "result_film_00.gif") as animation:
+        steps = json.loads(out.read_text())["steps"]
+        assert animation.n_frames == steps + 1  # every observation, the last one included
+    strip = Image.open(tmp_path / "result_film_00.png")
+    assert strip.size == (8 * 2 * 64, 2 * 48)  # 8 frames of the 64x48 tiny scene, upscaled
+    assert main([*args, "--films", "-1"]) == 2
+
+
 def test_checkpoint_of_another_family_is_refused(trained_run, tiny_dataset, tmp_path, capsys):
     (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
     args = tiny_config(ROOT / "configs/full_32x24.yaml", tiny_dataset, tmp_path)

@@ -65,6 +65,17 @@ def annotate_frames(
     return frames
 
 
+def policy_frames(policy, observations: list[dict]) -> list[np.ndarray]:
+    """:func:`annotate_frames` with whatever ``policy`` shows of where it looks: its crop
+    window (``window``) or, for soft attention, the map of each step (``attention_maps``)."""
+    return annotate_frames(
+        observations,
+        getattr(policy, "window", None),
+        getattr(policy, "attention_maps", None),
+        getattr(policy, "attention_threshold", None),
+    )
+
+
 def filmstrip(frames: list[np.ndarray], count: int = 8) -> np.ndarray:
     """``count`` evenly spaced frames side by side."""
     picks = np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int)
