@@ -23,9 +23,9 @@ from pathlib import Path
 
 from lit_attention.checkpoints import read_checkpoint
 from lit_attention.data.cache import atomic_write_bytes, atomic_write_json, open_dataset
+from lit_attention.data.inspect import write_png
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.report import aggregate, load_results, markdown_table
-from lit_attention.data.inspect import write_png
 from lit_attention.eval.rollout import (
     RolloutRunner,
     check_render_settings,
