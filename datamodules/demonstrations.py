@@ -37,7 +37,9 @@ FrozenFeatures = Callable[[torch.Tensor], torch.Tensor]
 """A policy's frozen feature extractor: network-input images to features, computed once."""
 FEATURE_BATCH = 128  # frames per forward pass when computing frozen features
 WindowCentres = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""A policy's ``window_centres(images, target_pixels)``: where each crop is centred."""
+"""A policy's ``window_centres(images, target_pixels)``: where each crop is centred. It is
+called once per demonstration, on its frames in order, so a locator may carry state along a
+demonstration (the RL cropping agent moves its window from the previous frame's)."""
 
 TRAIN_BLOCK = 0.8  # 80/10/10 split by whole demonstrations, in order (original code)
 VAL_BLOCK = 0.1
@@ -337,6 +339,14 @@ class DemonstrationDataModule(L.LightningDataModule):
                     f"generated with these options, or change data.{option}"
                 )
 
+    def _window_centres(self, images: np.ndarray, pixels: np.ndarray) -> np.ndarray:
+        """The policy's window centres, one demonstration at a time (the target pixel when
+        the policy names none)."""
+        if self.window_centres is None:
+            return pixels
+        slices = self.open().demo_slices()
+        return np.concatenate([self.window_centres(images[s], pixels[s]) for s in slices])
+
     def setup(self, stage: str | None = None) -> None:
         spec = self.input_spec
         if spec is None:
@@ -345,7 +355,7 @@ class DemonstrationDataModule(L.LightningDataModule):
             return
         arrays = {key: np.asarray(value) for key, value in self.open().arrays.items()}
         images, pixels = arrays[keys.IMAGE], arrays[keys.TARGET_PIXEL]
-        centres = pixels if self.window_centres is None else self.window_centres(images, pixels)
+        centres = self._window_centres(images, pixels)
         inputs = network_inputs(images, centres, arrays[keys.RELATIVE_POSE], spec)
         tensors = {key: torch.from_numpy(value) for key, value in inputs.items()}
         if self.frozen_features is not None:

@@ -49,6 +49,19 @@ def synthetic_batch(policy, batch: int = 4) -> dict[str, torch.Tensor]:
 
 
 @pytest.fixture(scope="session")
+def tiny_agent(tiny_dataset, tiny_dsae, tmp_path_factory) -> Path:
+    """A PPO cropping agent on the tiny DSAE's keypoints, trained for one rollout."""
+    from datamodules.demonstrations import split_demos
+    from lit_attention.rl.agent import dsae_features, train_crop_agent
+
+    train, val, _ = split_demos(10, 0.8)  # the tiny dataset's 10 demonstrations
+    out = tmp_path_factory.mktemp("agent")
+    train_crop_agent(tiny_dataset, (train, val), "ppo", 128, out,
+                     features=dsae_features(tiny_dsae), inner_epochs=1)  # fmt: skip
+    return out / "agent.zip"
+
+
+@pytest.fixture(scope="session")
 def tiny_stn(tmp_path_factory) -> Path:
     """An untrained MetaSTN checkpoint (for its retraining stage)."""
     from lit_attention.models.base import POLICY_CLASS_KEY

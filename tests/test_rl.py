@@ -10,6 +10,7 @@ from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
 from datamodules.demonstrations import split_demos
+from lit_attention import keys
 from lit_attention.cli import main
 from lit_attention.rl.crop_env import CropEnv
 from tests.tiny import logged_events
@@ -70,3 +71,64 @@ def test_bad_rl_crop_arguments_are_one_line_errors(tiny_dataset, tmp_path, capsy
     assert "unknown observation 'pixels'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="inner_epochs must be at least 1"):
         CropEnv(tiny_dataset, _splits(), inner_epochs=0)
+
+
+def _agent_policy(tiny_agent, tiny_dsae):
+    from lit_attention.models.agent_crop import AgentCropPolicy
+
+    return AgentCropPolicy(str(tiny_agent), "ppo", str(tiny_dsae)).eval()
+
+
+def test_the_crop_controller_trains_on_the_crops_of_the_agents_walk(
+    tiny_dataset, tiny_agent, tiny_dsae
+):
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.nn.stn import pixels_to_grid
+    from lit_attention.rl.agent import dsae_features
+
+    policy = _agent_policy(tiny_agent, tiny_dsae)
+    env = CropEnv(tiny_dataset, _splits(), features=dsae_features(tiny_dsae), inner_epochs=1)
+    env.predict = policy._predict
+    dataset = open_dataset(tiny_dataset)
+    images = np.asarray(dataset.arrays[keys.IMAGE])
+    slices = [dataset.demo_slices()[d] for d in _splits()[0]]
+    centres = np.concatenate(
+        [policy.window_centres(images[s], np.full((len(images[s]), 2), np.nan)) for s in slices]
+    )  # the target pixels are never read
+    size = np.array(images.shape[2:0:-1])
+    np.testing.assert_allclose(pixels_to_grid(centres, size), env.walk("train"), atol=1e-5)
+
+
+def test_the_crop_controller_steps_its_window_like_the_walk_in_closed_loop(
+    tiny_dataset, tiny_agent, tiny_dsae
+):
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.eval.visualise import annotate_frames, policy_frames
+
+    policy = _agent_policy(tiny_agent, tiny_dsae)
+    dataset = open_dataset(tiny_dataset)
+    demo = dataset.demo_slices()[0]
+    observations = [
+        {key: dataset.arrays[key][i] for key in (keys.IMAGE, keys.TARGET_PIXEL, keys.RELATIVE_POSE)}
+        for i in range(demo.start, demo.stop)
+    ]
+    walked = policy.window_centres(np.stack([o[keys.IMAGE] for o in observations]), None)
+    for _ in range(2):  # reset() starts the window again from the image centre
+        policy.reset()
+        for observation in observations:
+            policy.act(observation)
+        assert len(policy.window_history) == len(observations)
+    boxes = np.stack(policy.window_history)
+    np.testing.assert_allclose((boxes[:, :2] + boxes[:, 2:]) / 2, walked, atol=0.51)
+    assert np.array_equal(policy.window(observations[-1]), policy.window_history[-1])
+    drawn, plain = policy_frames(policy, observations), annotate_frames(observations)
+    assert all(not np.array_equal(a, b) for a, b in zip(drawn, plain, strict=True))
+
+
+def test_an_agent_on_other_observations_is_refused(tiny_agent):
+    from lit_attention.models.agent_crop import AgentCropPolicy
+
+    with pytest.raises(ValueError, match="does not observe the image"):
+        AgentCropPolicy(str(tiny_agent), "ppo")  # a keypoint agent without its DSAE
+    with pytest.raises(ValueError, match="unknown agent algorithm 'dqn'"):
+        AgentCropPolicy(str(tiny_agent), "dqn")

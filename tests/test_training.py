@@ -30,9 +30,11 @@ def test_configs_cover_the_thesis_table():
 
 @pytest.mark.parametrize("config", CONFIGS, ids=lambda p: p.stem)
 def test_every_config_runs_fast_dev_run(
-    config, tiny_dataset, tiny_dsae, tiny_stn, tmp_path, capsys
+    config, tiny_dataset, tiny_dsae, tiny_stn, tiny_agent, tmp_path, capsys
 ):
     args = tiny_config(config, tiny_dataset, tmp_path)
+    if "agent:" in config.read_text():
+        args += ["--model.agent", str(tiny_agent), "--model.algo", "ppo"]
     if "dsae_checkpoint" in config.read_text():
         args += ["--model.dsae_checkpoint", str(tiny_dsae)]
     if "stn_checkpoint" in config.read_text():

@@ -66,11 +66,18 @@ def annotate_frames(
 
 
 def policy_frames(policy, observations: list[dict]) -> list[np.ndarray]:
-    """:func:`annotate_frames` with whatever ``policy`` shows of where it looks: its crop
-    window (``window``) or, for soft attention, the map of each step (``attention_maps``)."""
+    """:func:`annotate_frames` of the episode ``policy`` just ran, with whatever it shows of
+    where it looks: its crop window (``window``; for a window that moves with the episode,
+    the box of each step, ``window_history``) or, for soft attention, the map of each step
+    (``attention_maps``)."""
+    window = getattr(policy, "window", None)
+    history = getattr(policy, "window_history", None)
+    if history is not None:
+        boxes = iter(history)
+        window = lambda observation: next(boxes, None)  # noqa: E731 (frames come in order)
     return annotate_frames(
         observations,
-        getattr(policy, "window", None),
+        window,
         getattr(policy, "attention_maps", None),
         getattr(policy, "attention_threshold", None),
     )

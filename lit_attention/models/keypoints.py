@@ -31,6 +31,23 @@ _ENCODER_PREFIX = "encoder."
 _LOCATE_BATCH = 128  # frames per DSAE pass when locating windows
 
 
+@torch.no_grad()
+def dsae_latents(
+    encoder: DSAEEncoder, images: np.ndarray, batch: int = _LOCATE_BATCH
+) -> torch.Tensor:
+    """The frozen ``encoder``'s latent (keypoints, ``(N, 2k)``) of uint8 frames
+    ``(N, H, W, 3)`` of any size, in chunks of ``batch``, on the encoder's device."""
+    device = next(encoder.parameters()).device
+    chunks = []
+    for start in range(0, len(images), batch):
+        chunk = np.asarray(images[start : start + batch])
+        inputs = network_inputs(
+            chunk, np.zeros((len(chunk), 2)), np.zeros((len(chunk), 6)), DSAE_INPUT
+        )
+        chunks.append(encoder(torch.from_numpy(inputs[keys.INPUT]).to(device)))
+    return torch.cat(chunks)
+
+
 def load_dsae_encoder(checkpoint_path: str | Path, keypoints: int | None = None) -> DSAEEncoder:
     """The encoder of a ``DeepSpatialAutoencoder`` checkpoint, frozen, in eval mode."""
     checkpoint = read_checkpoint(checkpoint_path)
@@ -151,15 +168,7 @@ class HeuristicCropPolicy(HardAttentionPolicy):
     @torch.no_grad()
     def window_centres(self, images: np.ndarray, target_pixels: np.ndarray) -> np.ndarray:
         """Keypoint ``feature_index`` of each frame, in the frames' pixels (never the target)."""
-        centres = []
-        for start in range(0, len(images), _LOCATE_BATCH):
-            chunk = np.asarray(images[start : start + _LOCATE_BATCH])
-            inputs = network_inputs(
-                chunk, np.zeros((len(chunk), 2)), np.zeros((len(chunk), 6)), DSAE_INPUT
-            )
-            frames = torch.from_numpy(inputs[keys.INPUT]).to(self.device)
-            latent = self.locator(frames)
-            pixels = keypoint_pixels(latent, *BASE_SIZE)[:, self.feature_index]
-            centres.append(pixels.double().cpu().numpy())
+        latent = dsae_latents(self.locator, images)
+        pixels = keypoint_pixels(latent, *BASE_SIZE)[:, self.feature_index]
         scale = np.array([images.shape[2] / BASE_SIZE[0], images.shape[1] / BASE_SIZE[1]])
-        return np.concatenate(centres) * scale
+        return pixels.double().cpu().numpy() * scale

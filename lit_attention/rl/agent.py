@@ -11,13 +11,10 @@ import json
 from pathlib import Path
 
 import numpy as np
-import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from lit_attention import keys
-from lit_attention.models.keypoints import load_dsae_encoder
-from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs
+from lit_attention.models.keypoints import dsae_latents, load_dsae_encoder
 from lit_attention.rl.crop_env import CropEnv, Features
 
 ALGORITHMS = {"sac": SAC, "ppo": PPO}
@@ -55,23 +52,10 @@ class PixelDistanceLog(BaseCallback):
         return True
 
 
-def dsae_features(checkpoint: str | Path, batch: int = 128) -> Features:
+def dsae_features(checkpoint: str | Path) -> Features:
     """The keypoints of a frozen DSAE as the agent's observation features."""
     encoder = load_dsae_encoder(checkpoint)
-    spec = InputSpec("full", *BASE_SIZE)
-
-    @torch.no_grad()
-    def features(images: np.ndarray) -> np.ndarray:
-        chunks = []
-        for start in range(0, len(images), batch):
-            frames = images[start : start + batch]
-            inputs = network_inputs(
-                frames, np.zeros((len(frames), 2)), np.zeros((len(frames), 6)), spec
-            )
-            chunks.append(encoder(torch.from_numpy(inputs[keys.INPUT])).numpy())
-        return np.concatenate(chunks)
-
-    return features
+    return lambda images: dsae_latents(encoder, images).numpy()
 
 
 def train_crop_agent(

@@ -36,6 +36,43 @@ Features = Callable[[np.ndarray], np.ndarray]
 """Frozen features (e.g. DSAE keypoints) of uint8 128x96 frames ``(N, 96, 128, 3)``."""
 
 
+def agent_observation(frame: np.ndarray, centre: np.ndarray, features: bool) -> Observation:
+    """What the agent sees at one frame: the 128x96 image (or the frame's features, for a
+    feature agent) and the previous crop centre in ``[-1, 1]``."""
+    if features:
+        return np.concatenate([frame, centre]).astype(np.float32)
+    return {"image": frame, "centre": np.asarray(centre, np.float32)}
+
+
+def move_centre(
+    centre: np.ndarray, action: np.ndarray, window: tuple[int, int], first: bool
+) -> np.ndarray:
+    """The next crop centre: the action's offset from the previous one (from the image
+    centre at a demonstration's first frame), the ``window`` (width, height in 128x96
+    pixels) kept inside the image."""
+    start = np.zeros(2) if first else centre
+    limit = 1 - np.array(window) / np.array(BASE_SIZE)
+    return np.clip(start + np.clip(action, -1, 1), -limit, limit).astype(np.float32)
+
+
+def walk(
+    predict: Predict,
+    observe: Callable[[int, np.ndarray], Observation],
+    starts: np.ndarray,
+    window: tuple[int, int],
+) -> np.ndarray:
+    """Crop centres ``(N, 2)`` in ``[-1, 1]`` of an agent walking N frames in order:
+    ``observe(i, previous_centre)`` is what it sees at frame i, and ``starts[i]`` marks the
+    first frame of a demonstration (where the centre restarts at the image centre)."""
+    centres, centre = [], np.zeros(2, np.float32)
+    for i, first in enumerate(starts):
+        if first:
+            centre = np.zeros(2, np.float32)
+        centre = move_centre(centre, predict(observe(i, centre)), window, bool(first))
+        centres.append(centre)
+    return np.stack(centres)
+
+
 class CropEnv(gym.Env):
     """Crop placement over a dataset's training demonstrations.
 
@@ -65,6 +102,7 @@ class CropEnv(gym.Env):
         arrays = dataset.arrays
         slices = dataset.demo_slices()
         self.input_spec = InputSpec("crop", *window, coord=True)
+        self.window = window
         self.frames: dict[str, dict[str, np.ndarray]] = {}
         for name, demos in zip(("train", "val"), splits, strict=True):
             rows = np.concatenate([np.arange(slices[d].start, slices[d].stop) for d in demos])
@@ -97,15 +135,11 @@ class CropEnv(gym.Env):
     def observation(self, split: str, index: int, centre: np.ndarray) -> Observation:
         frames = self.frames[split]
         if self.use_features:
-            return np.concatenate([frames["features"][index], centre]).astype(np.float32)
-        return {"image": frames[keys.IMAGE][index].copy(), "centre": centre.astype(np.float32)}
+            return agent_observation(frames["features"][index], centre, features=True)
+        return agent_observation(frames[keys.IMAGE][index].copy(), centre, features=False)
 
     def moved(self, centre: np.ndarray, action: np.ndarray, first: bool) -> np.ndarray:
-        """The next centre: the action's offset from the previous one (from the image
-        centre at a demonstration's first frame), the window kept inside the image."""
-        start = np.zeros(2) if first else centre
-        limit = 1 - np.array([self.input_spec.width, self.input_spec.height]) / np.array(BASE_SIZE)
-        return np.clip(start + np.clip(action, -1, 1), -limit, limit).astype(np.float32)
+        return move_centre(centre, action, self.window, first)
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -132,18 +166,12 @@ class CropEnv(gym.Env):
     def walk(self, split: str) -> np.ndarray:
         """Crop centres ``(N, 2)`` in ``[-1, 1]`` of a deterministic walk of the attached
         agent over a split (the image centre while none is attached)."""
-        frames = self.frames[split]
-        count = len(frames[keys.IMAGE])
+        starts = self.frames[split]["starts"]
         if self.predict is None:
-            return np.zeros((count, 2), np.float32)
-        centres, centre = [], np.zeros(2, np.float32)
-        for i in range(count):
-            if frames["starts"][i]:
-                centre = np.zeros(2, np.float32)
-            action = self.predict(self.observation(split, i, centre))
-            centre = self.moved(centre, action, frames["starts"][i])
-            centres.append(centre)
-        return np.stack(centres)
+            return np.zeros((len(starts), 2), np.float32)
+        return walk(
+            self.predict, lambda i, centre: self.observation(split, i, centre), starts, self.window
+        )
 
     def pixel_distance(self, split: str, centres: np.ndarray) -> float:
         """Mean distance in 128x96 pixels from the crop centres to the target pixel."""
