@@ -32,6 +32,23 @@ def test_a_half_scale_window_at_the_centre_is_the_central_64x48_crop():
         assert torch.allclose(window, image[:, :, 24:72, 32:96], atol=1e-4)  # fp32 rounding
 
 
+@pytest.mark.parametrize("sampler", ["bilinear", "linearised"])
+def test_windows_are_sampled_in_fp32_under_bf16_autocast(sampler):
+    image = torch.rand(4, 5, 96, 128)
+    centre = (torch.rand(4, 2) - 0.5).bfloat16()  # a regressor's output under autocast
+    leaf = centre.float().requires_grad_()
+    torch.manual_seed(0)
+    reference = AttentionTransformer(64, 48, sampler)(image, leaf, 0.5)
+    (expected,) = torch.autograd.grad(reference.sum(), leaf)
+    leaf = centre.requires_grad_()
+    torch.manual_seed(0)  # the same jitter
+    with torch.autocast("cpu", dtype=torch.bfloat16):
+        window = AttentionTransformer(64, 48, sampler)(image, leaf, 0.5)
+    assert window.dtype == torch.float32 and torch.equal(window, reference)
+    (gradient,) = torch.autograd.grad(window.sum(), leaf)
+    assert torch.allclose(gradient.float(), expected, rtol=1e-2)  # rounded to bf16 once
+
+
 def test_theta_puts_the_scale_on_the_diagonal_and_the_centre_in_the_last_column():
     theta = window_theta(torch.tensor([[0.25, -0.5]]), 0.5)
     assert theta.tolist() == [[[0.5, 0.0, 0.25], [0.0, 0.5, -0.5]]]

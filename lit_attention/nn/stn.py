@@ -221,10 +221,15 @@ class AttentionTransformer(nn.Module):
     def forward(
         self, input: torch.Tensor, centre: torch.Tensor, scale: torch.Tensor | float
     ) -> torch.Tensor:
-        theta = window_theta(centre, scale)
-        size = (len(input), input.shape[1], self.height, self.width)
-        grid = F.affine_grid(theta, list(size), align_corners=False)
-        return self.sampler(input, grid)
+        size = [len(input), input.shape[1], self.height, self.width]
+        # At least fp32, even under bf16 autocast: a bf16 grid places samples to about half
+        # a pixel, and the linearised sampler's 3x3 solve cancels in bf16 (its gradient came
+        # out NaN in the retraining stage under bf16-mixed).
+        dtype = torch.promote_types(input.dtype, torch.float32)
+        with torch.autocast(input.device.type, enabled=False):
+            theta = window_theta(centre.to(dtype), scale)
+            grid = F.affine_grid(theta, size, align_corners=False)
+            return self.sampler(input.to(dtype), grid)
 
 
 class STNPolicyNet(nn.Module):
