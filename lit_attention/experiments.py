@@ -89,11 +89,10 @@ def evaluate_checkpoint(
     return summary
 
 
-def write_films(policy, task, episodes: Sequence, out: Path) -> list[Path]:
+def write_films(policy, task, episodes: Sequence, out: Path) -> None:
     """Record each episode again, inline, and write it next to ``out`` as an animation
     (``OUT-STEM_film_NN.gif``) and an 8-frame filmstrip (``.png``), with the target marked
-    and the policy's window or attention drawn. Returns the paths written."""
-    paths = []
+    and the policy's window or attention drawn."""
     with RolloutRunner(task) as runner:
         for index, spec in enumerate(episodes):
             _, observations = runner.record(policy, spec)
@@ -101,8 +100,6 @@ def write_films(policy, task, episodes: Sequence, out: Path) -> list[Path]:
             stem = out.with_name(f"{out.stem}_film_{index:02d}")
             atomic_write_bytes(stem.with_suffix(".gif"), gif_bytes(frames))
             write_png(stem.with_suffix(".png"), filmstrip(frames))
-            paths += [stem.with_suffix(".gif"), stem.with_suffix(".png")]
-    return paths
 
 
 @dataclass(frozen=True)

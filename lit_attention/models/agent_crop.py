@@ -77,10 +77,10 @@ class AgentCropPolicy(HardAttentionPolicy):
     def _check_observation(self, path: str) -> None:
         space = self.agent.observation_space
         wanted = "the image" if self.locator is None else f"{self.locator.keypoints} keypoints"
-        has_image = hasattr(space, "spaces") and "image" in space.spaces
-        fits = has_image if self.locator is None else (
-            not has_image and space.shape == (2 * self.locator.keypoints + 2,)
-        )  # fmt: skip
+        if self.locator is None:
+            fits = "image" in getattr(space, "spaces", {})
+        else:  # the keypoints and the previous centre (a Dict space has no shape)
+            fits = space.shape == (2 * self.locator.keypoints + 2,)
         if not fits:
             raise ValueError(
                 f"the agent {path} does not observe {wanted} (its observation space is "

@@ -134,9 +134,8 @@ class CropEnv(gym.Env):
     # --- the walk -----------------------------------------------------------------------
     def observation(self, split: str, index: int, centre: np.ndarray) -> Observation:
         frames = self.frames[split]
-        if self.use_features:
-            return agent_observation(frames["features"][index], centre, features=True)
-        return agent_observation(frames[keys.IMAGE][index].copy(), centre, features=False)
+        seen = frames["features"][index] if self.use_features else frames[keys.IMAGE][index].copy()
+        return agent_observation(seen, centre, self.use_features)
 
     def moved(self, centre: np.ndarray, action: np.ndarray, first: bool) -> np.ndarray:
         return move_centre(centre, action, self.window, first)
