@@ -16,7 +16,14 @@ import pytest
 
 from lit_attention import keys
 from lit_attention.cli import main
-from lit_attention.data.cache import ARRAY_FILES, DatasetError, open_dataset, partial_path
+from lit_attention.data.cache import (
+    ARRAY_FILES,
+    DatasetError,
+    atomic_save_npz,
+    atomic_write_json,
+    open_dataset,
+    partial_path,
+)
 from lit_attention.data.generate import generate_dataset
 
 from .conftest import TINY
@@ -110,6 +117,19 @@ def _copy_dataset(src: Path, dst: Path) -> Path:
 
     shutil.copytree(src, dst)
     return dst
+
+
+def test_atomic_writes_give_files_the_mode_open_would(tmp_path):
+    umask = os.umask(0o022)
+    try:
+        atomic_write_json(tmp_path / "result.json", {"success_rate": 0.5})
+        atomic_save_npz(tmp_path / "shard.npz", {"x": np.zeros(3)})
+    finally:
+        os.umask(umask)
+    for name in ("result.json", "shard.npz"):
+        assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
+    assert json.loads((tmp_path / "result.json").read_text()) == {"success_rate": 0.5}
+    assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
 
 
 def test_truncated_array_is_refused(tmp_path, tiny_dataset):
