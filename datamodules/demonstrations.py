@@ -30,6 +30,8 @@ from lit_attention.data.cache import Dataset as CacheDataset
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, generate_dataset
 from lit_attention.preprocess import InputSpec, network_inputs
+from lit_attention.sim.expert import in_slowdown_radius
+from lit_attention.sim.scenes import get_scene
 
 _OPTION_NAMES = {"width": "image_width", "height": "image_height"}
 """DataModule names of generation options (a policy's ``width`` means its input's width)."""
@@ -361,6 +363,9 @@ class DemonstrationDataModule(L.LightningDataModule):
         if self.frozen_features is not None:
             tensors[keys.INPUT] = self._features(tensors.pop(keys.INPUT))
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
+        target_point = get_scene(self.open().scene).target_point
+        positions = arrays[keys.CAMERA_POSE][:, :3]
+        tensors[keys.NEAR_TARGET] = torch.from_numpy(in_slowdown_radius(positions, target_point))
         if self.batch_by_demo:
             tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))
         if self.batch_by_demo or self.carries_target_pixel:

@@ -46,6 +46,9 @@ PREVIOUS_FRAME: Final = "previous_frame"
 itself at the demonstration's start, -1 when the predecessor is not in the batch."""
 NEXT_FRAME: Final = "next_frame"
 """Batch position of each frame's successor, int64 (B,), as ``PREVIOUS_FRAME``."""
+NEAR_TARGET: Final = "near_target"
+"""Whether the camera is inside the expert's slow-down radius of the target, bool (B,):
+privileged, for the per-distance validation errors only; no policy reads it."""
 
 # Names of the per-sample arrays stored in a dataset cache, in manifest order.
 SAMPLE_ARRAYS: Final = (

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import pytest
 import torch
 
 from datamodules.demonstrations import DemonstrationDataModule
@@ -55,3 +56,49 @@ def test_the_sequence_batch_size_counts_demonstrations(tiny_dataset):
     assert sequences.batch_size == 16  # original code: 16 demonstrations
     (batch,) = list(sequences.train_dataloader())  # 8 training demonstrations: one batch
     assert len(batch[keys.MASK]) == len(sequences.split("train").tensors[keys.DEMO_INDEX].unique())
+
+
+def frames_of(datamodule, name: str) -> torch.Tensor:
+    """The dataset rows of a split, from its demonstrations."""
+    slices = datamodule.open().demo_slices()
+    demos = datamodule.demo_splits(len(slices))[name]
+    return torch.cat([torch.arange(slices[d].start, slices[d].stop) for d in demos])
+
+
+def _validated(policy, datamodule) -> dict[str, float]:
+    import lightning as L
+
+    trainer = L.Trainer(
+        accelerator="cpu", logger=False, enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False,
+    )  # fmt: skip
+    (metrics,) = trainer.validate(policy, datamodule=datamodule, verbose=False)
+    return metrics
+
+
+@pytest.mark.parametrize("sequences", [False, True], ids=["frames", "sequences"])
+def test_validation_errors_split_at_the_experts_slow_down_radius(sequences, tiny_dataset):
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.models.hard_attention import HardAttentionPolicy
+    from lit_attention.models.recurrent import RecurrentBaseline
+    from lit_attention.sim.expert import SLOWDOWN_RADIUS
+    from lit_attention.sim.scenes import get_scene
+
+    torch.manual_seed(0)
+    policy = RecurrentBaseline(input="crop") if sequences else HardAttentionPolicy()
+    module_class = SequenceDataModule if sequences else DemonstrationDataModule
+    datamodule = module_class(root=str(tiny_dataset))
+    datamodule.input_spec = policy.input_spec
+    datamodule.setup("validate")
+    dataset = open_dataset(tiny_dataset)
+    camera = torch.tensor(dataset.arrays[keys.CAMERA_POSE][:, :3])
+    near = (camera - torch.as_tensor(get_scene(dataset.scene).target_point)).norm(dim=1)
+    near = near <= SLOWDOWN_RADIUS
+    rows = frames_of(datamodule, "val")
+    assert torch.equal(datamodule.split("val").tensors[keys.NEAR_TARGET], near[rows])
+    count = int(near[rows].sum())
+    assert 0 < count < len(rows)  # the tiny validation split has both kinds of frame
+    metrics = _validated(policy, datamodule)
+    weighted = count * metrics["val/mse_near"] + (len(rows) - count) * metrics["val/mse_far"]
+    assert weighted / len(rows) == pytest.approx(metrics["val/loss"], rel=1e-4)
+    assert metrics["val/mse_near"] != pytest.approx(metrics["val/mse_far"], rel=1e-2)

@@ -142,6 +142,10 @@ class BasePolicy(L.LightningModule):
             self.log(f"train/{name}", total / self._train_count, prog_bar=name == "loss",
                      sync_dist=True)  # fmt: skip
 
+    def real_samples(self, batch: dict[str, torch.Tensor], values: torch.Tensor) -> torch.Tensor:
+        """The entries of a per-sample tensor that :meth:`predictions` keeps, in its order."""
+        return values
+
     def _evaluation_step(self, batch: dict[str, torch.Tensor], stage: str) -> torch.Tensor:
         predicted, target = self.predictions(batch)
         losses = self.losses(predicted, target)
@@ -150,7 +154,21 @@ class BasePolicy(L.LightningModule):
             self.log(f"{stage}/{name}", value, batch_size=size, prog_bar=name == "loss",
                      sync_dist=True)  # fmt: skip
         self.component_mse[stage].update(predicted, target)
+        if keys.NEAR_TARGET in batch:
+            self._log_errors_by_distance(stage, predicted, target, batch)
         return losses["loss"]
+
+    def _log_errors_by_distance(
+        self, stage: str, predicted: torch.Tensor, target: torch.Tensor, batch: dict
+    ) -> None:
+        """``STAGE/mse_near`` and ``STAGE/mse_far``: the action MSE inside and outside the
+        expert's slow-down radius, where closed-loop failures split into approach and stop."""
+        near = self.real_samples(batch, batch[keys.NEAR_TARGET])
+        for name, rows in (("near", near), ("far", ~near)):
+            count = int(rows.sum())
+            if count:  # Lightning weights each batch's value by its count over the epoch
+                mse = F.mse_loss(predicted[rows], target[rows])
+                self.log(f"{stage}/mse_{name}", mse, batch_size=count, sync_dist=True)
 
     def _log_component_errors(self, stage: str) -> None:
         metric = self.component_mse[stage]
@@ -273,8 +291,11 @@ class SequencePolicy(BasePolicy):
                 f"{type(self).__name__} trains on whole demonstrations: use "
                 "data.class_path: datamodules.sequences.SequenceDataModule"
             )
-        mask = batch[keys.MASK]
-        return self(batch).float()[mask], batch[keys.ACTION][mask]
+        predicted = self(batch).float()
+        return self.real_samples(batch, predicted), self.real_samples(batch, batch[keys.ACTION])
+
+    def real_samples(self, batch: dict[str, torch.Tensor], values: torch.Tensor) -> torch.Tensor:
+        return values[batch[keys.MASK]]
 
     def reset(self) -> None:
         self._state = None

@@ -29,6 +29,11 @@ PUSH_RANGE = (0.03, 0.05)  # length of the push past the target, m (original cod
 MAX_STEPS = 200  # safety cap on one approach; the expert converges in about 29 steps
 
 
+def in_slowdown_radius(camera_positions: np.ndarray, target_point: np.ndarray) -> np.ndarray:
+    """Which camera positions ``(N, 3)`` the expert labels with its slow-down rule, bool (N,)."""
+    return np.linalg.norm(camera_positions - target_point, axis=-1) <= SLOWDOWN_RADIUS
+
+
 def expert_action(
     position: np.ndarray, euler: np.ndarray, target_position: np.ndarray, target_euler=TARGET_EULER
 ) -> np.ndarray:
