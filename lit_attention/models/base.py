@@ -25,6 +25,7 @@ from lit_attention.preprocess import InputSpec, observation_inputs, window_boxes
 
 LEARNING_RATE = 1e-4  # Adam 1e-4 for full-image and hard-attention nets (original code)
 POLICY_CLASS_KEY = "policy_class"
+DISTANCE_BANDS = ("near", "far")  # frames inside / outside the expert's slow-down radius
 
 
 def alignment_loss(predicted: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
@@ -101,6 +102,12 @@ class BasePolicy(L.LightningModule):
         self.component_mse = torch.nn.ModuleDict(
             {stage: MeanSquaredError(num_outputs=components) for stage in ("val", "test")}
         )
+        # Where it gets it wrong: inside or outside the expert's slow-down radius. Metrics,
+        # not per-batch logs: a DDP rank may see no frame of a band in a batch or an epoch.
+        self.band_mse = torch.nn.ModuleDict(
+            {f"{stage}_{band}": MeanSquaredError() for stage in ("val", "test")
+             for band in DISTANCE_BANDS}
+        )  # fmt: skip
         BasePolicy.on_train_epoch_start(self)  # a subclass hook may need its own attributes
 
     # --- subclasses ---------------------------------------------------------------------
@@ -155,26 +162,23 @@ class BasePolicy(L.LightningModule):
                      sync_dist=True)  # fmt: skip
         self.component_mse[stage].update(predicted, target)
         if keys.NEAR_TARGET in batch:
-            self._log_errors_by_distance(stage, predicted, target, batch)
+            near = self.real_samples(batch, batch[keys.NEAR_TARGET])
+            for band, rows in zip(DISTANCE_BANDS, (near, ~near), strict=True):
+                self.band_mse[f"{stage}_{band}"].update(predicted[rows], target[rows])
         return losses["loss"]
-
-    def _log_errors_by_distance(
-        self, stage: str, predicted: torch.Tensor, target: torch.Tensor, batch: dict
-    ) -> None:
-        """``STAGE/mse_near`` and ``STAGE/mse_far``: the action MSE inside and outside the
-        expert's slow-down radius, where closed-loop failures split into approach and stop."""
-        near = self.real_samples(batch, batch[keys.NEAR_TARGET])
-        for name, rows in (("near", near), ("far", ~near)):
-            count = int(rows.sum())
-            if count:  # Lightning weights each batch's value by its count over the epoch
-                mse = F.mse_loss(predicted[rows], target[rows])
-                self.log(f"{stage}/mse_{name}", mse, batch_size=count, sync_dist=True)
 
     def _log_component_errors(self, stage: str) -> None:
         metric = self.component_mse[stage]
         for name, value in zip(keys.ACTION_COMPONENTS, metric.compute(), strict=True):
             self.log(f"{stage}/mse_{name}", value)
         metric.reset()
+        for band in DISTANCE_BANDS:  # STAGE/mse_near and STAGE/mse_far
+            metric = self.band_mse[f"{stage}_{band}"]
+            if metric.update_count:  # batches carry keys.NEAR_TARGET
+                value = metric.compute()  # reduced over ranks: NaN if the band had no frame
+                if torch.isfinite(value):
+                    self.log(f"{stage}/mse_{band}", value)
+            metric.reset()
 
     def on_validation_epoch_end(self) -> None:
         self._log_component_errors("val")
