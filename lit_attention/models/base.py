@@ -167,7 +167,7 @@ class BasePolicy(L.LightningModule):
                 self.band_mse[f"{stage}_{band}"].update(predicted[rows], target[rows])
         return losses["loss"]
 
-    def _log_component_errors(self, stage: str) -> None:
+    def _log_epoch_errors(self, stage: str) -> None:
         metric = self.component_mse[stage]
         for name, value in zip(keys.ACTION_COMPONENTS, metric.compute(), strict=True):
             self.log(f"{stage}/mse_{name}", value)
@@ -181,10 +181,10 @@ class BasePolicy(L.LightningModule):
             metric.reset()
 
     def on_validation_epoch_end(self) -> None:
-        self._log_component_errors("val")
+        self._log_epoch_errors("val")
 
     def on_test_epoch_end(self) -> None:
-        self._log_component_errors("test")
+        self._log_epoch_errors("test")
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         return self._evaluation_step(batch, "val")
