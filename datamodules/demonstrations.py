@@ -245,6 +245,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         image_width: image width in pixels.
         image_height: image height in pixels.
         supersample: render oversampling of the images.
+        expert_noise: its DART noise (the executed action's noise std as a multiple of the
+            label's norm; 0 is the thesis's clean demonstrations).
         workers: generation worker processes.
         batch_by_demo: batches of consecutive frames in demonstration order, with each
             frame's ``demo_index``, ``target_pixel`` (in the network input's pixels) and the
@@ -273,6 +275,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         image_width: int | None = None,
         image_height: int | None = None,
         supersample: int | None = None,
+        expert_noise: float | None = None,
         workers: int = 2,
         batch_by_demo: bool = False,
         run_length: int | None = None,
@@ -295,6 +298,7 @@ class DemonstrationDataModule(L.LightningDataModule):
             scene=scene, distractors=distractors, demos=demos,
             test_trajectories=test_trajectories, seed=seed, test_seed=test_seed,
             width=image_width, height=image_height, supersample=supersample,
+            expert_noise=expert_noise,
         )  # fmt: skip
         self.required = {k: v for k, v in options.items() if v is not None}
         self.generation = replace(GENERATION_DEFAULTS, **self.required)

@@ -18,6 +18,7 @@ from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, GenerationConfig, generate_dataset
 from lit_attention.eval.rollout import TEST_DISTRACTORS, RolloutError
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
+from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
 
 LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
@@ -40,6 +41,7 @@ def _generate(args: argparse.Namespace) -> int:
         width=args.width,
         height=args.height,
         supersample=args.supersample,
+        expert_noise=args.expert_noise,
     )
     bar = tqdm(total=args.demos, unit="demo", desc=f"generate {args.scene}", disable=args.quiet)
 
@@ -353,6 +355,13 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument(
         "--supersample", type=int, default=d.supersample,
         help="render k times larger, then area-resize",
+    )  # fmt: skip
+    gen.add_argument(
+        "--expert-noise", type=float, default=d.expert_noise, metavar="ALPHA",
+        help="DART drift correction: the camera executes the expert's label plus Gaussian noise "
+        "of std ALPHA x the label's norm (velocity and rotation separately), while the recorded "
+        "label stays the clean expert label at the state visited; 0 (default) is the thesis's "
+        f"clean demonstrations, at most {MAX_NOISE:g}",
     )  # fmt: skip
     gen.add_argument("--workers", type=int, default=1, help="worker processes")
     gen.add_argument("--out", required=True, help="dataset directory to create")

@@ -47,6 +47,11 @@ ARRAY_FILES: dict[str, str] = {
 }
 
 
+NEWER_GENERATOR_OPTIONS = {"expert_noise": 0.0}
+"""Generator options added after the format was fixed, with the value every older cache of
+the format has (it was generated before the option existed)."""
+
+
 class DatasetError(ValueError):
     """A dataset cache is missing, damaged or does not match what was asked for."""
 
@@ -196,7 +201,7 @@ def _regenerate_hint(root: Path) -> str:
 
 _GENERATE_OPTIONS = (
     "scene", "distractors", "demos", "test_trajectories", "seed", "test_seed", "width",
-    "height", "supersample",
+    "height", "supersample", "expert_noise",
 )  # fmt: skip
 
 
@@ -237,6 +242,8 @@ def open_dataset(root: str | Path, verify: bool = True) -> Dataset:
             f"lit-attention reads {FORMAT_VERSION} (the scenes changed); regenerate it with "
             f"`{generate_command(manifest.get('generator', {}), root)}`"
         )
+    for key, value in NEWER_GENERATOR_OPTIONS.items():
+        manifest.setdefault("generator", {}).setdefault(key, value)
     arrays = {key: _open_array(root, key, manifest, verify, hint) for key in ARRAY_FILES}
     lengths = {len(array) for array in arrays.values()}
     if lengths != {manifest["counts"]["samples"]}:

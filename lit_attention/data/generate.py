@@ -4,7 +4,9 @@ Every demonstration ``i`` draws its randomness from ``SeedSequence(seed, spawn_k
 is written as its own shard (``NAME.partial/shards/demo_00042.npz``, atomically), so the result
 does not depend on the number of workers or on interruptions: a resumed run skips the shards
 that exist and ends byte-identical to an uninterrupted one. Test trajectories come from their
-own seed the same way.
+own seed the same way. The DART noise of demonstration ``i`` (``expert_noise``) comes from a
+stream of its own, ``SeedSequence(seed, spawn_key=(i, NOISE_STREAM))``, so the start offsets,
+distractors and pushes are the same at every noise level, and noise 0 draws nothing.
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from lit_attention.data.cache import (
 )
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
-from lit_attention.sim.expert import demonstrate
+from lit_attention.sim.expert import MAX_NOISE, demonstrate
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
     EpisodeSpec,
@@ -47,6 +49,7 @@ from lit_attention.sim.task import Task, make_env
 PARAMS = "params.json"
 SHARDS = "shards"
 DEFAULT_TEST_SEED = 2019  # test trajectories of the original code came from seed 2019
+NOISE_STREAM = 1  # the spawn-key stream of a demonstration's DART noise
 
 
 @dataclass(frozen=True)
@@ -63,6 +66,7 @@ class GenerationConfig:
     height: int = 96
     fov_deg: float = 60.0
     supersample: int = 1
+    expert_noise: float = 0.0
 
     def validate(self) -> None:
         """Raise ``ValueError`` with a one-line message for the first bad value."""
@@ -80,6 +84,11 @@ class GenerationConfig:
             raise ValueError(f"image size {self.width}x{self.height} must be 16..1024 per side")
         if not 1 <= self.supersample <= 4:
             raise ValueError(f"--supersample must be 1..4, got {self.supersample}")
+        if not 0.0 <= self.expert_noise <= MAX_NOISE:
+            raise ValueError(
+                f"--expert-noise must be in 0..{MAX_NOISE:g} (the noise's std as a multiple of "
+                f"the label's norm), got {self.expert_noise}"
+            )
         if self.seed < 0 or self.test_seed < 0:
             raise ValueError(f"seeds must be >= 0, got {self.seed} and {self.test_seed}")
         if self.seed == self.test_seed:
@@ -102,9 +111,11 @@ GENERATION_DEFAULTS = GenerationConfig()
 """The defaults of ``generate``, of the DataModule's generation options and of the benchmarks."""
 
 
-def episode_rng(seed: int, index: int) -> np.random.Generator:
-    """The random stream of episode ``index``: independent of workers and of resumption."""
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(index,)))
+def episode_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
+    """The random stream of episode ``index``: independent of workers and of resumption.
+    ``stream > 0`` gives another independent stream of the same episode."""
+    key = (index,) if stream == 0 else (index, stream)
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 def demo_spec(config: GenerationConfig, index: int) -> tuple[EpisodeSpec, np.random.Generator]:
@@ -141,7 +152,8 @@ def _shard_path(shard_dir: Path, index: int) -> Path:
 def _generate_demo(index: int) -> tuple[int, int]:
     config: GenerationConfig = _WORKER["config"]
     spec, rng = demo_spec(config, index)
-    demo = demonstrate(_WORKER["env"], spec, rng)
+    noise_rng = episode_rng(config.seed, index, NOISE_STREAM)
+    demo = demonstrate(_WORKER["env"], spec, rng, config.expert_noise, noise_rng)
     arrays = demo.arrays()
     arrays["steps_to_arrival"] = np.int32(demo.steps_to_arrival)
     atomic_save_npz(_shard_path(_WORKER["shard_dir"], index), arrays)
@@ -248,9 +260,12 @@ def _generate_shards(
 
 
 def _check_same_params(stored: dict, config: GenerationConfig, where: Path) -> None:
-    wanted = asdict(config)
+    wanted, defaults = asdict(config), asdict(GENERATION_DEFAULTS)
+    # a key newer than the stored parameters had its default value then
     differing = [
-        f"{k}={stored.get(k)!r} (asked {v!r})" for k, v in wanted.items() if stored.get(k) != v
+        f"{k}={stored.get(k, defaults[k])!r} (asked {v!r})"
+        for k, v in wanted.items()
+        if stored.get(k, defaults[k]) != v
     ]
     if differing:
         raise ValueError(

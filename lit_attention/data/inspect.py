@@ -10,6 +10,7 @@ import numpy as np
 from lit_attention import keys
 from lit_attention.data.cache import Dataset, atomic_write_bytes
 from lit_attention.preprocess import BASE_SIZE, crop_boxes, resize_images
+from lit_attention.sim.scenes import get_scene
 
 BLANK_STD = 5.0
 """A window is blank when the standard deviation of its grey levels (of 255) is below this."""
@@ -28,6 +29,7 @@ def summarise(dataset: Dataset) -> dict:
         "root": str(dataset.root),
         "scene": dataset.scene,
         "distractors": dataset.manifest["generator"]["distractors"],
+        "expert_noise": dataset.manifest["generator"]["expert_noise"],
         "image_size": list(dataset.image_size),
         "demos": dataset.num_demos,
         "samples": len(dataset),
@@ -36,6 +38,7 @@ def summarise(dataset: Dataset) -> dict:
         "mean_demo_length": float(lengths.mean()),
         "mean_steps_to_arrival": counts["mean_steps_to_arrival"],
         "target_outside_first_frame": first_frames_outside(dataset),
+        "lateral_deviation_m": lateral_deviation(dataset),
         "blank_windows": crop_informativeness(dataset),
         "actions": {
             name: {
@@ -86,6 +89,25 @@ def crop_informativeness(dataset: Dataset) -> dict:
     }
 
 
+def lateral_deviation(dataset: Dataset) -> dict[str, float]:
+    """How far demonstrations stray from the straight line from their start to the target
+    point: per demonstration the largest distance of an approach frame's camera position from
+    that line (m), then the median and 90th percentile over demonstrations. Clean expert
+    demonstrations move straight (a few millimetres); DART noise makes them wander."""
+    positions = np.asarray(dataset.arrays[keys.CAMERA_POSE], dtype=np.float64)[:, :3]
+    backtrack = np.asarray(dataset.arrays[keys.IS_BACKTRACK])
+    target = get_scene(dataset.scene).target_point
+    largest = []
+    for demo in dataset.demo_slices():
+        path = positions[demo][~backtrack[demo]]
+        line = target - path[0]
+        direction = line / max(np.linalg.norm(line), 1e-12)
+        offsets = path - path[0]
+        along = offsets @ direction
+        largest.append(np.linalg.norm(offsets - along[:, None] * direction, axis=1).max())
+    return {"median": float(np.median(largest)), "p90": float(np.percentile(largest, 90))}
+
+
 def first_frames_outside(dataset: Dataset) -> float:
     """Fraction of demonstrations whose target centre is outside the first frame."""
     width, height = dataset.image_size
@@ -98,7 +120,8 @@ def first_frames_outside(dataset: Dataset) -> float:
 def format_summary(summary: dict) -> str:
     lines = [
         f"dataset        {summary['root']}",
-        f"scene          {summary['scene']} (distractors: {summary['distractors']})",
+        f"scene          {summary['scene']} (distractors: {summary['distractors']}, expert "
+        f"noise {summary['expert_noise']:g})",
         f"images         {summary['samples']} at {summary['image_size'][0]}x"
         f"{summary['image_size'][1]} ({summary['backtrack_samples']} backtrack)",
         f"demos          {summary['demos']}, mean length {summary['mean_demo_length']:.1f} "
@@ -106,6 +129,9 @@ def format_summary(summary: dict) -> str:
         f"test episodes  {summary['test_trajectories']}",
         f"first frames   {100 * summary['target_outside_first_frame']:.1f}% of demos start with "
         "the target centre outside the image",
+        f"path           lateral deviation from the straight start-to-target line: median "
+        f"{100 * summary['lateral_deviation_m']['median']:.1f} cm, 90th percentile "
+        f"{100 * summary['lateral_deviation_m']['p90']:.1f} cm",
         "actions        mean     std      min      max",
     ]
     for name, stats in summary["actions"].items():
