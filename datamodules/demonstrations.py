@@ -375,7 +375,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         if self.batch_by_demo or self.carries_target_pixel:
             tensors[keys.TARGET_PIXEL] = torch.from_numpy(_input_pixels(pixels, images, spec))
         slices = self.dataset.demo_slices()
-        for name, indices in self.demo_splits(len(slices)).items():
+        for name, indices in self._splits_with_added(len(slices)).items():
             rows = np.concatenate(
                 [np.arange(slices[i].start, slices[i].stop) for i in indices], dtype=np.int64
             )
@@ -385,6 +385,16 @@ class DemonstrationDataModule(L.LightningDataModule):
                 split
             )
         self._prepared_for = (spec, self.feature_key)
+
+    def _splits_with_added(self, num_demos: int) -> dict[str, list[int] | range]:
+        """:meth:`demo_splits` of the generated demonstrations; demonstrations added to the
+        dataset later (DAgger) all join the training split, so the other splits stay the
+        generated dataset's."""
+        generated = self.open().base_demos
+        splits: dict[str, list[int] | range] = dict(self.demo_splits(generated))
+        if generated < num_demos:
+            splits["train"] = [*splits["train"], *range(generated, num_demos)]
+        return splits
 
     def demo_splits(self, num_demos: int) -> dict[str, range]:
         """The demonstrations of each named split: train, val and test, 80/10/10 in order

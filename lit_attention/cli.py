@@ -16,6 +16,7 @@ from pathlib import Path
 
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, GenerationConfig, generate_dataset
+from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
 from lit_attention.eval.rollout import TEST_DISTRACTORS, RolloutError
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
 from lit_attention.sim.expert import MAX_NOISE
@@ -296,6 +297,22 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _dagger(args: argparse.Namespace) -> int:
+    from lit_attention.dagger import DaggerConfig, run_dagger
+
+    config = DaggerConfig(
+        configs=tuple(args.config), rounds=args.rounds, episodes=args.episodes, beta=args.beta,
+        warm_start=args.warm_start, seed=args.seed, val_episodes=args.val_episodes,
+        fit_args=tuple(args.extra),
+    )  # fmt: skip
+    config.validate()  # before Lightning is imported: bad input fails at once
+    try:
+        run_dagger(config, args.out, workers=args.workers)
+    except _lightning_errors() as error:
+        raise UsageError(config_error_line(error)) from None
+    return 0
+
+
 def _sweep(args: argparse.Namespace) -> int:
     from lit_attention.sweeps import run_sweep
 
@@ -415,6 +432,41 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     rep.set_defaults(func=_reproduce)
+
+    dg = commands.add_parser(
+        "dagger", help="DAgger: retrain on the policy's own rollouts, relabelled by the expert"
+    )
+    dg.add_argument("--config", action="append", required=True, help="a config (repeatable)")
+    dg.add_argument(
+        "--rounds", type=int, required=True, help="rounds of rollouts and retraining after round 0"
+    )
+    dg.add_argument(
+        "--episodes", type=int, required=True, help="rollouts (new demonstrations) per round"
+    )
+    dg.add_argument(
+        "--beta", type=float, default=0.0,
+        help="round r executes the expert's action instead of the policy's with probability "
+        "BETA**r at each step (default 0: the policy alone)",
+    )  # fmt: skip
+    dg.add_argument(
+        "--warm-start", action="store_true",
+        help="start each round from the previous round's weights (default: from scratch)",
+    )  # fmt: skip
+    dg.add_argument(
+        "--seed", type=int, default=DAGGER_SEED,
+        help="seed of the rollouts' start offsets (not the dataset's seeds nor the validation "
+        "episodes' 7)",
+    )  # fmt: skip
+    dg.add_argument(
+        "--val-episodes",
+        type=int,
+        default=VALIDATION_EPISODES,
+        help="validation episodes after each round",
+    )
+    dg.add_argument("--workers", type=int, default=2, help="rollout processes for evaluations")
+    dg.add_argument("--out", required=True, help="rounds, dataset versions and results go here")
+    dg.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
+    dg.set_defaults(func=_dagger)
 
     sw = commands.add_parser(
         "sweep", help="Optuna sweep of a crop network's window size or of its DSAE keypoint"

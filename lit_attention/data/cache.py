@@ -47,6 +47,8 @@ ARRAY_FILES: dict[str, str] = {
 }
 
 
+AGGREGATION = "aggregation"
+"""The manifest section of a dataset version with added training demonstrations."""
 NEWER_GENERATOR_OPTIONS = {"expert_noise": 0.0}
 """Generator options added after the format was fixed, with the value every older cache of
 the format has (it was generated before the option existed)."""
@@ -157,6 +159,12 @@ class Dataset:
     @property
     def num_demos(self) -> int:
         return int(self.manifest["counts"]["demos"])
+
+    @property
+    def base_demos(self) -> int:
+        """The demonstrations the dataset was generated with. Any after them were added to
+        its training block (DAgger), and the 80/10/10 split is cut from these alone."""
+        return int(self.manifest.get(AGGREGATION, {}).get("base_demos", self.num_demos))
 
     @property
     def scene(self) -> str:

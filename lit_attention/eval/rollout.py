@@ -91,10 +91,11 @@ def check_seed_apart(dataset: Dataset, seed: int, role: str, others=tuple(_SEED_
             )
 
 
-def draw_episodes(dataset: Dataset, count: int, seed: int) -> list[EpisodeSpec]:
-    """``count`` fresh episodes from ``seed`` with the dataset's scene and distractor mode."""
+def draw_episodes(dataset: Dataset, count: int, seed: int, first: int = 0) -> list[EpisodeSpec]:
+    """``count`` fresh episodes from ``seed`` with the dataset's scene and distractor mode,
+    episodes ``first`` .. ``first + count - 1`` of that seed's sequence."""
     scene, mode = get_scene(dataset.scene), dataset.manifest["generator"]["distractors"]
-    return [sample_episode(scene, mode, episode_rng(seed, j)) for j in range(count)]
+    return [sample_episode(scene, mode, episode_rng(seed, j)) for j in range(first, first + count)]
 
 
 def validation_episodes(dataset: Dataset, count: int, seed: int) -> list[EpisodeSpec]:

@@ -1,0 +1,292 @@
+"""DAgger with the analytic expert (``lit-attention dagger``), read top to bottom.
+
+Round 0 trains the config on its dataset exactly as ``fit`` does. Every later round ``r``:
+
+1. rolls out round ``r - 1``'s best checkpoint on ``episodes`` fresh start offsets (episodes
+   ``(r - 1) E .. r E - 1`` of ``seed``, which is kept apart from the dataset's demonstration
+   and test seeds and from the validation episodes' seed), executing the expert's action
+   instead of the policy's with probability ``beta ** r`` at each step;
+2. labels every visited frame with the expert's action at that camera pose, and writes a new
+   dataset version, ``OUT/data/round_r``: the previous version plus one demonstration per
+   rollout, added to the training block only (:mod:`lit_attention.data.aggregate`);
+3. retrains on it, from scratch (or, with ``warm_start``, from the previous round's weights).
+
+After each round its best checkpoint is rolled out on validation episodes (their own seed), and
+a row (expert-labelled frames so far, validation-episode success, ``val/loss``) goes to the
+console, to TensorBoard (``OUT/rounds``) and to ``OUT/rounds.json``, written atomically. The
+test trajectories are evaluated once, after the last round (``OUT/result.json``). A killed run
+resumes where it was: finished rounds are skipped, a dataset version is rewritten from its
+deterministic rollouts, and a fit resumes from its ``last.ckpt``.
+
+Fits run in this process, through the same LightningCLI as ``fit`` (as the sweeps' trials
+do): DAgger needs the fitted trainer (its best checkpoint and score) and the model object (a
+warm start loads the previous round's weights into it), and the closed-loop evaluation of the
+test trajectories that ``fit`` runs after training must not run in the intermediate rounds.
+"""
+
+from __future__ import annotations
+
+import json
+import warnings
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+from callbacks.rollout import VALIDATION_SEED, RolloutEvaluation
+from lit_attention.checkpoints import read_checkpoint
+from lit_attention.data.aggregate import aggregate
+from lit_attention.data.cache import Dataset, atomic_write_json, open_dataset
+from lit_attention.eval.metrics import summarise
+from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
+from lit_attention.eval.rollout import (
+    check_seed_apart,
+    draw_episodes,
+    evaluate_policy,
+    validation_episodes,
+)
+from lit_attention.experiments import RESULT, evaluate_checkpoint
+from lit_attention.models.base import policy_from_checkpoint
+
+ROUNDS = "rounds.json"
+
+
+class DaggerError(ValueError):
+    """A DAgger run that cannot go on as asked; the message says why in one line."""
+
+
+@dataclass(frozen=True)
+class DaggerConfig:
+    """Everything that decides what a DAgger run trains (``rounds.json`` records it)."""
+
+    configs: tuple[str, ...]
+    rounds: int
+    episodes: int
+    beta: float = 0.0
+    warm_start: bool = False
+    seed: int = DAGGER_SEED
+    val_episodes: int = VALIDATION_EPISODES
+    fit_args: tuple[str, ...] = field(default_factory=tuple)
+
+    def validate(self) -> None:
+        if self.rounds < 1:
+            raise DaggerError(f"--rounds must be at least 1, got {self.rounds}")
+        if self.episodes < 1:
+            raise DaggerError(f"--episodes must be at least 1, got {self.episodes}")
+        if not 0.0 <= self.beta <= 1.0:
+            raise DaggerError(f"--beta must be in 0..1, got {self.beta}")
+        if self.val_episodes < 1:
+            raise DaggerError(f"--val-episodes must be at least 1, got {self.val_episodes}")
+        if self.seed in (VALIDATION_SEED,) or self.seed < 0:
+            raise DaggerError(
+                f"--seed {self.seed} is the validation episodes' seed or negative: the DAgger "
+                "rollouts need start offsets of their own; choose another seed"
+            )
+        for path in self.configs:
+            if not Path(path).is_file():
+                raise DaggerError(f"config {path} does not exist")
+
+    def beta_of(self, round_: int) -> float:
+        """The expert's share of round ``round_``'s actions (DAgger's decaying mixture)."""
+        return self.beta**round_
+
+
+def run_dagger(
+    config: DaggerConfig, out: str | Path, workers: int = 2, log: Callable[[str], None] = print
+) -> dict:
+    """Run (or resume) every round, then evaluate the last round's best checkpoint on the
+    test trajectories; returns the ``result.json`` payload with the rounds."""
+    config.validate()
+    out = Path(out)
+    state = _open_state(out, config)
+    base_root = Path(state.get("base_data") or _configured_data(config))
+    base = open_dataset(base_root, verify=False)
+    check_seed_apart(base, config.seed, "DAgger rollout")
+    state["base_data"] = str(base_root)
+    for round_ in range(len(state["rounds"]), config.rounds + 1):
+        data = base_root if round_ == 0 else _dataset_version(config, state, base, round_, out)
+        previous = state["rounds"][-1]["checkpoint"] if state["rounds"] else None
+        row = _train_round(config, round_, data, out, previous if config.warm_start else None)
+        row.update(_validation_rollouts(row["checkpoint"], data, config, workers))
+        state["rounds"].append(row)
+        atomic_write_json(out / ROUNDS, state)
+        _log_round(out, row, log)
+    return _final_test(state, out, workers, log)
+
+
+def _open_state(out: Path, config: DaggerConfig) -> dict:
+    """``rounds.json`` of an earlier run of the same command, or a fresh state."""
+    definition = asdict(config)
+    definition["configs"], definition["fit_args"] = list(config.configs), list(config.fit_args)
+    path = out / ROUNDS
+    if not path.is_file():
+        out.mkdir(parents=True, exist_ok=True)
+        return {"definition": definition, "rounds": []}
+    state = json.loads(path.read_text())
+    stored = state.get("definition", {})
+    differing = sorted(k for k in definition if k != "rounds" and stored.get(k) != definition[k])
+    if differing:
+        raise DaggerError(
+            f"{out} holds a DAgger run with other parameters ("
+            + ", ".join(f"{k}: {stored.get(k)!r} there, {definition[k]!r} here" for k in differing)
+            + "); pass another --out or the same options"
+        )
+    state["definition"] = definition  # more rounds than before continue the same run
+    return state
+
+
+def _fit_args(config: DaggerConfig, data: Path | None = None, round_: int | None = None,
+              out: Path | None = None) -> list[str]:  # fmt: skip
+    """The configs and fit arguments, then this round's dataset and run folder (they win)."""
+    args = [arg for path in config.configs for arg in ("--config", str(path))]
+    args += [*config.fit_args]
+    if data is not None:
+        args += ["--data.root", str(data)]
+    if out is None:
+        return args
+    return args + [
+        "--trainer.logger.init_args.save_dir", str(out),
+        "--trainer.logger.init_args.name", "rounds",
+        "--trainer.logger.init_args.version", f"round_{round_}",
+    ]  # fmt: skip
+
+
+def _build_cli(args: Sequence[str]):
+    from lit_attention.cli import cli_main
+
+    with warnings.catch_warnings():  # DAgger's own argv is not LightningCLI's business
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+        return cli_main(list(args), run=False)
+
+
+def _configured_data(config: DaggerConfig) -> Path:
+    """The dataset the configs train on (generated first when it does not exist)."""
+    datamodule = _build_cli(_fit_args(config)).datamodule
+    datamodule.prepare_data()
+    return Path(datamodule.root)
+
+
+def _dataset_version(
+    config: DaggerConfig, state: dict, base: Dataset, round_: int, out: Path
+) -> Path:
+    """Round ``round_``'s dataset: the previous version plus the relabelled rollouts of the
+    previous round's best checkpoint (reused when it was written before a kill)."""
+    root = out / "data" / f"round_{round_}"
+    if (root / "manifest.json").is_file():
+        return root
+    previous = open_dataset(state["rounds"][-1]["data"], verify=False)
+    checkpoint = state["rounds"][-1]["checkpoint"]
+    policy = policy_from_checkpoint(read_checkpoint(checkpoint))
+    first = (round_ - 1) * config.episodes
+    specs = draw_episodes(base, config.episodes, config.seed, first)
+    beta = config.beta_of(round_)
+    demos, rollouts = collect(
+        policy, base.task, specs, beta, config.seed, first, _bar(config.episodes, "collect")
+    )
+    info = {
+        "round": round_, "seed": config.seed, "episodes": [first, first + config.episodes],
+        "beta": beta, "policy": checkpoint,
+        "rollout_success_rate": sum(r["success"] for r in rollouts) / len(rollouts),
+    }  # fmt: skip
+    return aggregate(previous, demos, specs, info, root)
+
+
+def _bar(total: int, desc: str):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="episode", desc=desc, leave=False)
+
+    def advance(count: int) -> None:
+        bar.update(count)
+        if bar.n >= total:
+            bar.close()
+
+    return advance
+
+
+def _train_round(
+    config: DaggerConfig, round_: int, data: Path, out: Path, warm_from: str | None
+) -> dict:
+    """Fit round ``round_`` on ``data`` (resuming its ``last.ckpt`` when one exists)."""
+    cli = _build_cli(_fit_args(config, data, round_, out))
+    trainer, model, datamodule = cli.trainer, cli.model, cli.datamodule
+    last = Path(trainer.log_dir) / "checkpoints" / "last.ckpt"
+    resume = last if last.is_file() else None
+    if warm_from is not None and resume is None:
+        model.load_state_dict(read_checkpoint(warm_from)["state_dict"])
+    trainer.fit(model, datamodule=datamodule, ckpt_path=resume)
+    best = trainer.checkpoint_callback
+    if best is None or not best.best_model_path:
+        raise DaggerError("a DAgger config needs a ModelCheckpoint with a monitor")
+    # val/loss of the kept checkpoint, without the training-time rollouts
+    trainer.callbacks[:] = [c for c in trainer.callbacks if not isinstance(c, RolloutEvaluation)]
+    (metrics,) = trainer.validate(
+        model, datamodule=datamodule, ckpt_path=best.best_model_path, verbose=False
+    )
+    dataset = datamodule.open()
+    return {
+        "round": round_,
+        "data": str(data),
+        "checkpoint": best.best_model_path,
+        "monitor": best.monitor,
+        "best_score": float(best.best_model_score),
+        "val_loss": float(metrics["val/loss"]),
+        "epochs": trainer.current_epoch,
+        "expert_labels": len(dataset),
+        "training_frames": len(datamodule.split("train")),
+        "added_demos": dataset.num_demos - dataset.base_demos,
+    }
+
+
+def _validation_rollouts(checkpoint: str, data: Path, config: DaggerConfig, workers: int) -> dict:
+    dataset = open_dataset(data, verify=False)
+    episodes = validation_episodes(dataset, config.val_episodes, VALIDATION_SEED)
+    policy = policy_from_checkpoint(read_checkpoint(checkpoint))
+    results = evaluate_policy(
+        policy, dataset.task, episodes, workers, _bar(len(episodes), "validation episodes")
+    )
+    summary = summarise(results, dataset.task.success_distance)
+    return {
+        "val_success_rate": summary["success_rate"],
+        "val_final_distance": summary["mean_final_distance"],
+    }
+
+
+def _log_round(out: Path, row: dict, log: Callable[[str], None]) -> None:
+    from torch.utils.tensorboard import SummaryWriter
+
+    with SummaryWriter(str(out / "rounds")) as writer:
+        for tag in ("val_success_rate", "val_loss", "expert_labels", "training_frames"):
+            writer.add_scalar(f"dagger/{tag}", row[tag], row["round"])
+    log(_row_line(row))
+
+
+def _row_line(row: dict) -> str:
+    return (
+        f"round {row['round']}: {row['expert_labels']} expert-labelled frames "
+        f"({row['training_frames']} in training, {row['added_demos']} added demonstrations), "
+        f"validation episodes {row['val_success_rate']:.2f} "
+        f"({row['val_final_distance'] * 100:.1f} cm), val/loss {row['val_loss']:.5f}, "
+        f"{row['epochs']} epochs, best {row['checkpoint']}"
+    )
+
+
+def _final_test(state: dict, out: Path, workers: int, log: Callable[[str], None]) -> dict:
+    """The last round's best checkpoint on the test trajectories, once."""
+    path = out / RESULT
+    if path.is_file():
+        summary = json.loads(path.read_text())
+        if summary.get("checkpoint") == state["rounds"][-1]["checkpoint"]:
+            log(f"test trajectories: done already ({path})")
+            return summary
+    last = state["rounds"][-1]
+    count = len(open_dataset(state["base_data"], verify=False).test_trajectories)
+    summary = evaluate_checkpoint(last["checkpoint"], data=state["base_data"], workers=workers,
+                                  out=path, progress=_bar(count, "test trajectories"))  # fmt: skip
+    summary["rounds"] = state["rounds"]
+    atomic_write_json(path, summary)
+    log(
+        f"test trajectories after round {last['round']}: success "
+        f"{summary['success_rate']:.3f} ({summary['episodes_count']} episodes), mean final "
+        f"distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {path} and {out / ROUNDS}"
+    )
+    return summary

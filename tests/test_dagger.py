@@ -1,0 +1,154 @@
+"""DAgger: relabelled rollouts, aggregated dataset versions, rounds, resumption, bad input."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from datamodules.demonstrations import DemonstrationDataModule
+from lit_attention import keys
+from lit_attention.dagger import ROUNDS, DaggerConfig, run_dagger
+from lit_attention.data.cache import open_dataset
+from lit_attention.eval.relabel import ExpertMixture, collect
+from lit_attention.eval.rollout import draw_episodes
+from lit_attention.preprocess import InputSpec
+from lit_attention.sim.expert import ExpertPolicy, expert_action
+from lit_attention.sim.scenes import get_scene
+from tests.tiny import tiny_override
+
+ROOT = Path(__file__).resolve().parents[1]
+CONFIG = ROOT / "configs/attention_coord_32x24.yaml"
+
+
+class Still:
+    """A policy that never moves: its rollouts are easy to predict."""
+
+    def reset(self) -> None:
+        pass
+
+    def act(self, observation) -> np.ndarray:
+        return np.zeros(6)
+
+
+def test_collected_frames_are_labelled_by_the_expert(tiny_dataset):
+    dataset = open_dataset(tiny_dataset)
+    specs = draw_episodes(dataset, 2, seed=11)
+    demos, rollouts = collect(Still(), dataset.task.with_steps(5), specs, beta=0.0, seed=11)
+    target = get_scene(dataset.scene).target_point
+    for demo in demos:
+        poses = demo[keys.CAMERA_POSE].astype(np.float64)
+        assert len(poses) == 6 and np.allclose(poses, poses[0])  # it stood still, 5 steps
+        expected = [expert_action(p[:3], p[3:], target) for p in poses]
+        np.testing.assert_allclose(demo[keys.ACTION], expected, atol=1e-6)
+        assert not demo[keys.IS_BACKTRACK].any()
+    assert not any(r["success"] for r in rollouts)
+    # with beta 1 the expert moves the camera, and the frames follow its path
+    demos, _ = collect(Still(), dataset.task.with_steps(5), specs, beta=1.0, seed=11)
+    moved = demos[0][keys.CAMERA_POSE][1:, :3] - demos[0][keys.CAMERA_POSE][:-1, :3]
+    np.testing.assert_allclose(moved, 0.05 * demos[0][keys.ACTION][:-1, :3], atol=1e-5)
+
+
+def test_the_mixture_draws_per_episode():
+    expert, rng = ExpertPolicy(np.zeros(3)), np.random.default_rng(0)
+    mixture = ExpertMixture(Still(), expert, 0.5, rng)
+    obs = {keys.CAMERA_POSE: np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0], np.float32)}
+    moves = [bool(np.any(mixture.act(obs))) for _ in range(200)]
+    assert 60 < sum(moves) < 140  # about half the steps are the expert's
+
+
+@pytest.fixture(scope="module")
+def dagger_run(tiny_dataset, tmp_path_factory):
+    """Two DAgger rounds of one epoch each on the tiny dataset, killed once in round 1."""
+    tmp = tmp_path_factory.mktemp("dagger")
+    override = tiny_override(tiny_dataset, tmp)
+    config = DaggerConfig(
+        configs=(str(CONFIG), str(override)), rounds=2, episodes=2, beta=0.5, val_episodes=2,
+        fit_args=("--trainer.max_epochs", "1", "--trainer.enable_progress_bar", "false"),
+    )  # fmt: skip
+    out = tmp / "out"
+    import lit_attention.dagger as dagger
+
+    real, calls = dagger._train_round, []
+
+    def killed_in_round_2(config, round_, *args):
+        calls.append(round_)
+        if round_ == 2 and calls.count(2) == 1:
+            raise KeyboardInterrupt  # as a kill would, after round 2's data was written
+        return real(config, round_, *args)
+
+    dagger._train_round = killed_in_round_2
+    try:
+        with pytest.raises(KeyboardInterrupt):
+            run_dagger(config, out, workers=1, log=lambda line: None)
+        assert len(json.loads((out / ROUNDS).read_text())["rounds"]) == 2
+        lines: list[str] = []
+        summary = run_dagger(config, out, workers=1, log=lines.append)
+    finally:
+        dagger._train_round = real
+    return out, summary, calls, lines
+
+
+def test_dagger_resumes_at_the_round_it_was_in(dagger_run):
+    out, summary, calls, lines = dagger_run
+    assert calls == [0, 1, 2, 2]  # rounds 0 and 1 were not trained again
+    state = json.loads((out / ROUNDS).read_text())
+    assert [row["round"] for row in state["rounds"]] == [0, 1, 2]
+    assert summary["episodes_count"] == 3 and len(summary["rounds"]) == 3
+    assert "test trajectories after round 2" in lines[-1]
+    assert all(0.0 <= row["val_success_rate"] <= 1.0 for row in state["rounds"])
+
+
+def test_dagger_adds_training_demonstrations_only(dagger_run, tiny_dataset):
+    out, _, _, _ = dagger_run
+    base = open_dataset(tiny_dataset)
+    versions = [open_dataset(out / "data" / f"round_{r}") for r in (1, 2)]
+    assert [v.num_demos for v in versions] == [12, 14] and versions[1].base_demos == 10
+    rounds = versions[1].manifest["aggregation"]["rounds"]
+    assert [r["demos"] for r in rounds] == [[10, 12], [12, 14]]
+    assert [r["beta"] for r in rounds] == [0.5, 0.25] and rounds[0]["seed"] == 11
+    assert rounds[1]["episodes"] == [2, 4]  # fresh start offsets each round
+    assert (out / "data/round_2/test_trajectories.json").read_bytes() == (
+        tiny_dataset / "test_trajectories.json"
+    ).read_bytes()
+    np.testing.assert_array_equal(  # the base dataset's frames come first, unchanged
+        np.asarray(versions[1].arrays[keys.IMAGE][: len(base)]), np.asarray(base.arrays[keys.IMAGE])
+    )
+    splits = {}
+    for root in (tiny_dataset, out / "data/round_2"):
+        datamodule = DemonstrationDataModule(root=str(root))
+        datamodule.input_spec = InputSpec(kind="relative")
+        datamodule.setup()
+        splits[root] = {n: len(datamodule.split(n)) for n in ("train", "val", "test")}
+    grown, original = splits[out / "data/round_2"], splits[tiny_dataset]
+    assert grown["val"] == original["val"] and grown["test"] == original["test"]
+    added = len(versions[1]) - len(base)
+    assert grown["train"] == original["train"] + added
+
+
+def _dagger_cli(*args: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, "-m", "lit_attention", "dagger", *args]
+    return subprocess.run(command, capture_output=True, text=True, timeout=120)
+
+
+@pytest.mark.parametrize(
+    ("args", "fragment"),
+    [
+        (["--rounds", "0", "--episodes", "2"], "--rounds must be at least 1, got 0"),
+        (["--rounds", "1", "--episodes", "0"], "--episodes must be at least 1, got 0"),
+        (["--rounds", "1", "--episodes", "2", "--beta", "1.5"], "--beta must be in 0..1"),
+        (["--rounds", "1", "--episodes", "2", "--seed", "7"], "--seed 7"),
+        (["--rounds", "1", "--episodes", "2", "--seed", "2019"], "test seed"),
+    ],
+)
+def test_bad_dagger_input_is_one_error_line(args, fragment, tiny_dataset, tmp_path):
+    result = _dagger_cli("--config", str(CONFIG), *args, "--out", str(tmp_path / "out"),
+                         "--", "--data.root", str(tiny_dataset))  # fmt: skip
+    assert result.returncode == 2, result.stderr
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert len(errors) == 1 and fragment in errors[0], result.stderr
+    assert not (tmp_path / "out" / ROUNDS).exists()
