@@ -7,7 +7,11 @@ two workers at least 1.6x one worker. Prints an ``ok`` / ``MISSED`` line per bud
 when one is missed.
 
     python bench/generate.py [--demos 150] [--scene scene1] [--distractors scene]
-                             [--width 128 --height 96]
+                             [--width 128 --height 96] [--expert-noise 0.4]
+                             [--supersample K]
+
+With ``--expert-noise`` the generator draws and executes the DART noise; the bare loop renders
+the same (noisy) camera poses, so the ratio prices the noise's own cost.
 """
 
 from __future__ import annotations
@@ -58,10 +62,13 @@ def main() -> int:
     parser.add_argument("--demos", type=int, default=150)
     parser.add_argument("--width", type=int, default=128)
     parser.add_argument("--height", type=int, default=96)
+    parser.add_argument("--expert-noise", type=float, default=0.0)
+    parser.add_argument("--supersample", type=int, default=1)
     args = parser.parse_args()
     config = GenerationConfig(
         scene=args.scene, distractors=args.distractors, demos=args.demos, test_trajectories=100,
-        width=args.width, height=args.height,
+        width=args.width, height=args.height, expert_noise=args.expert_noise,
+        supersample=args.supersample,
     )  # fmt: skip
     with tempfile.TemporaryDirectory() as tmp:
         root = Path(tmp) / "bench"

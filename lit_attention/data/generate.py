@@ -44,7 +44,7 @@ from lit_attention.sim.scenes import (
     get_scene,
     sample_episode,
 )
-from lit_attention.sim.task import Task, make_env
+from lit_attention.sim.task import MAX_SUPERSAMPLE, Task, make_env
 
 PARAMS = "params.json"
 SHARDS = "shards"
@@ -82,8 +82,8 @@ class GenerationConfig:
             raise ValueError(f"--test-trajectories must be >= 0, got {self.test_trajectories}")
         if not (16 <= self.width <= 1024 and 16 <= self.height <= 1024):
             raise ValueError(f"image size {self.width}x{self.height} must be 16..1024 per side")
-        if not 1 <= self.supersample <= 4:
-            raise ValueError(f"--supersample must be 1..4, got {self.supersample}")
+        if not 1 <= self.supersample <= MAX_SUPERSAMPLE:
+            raise ValueError(f"--supersample must be 1..{MAX_SUPERSAMPLE}, got {self.supersample}")
         if not 0.0 <= self.expert_noise <= MAX_NOISE:
             raise ValueError(
                 f"--expert-noise must be in 0..{MAX_NOISE:g} (the noise's std as a multiple of "

@@ -14,6 +14,9 @@ from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import EPISODE_STEPS, SUCCESS_DISTANCE, ReachingEnv
 from lit_attention.sim.scenes import get_scene
 
+MAX_SUPERSAMPLE = 5
+"""The thesis rendered 640x480 and stored 128x96 (section 4): 5x oversampling, the most allowed."""
+
 
 @dataclass(frozen=True)
 class Task:
@@ -31,8 +34,8 @@ class Task:
             raise ValueError(f"episode steps must be at least 1, got {self.episode_steps}")
         if self.success_distance <= 0:
             raise ValueError(f"success distance must be positive, got {self.success_distance}")
-        if not 1 <= self.supersample <= 4:
-            raise ValueError(f"supersample must be 1..4, got {self.supersample}")
+        if not 1 <= self.supersample <= MAX_SUPERSAMPLE:
+            raise ValueError(f"supersample must be 1..{MAX_SUPERSAMPLE}, got {self.supersample}")
 
     def with_steps(self, steps: int | None) -> Task:
         """This task with another episode length (``None`` keeps it)."""
