@@ -152,3 +152,23 @@ def test_bad_dagger_input_is_one_error_line(args, fragment, tiny_dataset, tmp_pa
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and fragment in errors[0], result.stderr
     assert not (tmp_path / "out" / ROUNDS).exists()
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["recurrent_coord_32x24", "keypoint_controller"])
+def test_dagger_runs_for_sequence_and_frozen_feature_families(
+    name, tiny_dataset, tiny_dsae, tmp_path
+):
+    config = ROOT / "configs" / f"{name}.yaml"
+    fit_args = ["--trainer.max_epochs", "1", "--trainer.enable_progress_bar", "false"]
+    if "dsae_checkpoint" in config.read_text():
+        fit_args += ["--model.dsae_checkpoint", str(tiny_dsae)]
+    dagger = DaggerConfig(
+        configs=(str(config), str(tiny_override(tiny_dataset, tmp_path))), rounds=1,
+        episodes=1, val_episodes=1, fit_args=tuple(fit_args),
+    )  # fmt: skip
+    summary = run_dagger(dagger, tmp_path / "out", workers=1, log=lambda line: None)
+    (first, second) = summary["rounds"]
+    assert second["added_demos"] == 1  # one rollout, one new demonstration (or sequence)
+    assert second["training_frames"] == first["training_frames"] + 30  # 29 steps, 30 frames
+    assert second["expert_labels"] == first["expert_labels"] + 30
