@@ -73,8 +73,7 @@ def epoch_seconds(
     torch.manual_seed(0)
     model = make()
     datamodule = DemonstrationDataModule(root=data)
-    datamodule.input_spec = model.input_spec  # what the CLI wires
-    datamodule.window_centres = model.window_centres
+    datamodule.use(model.data_request())  # what the CLI wires
     timer = EpochTimer()
     callbacks: list[L.Callback] = []
     if episodes:

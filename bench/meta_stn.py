@@ -98,11 +98,11 @@ def main() -> int:
     torch.manual_seed(0)
     coord = HardAttentionPolicy(64, 48, "coord")
     frames = DemonstrationDataModule(root=args.data)
-    frames.input_spec = coord.input_spec
+    frames.use(coord.data_request())
     coord_seconds = epoch_seconds(coord, frames)
     policy = MetaSTNPolicy(sampler=args.sampler)
     meta = MetaDataModule(root=args.data)
-    meta.input_spec = policy.input_spec
+    meta.use(policy.data_request())
     meta_seconds = epoch_seconds(policy, meta)
     print(
         f"{torch.get_num_threads()} threads; epoch seconds: CoordConv 64x48 "

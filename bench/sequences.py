@@ -36,7 +36,7 @@ def main() -> int:
     except DatasetError as error:
         return no_dataset(args.data, error)
     datamodule = SequenceDataModule(root=args.data)
-    datamodule.input_spec = SoftAttentionPolicy().input_spec
+    datamodule.use(SoftAttentionPolicy().data_request())
     datamodule.setup("fit")
     precision, reason = default_precision("cpu", SoftAttentionPolicy)
     print(f"precision {precision}: {reason}; {torch.get_num_threads()} threads, "

@@ -132,7 +132,7 @@ def measure(name: str, family: Family, data: str, repeats: int) -> list[bool]:
     """Print the family's row of rates, then check its budgets; the checks' results."""
     datamodule = DemonstrationDataModule(root=data)
     datamodule.prepare_data()
-    datamodule.input_spec = family.make(True).input_spec
+    datamodule.use(family.make(True).data_request())
     datamodule.setup("fit")
     loader = batch_loader(datamodule.split("train"), datamodule.batch_size, shuffle=True)
     precision, _ = default_precision("cpu", type(family.make(True)))

@@ -50,7 +50,7 @@ class KeypointTracks(L.Callback):
         self.pixels = np.asarray(dataset.arrays[keys.TARGET_PIXEL][slices[index]])
 
     def on_validation_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
-        distances = getattr(pl_module, "keypoint_distances", None)
+        distances = pl_module.keypoint_distances  # None until a validation ranked them
         if trainer.sanity_checking or not trainer.is_global_zero or distances is None:
             return
         spec = pl_module.input_spec

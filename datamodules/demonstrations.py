@@ -9,7 +9,6 @@ from the start of the training block while validation and test stay fixed.
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import replace
 from pathlib import Path
 
@@ -29,19 +28,13 @@ from lit_attention import keys
 from lit_attention.data.cache import Dataset as CacheDataset
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, generate_dataset
-from lit_attention.preprocess import InputSpec, network_inputs
+from lit_attention.preprocess import DataRequest, InputSpec, network_inputs
 from lit_attention.sim.expert import in_slowdown_radius
 from lit_attention.sim.scenes import get_scene
 
 _OPTION_NAMES = {"width": "image_width", "height": "image_height"}
 """DataModule names of generation options (a policy's ``width`` means its input's width)."""
-FrozenFeatures = Callable[[torch.Tensor], torch.Tensor]
-"""A policy's frozen feature extractor: network-input images to features, computed once."""
 FEATURE_BATCH = 128  # frames per forward pass when computing frozen features
-WindowCentres = Callable[[np.ndarray, np.ndarray], np.ndarray]
-"""A policy's ``window_centres(images, target_pixels)``: where each crop is centred. It is
-called once per demonstration, on its frames in order, so a locator may carry state along a
-demonstration (the RL cropping agent moves its window from the previous frame's)."""
 
 TRAIN_BLOCK = 0.8  # 80/10/10 split by whole demonstrations, in order (original code)
 VAL_BLOCK = 0.1
@@ -227,10 +220,10 @@ class DemonstrationDataModule(L.LightningDataModule):
     The generation options describe the dataset at ``root``: a missing one is generated with
     them (``None``: the ``generate`` default), and an existing one whose manifest differs from
     an option that is set is refused, naming both values.
-    Before ``setup`` the policy's ``input_spec`` and ``window_centres`` are set (the CLI does
-    it; ``window_centres`` defaults to the target pixel), and for a policy on a frozen
-    network its ``frozen_features`` and ``feature_key``: every frame's features are then
-    computed once and cached in ``ROOT/features/KEY.npy`` (a new key for new weights).
+    Before ``setup`` the model's :class:`~lit_attention.preprocess.DataRequest` is handed over
+    with :meth:`use` (the CLI does it): what the network reads, where its windows go (default:
+    the target pixel), and for a policy on a frozen network its ``frozen_features``, computed
+    once per frame and cached in ``ROOT/features/KEY.npy`` under its ``feature_key``.
 
     Args:
         root: dataset directory.
@@ -305,13 +298,14 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.workers = workers
         self.batch_by_demo = batch_by_demo
         self.run_length = run_length
-        self.input_spec: InputSpec | None = None
-        self.window_centres: WindowCentres | None = None
-        self.frozen_features: FrozenFeatures | None = None
-        self.feature_key: str | None = None
+        self.request: DataRequest | None = None
         self.dataset: CacheDataset | None = None
         self._splits: dict[str, TensorDictDataset] = {}
-        self._prepared_for: tuple[InputSpec, str | None] | None = None
+        self._prepared_for: DataRequest | None = None
+
+    def use(self, request: DataRequest) -> None:
+        """Prepare batches for a model's :class:`~lit_attention.preprocess.DataRequest`."""
+        self.request = request
 
     # --- data ---------------------------------------------------------------------------
     def prepare_data(self) -> None:
@@ -348,24 +342,26 @@ class DemonstrationDataModule(L.LightningDataModule):
     def _window_centres(self, images: np.ndarray, pixels: np.ndarray) -> np.ndarray:
         """The policy's window centres, one demonstration at a time (the target pixel when
         the policy names none)."""
-        if self.window_centres is None:
+        locate = self.request.window_centres
+        if locate is None:
             return pixels
         slices = self.open().demo_slices()
-        return np.concatenate([self.window_centres(images[s], pixels[s]) for s in slices])
+        return np.concatenate([locate(images[s], pixels[s]) for s in slices])
 
     def setup(self, stage: str | None = None) -> None:
-        spec = self.input_spec
-        if spec is None:
-            raise ValueError("set datamodule.input_spec (the policy's) before setup")
-        if self._prepared_for == (spec, self.feature_key):
+        request = self.request
+        if request is None:
+            raise ValueError("call datamodule.use(model.data_request()) before setup")
+        if self._prepared_for == request:
             return
+        spec = request.input
         arrays = {key: np.asarray(value) for key, value in self.open().arrays.items()}
         images, pixels = arrays[keys.IMAGE], arrays[keys.TARGET_PIXEL]
         centres = self._window_centres(images, pixels)
         inputs = network_inputs(images, centres, arrays[keys.RELATIVE_POSE], spec)
         tensors = {key: torch.from_numpy(value) for key, value in inputs.items()}
-        if self.frozen_features is not None:
-            tensors[keys.INPUT] = self._features(tensors.pop(keys.INPUT))
+        if request.frozen_features is not None:
+            tensors[keys.INPUT] = self._features(tensors.pop(keys.INPUT), request)
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
         target_point = get_scene(self.open().scene).target_point
         positions = arrays[keys.CAMERA_POSE][:, :3]
@@ -384,7 +380,7 @@ class DemonstrationDataModule(L.LightningDataModule):
             self._splits[name] = (ConsecutiveFrames if self.batch_by_demo else TensorDictDataset)(
                 split
             )
-        self._prepared_for = (spec, self.feature_key)
+        self._prepared_for = request
 
     def _splits_with_added(self, num_demos: int) -> dict[str, list[int] | range]:
         """:meth:`demo_splits` of the generated demonstrations; demonstrations added to the
@@ -403,17 +399,15 @@ class DemonstrationDataModule(L.LightningDataModule):
         demos = split_demos(num_demos, self.train_fraction)
         return dict(zip(("train", "val", "test"), demos, strict=True))
 
-    def _features(self, inputs: torch.Tensor) -> torch.Tensor:
+    def _features(self, inputs: torch.Tensor, request: DataRequest) -> torch.Tensor:
         """Frozen features of every frame, read from the cache or computed and cached."""
-        if self.feature_key is None:
-            raise ValueError("set datamodule.feature_key with datamodule.frozen_features")
-        path = self.root / "features" / f"{self.feature_key}.npy"
+        path = self.root / "features" / f"{request.feature_key}.npy"
         if path.is_file():
             cached = np.load(path, allow_pickle=False)
             if len(cached) == len(inputs):
                 return torch.from_numpy(cached)
         chunks = [
-            self.frozen_features(inputs[i : i + FEATURE_BATCH]).cpu()
+            request.frozen_features(inputs[i : i + FEATURE_BATCH]).cpu()
             for i in range(0, len(inputs), FEATURE_BATCH)
         ]
         features = torch.cat(chunks).float()

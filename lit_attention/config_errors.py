@@ -1,5 +1,6 @@
-"""One-line explanations of LightningCLI / jsonargparse errors: an unknown key is named with
-the nearest valid key, a bad value with what was expected."""
+"""User errors in one line: :class:`UsageError`, and explanations of LightningCLI /
+jsonargparse errors (an unknown key is named with the nearest valid key, a bad value with what
+was expected)."""
 
 from __future__ import annotations
 
@@ -8,6 +9,14 @@ import inspect
 import re
 
 from lit_attention.policy import import_class
+
+LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
+"""The LightningCLI subcommands, which ``lit-attention`` and ``lightning`` hand over to it."""
+
+
+class UsageError(Exception):
+    """A user-facing error reported as one line."""
+
 
 _CLASS_OPTION = re.compile(
     r"Problem with given class_path '([\w.]+)':\s*Option '(\w+)' is not accepted"

@@ -27,8 +27,7 @@ test trajectories that ``fit`` runs after training must not run in the intermedi
 from __future__ import annotations
 
 import json
-import warnings
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -44,8 +43,9 @@ from lit_attention.eval.rollout import (
     evaluate_policy,
     validation_episodes,
 )
-from lit_attention.experiments import RESULT, evaluate_checkpoint
+from lit_attention.evaluation import RESULT, evaluate_checkpoint
 from lit_attention.models.base import policy_from_checkpoint
+from lit_attention.training import build_fit
 
 ROUNDS = "rounds.json"
 
@@ -150,17 +150,9 @@ def _fit_args(config: DaggerConfig, data: Path | None = None, round_: int | None
     ]  # fmt: skip
 
 
-def _build_cli(args: Sequence[str]):
-    from lit_attention.cli import cli_main
-
-    with warnings.catch_warnings():  # DAgger's own argv is not LightningCLI's business
-        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
-        return cli_main(list(args), run=False)
-
-
 def _configured_data(config: DaggerConfig) -> Path:
     """The dataset the configs train on (generated first when it does not exist)."""
-    datamodule = _build_cli(_fit_args(config)).datamodule
+    datamodule = build_fit(_fit_args(config)).datamodule
     datamodule.prepare_data()
     return Path(datamodule.root)
 
@@ -207,7 +199,7 @@ def _train_round(
     config: DaggerConfig, round_: int, data: Path, out: Path, warm_from: str | None
 ) -> dict:
     """Fit round ``round_`` on ``data`` (resuming its ``last.ckpt`` when one exists)."""
-    cli = _build_cli(_fit_args(config, data, round_, out))
+    cli = build_fit(_fit_args(config, data, round_, out))
     trainer, model, datamodule = cli.trainer, cli.model, cli.datamodule
     last = Path(trainer.log_dir) / "checkpoints" / "last.ckpt"
     resume = last if last.is_file() else None

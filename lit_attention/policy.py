@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import importlib
+from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
@@ -19,6 +21,29 @@ class Policy(Protocol):
     def reset(self) -> None: ...
 
     def act(self, observation: dict[str, Any]) -> np.ndarray: ...
+
+
+@dataclass(frozen=True)
+class Gaze:
+    """Where a policy looked at one step: the window it read (``box``, ``(x0, y0, x1, y1)`` in
+    the observation's image pixels) or the attention map it weighted the image with
+    (``attention``, ``(h, w)``; ``threshold``: for a mask, the level above which a region
+    counts as attended)."""
+
+    box: np.ndarray | None = None
+    attention: np.ndarray | None = None
+    threshold: float | None = None
+
+
+@runtime_checkable
+class ShowsGaze(Protocol):
+    """A policy that can say where it looked: the rollout frames, the films and the
+    TensorBoard animations draw it."""
+
+    def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        """Where the policy looked at each observation of the episode it has just run
+        (``None`` for an observation where it read the whole image, or did not act)."""
+        ...
 
 
 TRUSTED_PACKAGES = ("lit_attention", "datamodules", "callbacks", "lightning", "torch")

@@ -16,8 +16,9 @@ Conventions (thesis chapter 5, original code section 3):
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import cv2
 import numpy as np
@@ -71,6 +72,35 @@ class InputSpec:
         if self.pe_levels:
             return 3 + 4 * self.pe_levels
         return 5 if self.coord else 3
+
+
+WindowCentres = Callable[[np.ndarray, np.ndarray], np.ndarray]
+"""``window_centres(images, target_pixels)``: where each crop is centred, in the images'
+pixels. Called once per demonstration, on its frames in order, so a locator may carry state
+along a demonstration (the RL cropping agent moves its window from the previous frame's)."""
+FrozenFeatures = Callable[[Any], Any]
+"""A frozen feature extractor: a batch of network inputs (a tensor) to features, computed once
+per frame by the DataModule."""
+
+
+@dataclass(frozen=True)
+class DataRequest:
+    """What a model needs from its DataModule, named once: the handshake between the two.
+
+    A model returns it from ``data_request()``; the DataModule takes it with ``use(request)``
+    before ``setup``. ``input`` is what the network reads; ``window_centres`` (crop inputs)
+    where its windows go (``None``: on the target pixel); ``frozen_features`` a frozen network
+    whose outputs replace the inputs, cached on disk under ``feature_key`` (a key of that
+    network's weights)."""
+
+    input: InputSpec
+    window_centres: WindowCentres | None = None
+    frozen_features: FrozenFeatures | None = None
+    feature_key: str | None = None
+
+    def __post_init__(self) -> None:
+        if (self.frozen_features is None) != (self.feature_key is None):
+            raise ValueError("frozen_features and feature_key come together: pass both or none")
 
 
 def coordinate_maps(width: int, height: int) -> np.ndarray:

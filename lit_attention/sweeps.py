@@ -24,7 +24,6 @@ import socket
 import subprocess
 import sys
 import time
-import warnings
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -196,16 +195,14 @@ def trained_before(study: optuna.Study, trial: optuna.Trial) -> optuna.trial.Fro
 def train_trial(trial: optuna.Trial, base_args: list[str], out: Path) -> float:
     """Train one trial (its ``fit_args``) through the LightningCLI; its best validation loss."""
     from callbacks.rollout import RolloutEvaluation
-    from lit_attention.cli import cli_main
+    from lit_attention.training import build_fit
 
     args = [
         *base_args, *trial.user_attrs["fit_args"], "--trainer.enable_progress_bar", "false",
         "--trainer.logger.init_args.save_dir", str(out), "--trainer.logger.init_args.name",
         "trials", "--trainer.logger.init_args.version", f"trial_{trial.number}",
     ]  # fmt: skip
-    with warnings.catch_warnings():  # the sweep's own argv is not LightningCLI's business
-        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
-        cli = cli_main(args, run=False)
+    cli = build_fit(args)
     trainer = cli.trainer
     trainer.callbacks[:] = [c for c in trainer.callbacks if not isinstance(c, RolloutEvaluation)]
     trainer.callbacks.append(PruneOnValidation(trial))
@@ -357,7 +354,7 @@ def summarise(study: optuna.Study, space: Space, out: Path, evaluate: bool, log)
     }
     result_path = out / "best_result.json"
     if evaluate and best.user_attrs.get("checkpoint"):
-        from lit_attention.experiments import evaluate_checkpoint
+        from lit_attention.evaluation import evaluate_checkpoint
 
         if (
             not result_path.is_file()

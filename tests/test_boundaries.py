@@ -23,6 +23,95 @@ FORBIDDEN = {
 }  # fmt: skip
 
 
+LAYERS = (
+    ("lit_attention", "lit_attention.keys", "lit_attention.hashing", "lit_attention.policy",
+     "lit_attention.config_errors"),
+    ("lit_attention.sim",),
+    ("lit_attention.preprocess",),
+    ("lit_attention.data",),
+    ("lit_attention.checkpoints", "lit_attention.precision", "lit_attention.nn"),
+    ("lit_attention.eval",),
+    ("lit_attention.rl",),
+    ("lit_attention.models",),
+    ("datamodules",),
+    ("callbacks",),
+    ("lit_attention.evaluation",),
+    ("lit_attention.training",),
+    ("lit_attention.grid", "lit_attention.sweeps", "lit_attention.dagger"),
+    ("lit_attention.cli", "lit_attention.__main__"),
+)  # fmt: skip
+"""The layer order, lowest first: a module imports from its own layer or the ones below."""
+PROJECT = ("lit_attention", "datamodules", "callbacks")
+
+
+def _unit(module: str) -> str:
+    """The layer entry a module belongs to: a package of ``lit_attention`` or a top module."""
+    parts = module.split(".")
+    if parts[0] != "lit_attention":
+        return parts[0]
+    return ".".join(parts[:2])
+
+
+def _layer(module: str) -> int:
+    unit = _unit(module)
+    for index, units in enumerate(LAYERS):
+        if unit in units:
+            return index
+    raise AssertionError(f"{module} is in no layer of LAYERS; give it one")
+
+
+def _module_name(path: Path) -> str:
+    name = ".".join(path.relative_to(ROOT).with_suffix("").parts)
+    return name.removesuffix(".__init__")
+
+
+def _project_files() -> list[Path]:
+    return sorted(p for package in PROJECT for p in (ROOT / package).rglob("*.py"))
+
+
+def _project_imports(path: Path) -> set[str]:
+    """The project modules ``path`` imports (``from pkg import mod`` names the module)."""
+    found = set()
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, ast.Import):
+            found.update(alias.name for alias in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+            found.add(node.module)
+            found.update(f"{node.module}.{alias.name}" for alias in node.names)
+    known = {_module_name(p) for p in _project_files()}
+    return {name for name in found if name in known}
+
+
+def test_no_module_imports_from_a_higher_layer():
+    for path in _project_files():
+        source = _module_name(path)
+        for target in _project_imports(path):
+            assert _layer(target) <= _layer(source), (
+                f"{source} (layer {_layer(source)}) imports {target} (layer {_layer(target)})"
+            )
+
+
+def test_there_is_no_import_cycle():
+    graph = {_module_name(p): _project_imports(p) - {_module_name(p)} for p in _project_files()}
+    # a package's __init__ re-exporting its modules is not a cycle through them
+    graph = {m: {t for t in ts if not m.startswith(t + ".")} for m, ts in graph.items()}
+    done: set[str] = set()
+
+    def visit(module: str, path: list[str]) -> None:
+        if module in path:
+            raise AssertionError(
+                "import cycle: " + " -> ".join([*path[path.index(module) :], module])
+            )
+        if module in done:
+            return
+        for target in sorted(graph.get(module, ())):
+            visit(target, [*path, module])
+        done.add(module)
+
+    for module in sorted(graph):
+        visit(module, [])
+
+
 def _imports(path: Path) -> set[str]:
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):

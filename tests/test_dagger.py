@@ -16,7 +16,7 @@ from lit_attention.dagger import ROUNDS, DaggerConfig, run_dagger
 from lit_attention.data.cache import open_dataset
 from lit_attention.eval.relabel import ExpertMixture, collect
 from lit_attention.eval.rollout import draw_episodes
-from lit_attention.preprocess import InputSpec
+from lit_attention.preprocess import DataRequest, InputSpec
 from lit_attention.sim.expert import ExpertPolicy, expert_action
 from lit_attention.sim.scenes import get_scene
 from tests.tiny import tiny_override
@@ -121,7 +121,7 @@ def test_dagger_adds_training_demonstrations_only(dagger_run, tiny_dataset):
     splits = {}
     for root in (tiny_dataset, out / "data/round_2"):
         datamodule = DemonstrationDataModule(root=str(root))
-        datamodule.input_spec = InputSpec(kind="relative")
+        datamodule.use(DataRequest(InputSpec(kind="relative")))
         datamodule.setup()
         splits[root] = {n: len(datamodule.split(n)) for n in ("train", "val", "test")}
     grown, original = splits[out / "data/round_2"], splits[tiny_dataset]

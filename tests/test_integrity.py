@@ -18,11 +18,12 @@ import pytest
 import torch
 
 from lit_attention import keys
-from lit_attention.cli import cli_main, lightning_main, main
+from lit_attention.cli import lightning_main, main
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import GenerationConfig, generate_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
+from lit_attention.training import cli_main
 from tests.tiny import ROOT, tiny_config, tiny_override
 
 COORD = ROOT / "configs/attention_coord_32x24.yaml"
@@ -270,7 +271,7 @@ def test_the_policys_window_is_used_in_training_acting_and_drawing(tiny_dataset)
 
     policy = TopLeftPolicy(32, 24, "v1").eval()
     datamodule = DemonstrationDataModule(root=str(tiny_dataset))
-    datamodule.input_spec, datamodule.window_centres = policy.input_spec, policy.window_centres
+    datamodule.use(policy.data_request())
     datamodule.setup("fit")
     boxes = datamodule.split("train").tensors[keys.CROP_BOX]
     assert (boxes == torch.tensor([0.0, 0.0, 32.0, 24.0])).all()
@@ -290,8 +291,8 @@ def test_the_cli_hands_the_policys_window_to_the_datamodule(tiny_dataset):
     args = ["--model", "lit_attention.models.hard_attention.HardAttentionPolicy",
             "--data.root", str(tiny_dataset), "--trainer.logger", "false"]  # fmt: skip
     cli = cli_main(args, run=False)
-    assert cli.datamodule.input_spec == cli.model.input_spec
-    assert cli.datamodule.window_centres == cli.model.window_centres
+    assert cli.datamodule.request == cli.model.data_request()
+    assert cli.datamodule.request.window_centres == cli.model.window_centres
     (rollout,) = [c for c in cli.trainer.callbacks if type(c).__name__ == "RolloutEvaluation"]
     assert rollout.data_root == str(tiny_dataset)
 
@@ -328,7 +329,7 @@ def test_the_manifest_records_the_task(tiny_dataset):
 
 def test_evaluate_reads_the_checkpoint_once(trained_ckpt, tmp_path, monkeypatch):
     from lit_attention import checkpoints
-    from lit_attention.experiments import evaluate_checkpoint
+    from lit_attention.evaluation import evaluate_checkpoint
 
     loads = []
     original = torch.load

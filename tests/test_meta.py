@@ -110,7 +110,7 @@ def test_meta_splits_are_in_order_and_refuse_bad_fractions(tiny_dataset):
 def test_an_epoch_is_a_plain_pass_then_meta_pairs(tiny_dataset):
     policy = MetaSTNPolicy()
     datamodule = MetaDataModule(root=str(tiny_dataset), batch_size=16)
-    datamodule.input_spec = policy.input_spec
+    datamodule.use(policy.data_request())
     datamodule.setup("fit")
     epoch = list(datamodule.train_dataloader())
     plain = [train for train, meta in epoch if meta is None]

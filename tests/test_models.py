@@ -113,7 +113,7 @@ def test_datamodule_and_act_see_the_same_tensor(tiny_dataset, make):
     """The training tensor of a cached frame equals what `act` builds from a fresh render."""
     policy = make().eval()
     datamodule = DemonstrationDataModule(root=str(tiny_dataset), batch_size=4)
-    datamodule.input_spec = policy.input_spec
+    datamodule.use(policy.data_request())
     datamodule.setup("fit")
     dataset = open_dataset(tiny_dataset)
     demo = split_demos(dataset.num_demos, 0.8)[0][1]  # a training demo

@@ -8,9 +8,9 @@ import torch
 
 from datamodules.demonstrations import TensorDictDataset, batch_loader
 from lit_attention import precision
-from lit_attention.cli import cli_main
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
+from lit_attention.training import cli_main
 
 from .conftest import synthetic_batch
 

@@ -96,7 +96,7 @@ def test_acting_through_a_recorded_demonstration_replays_the_sequence_pass(polic
     torch.manual_seed(0)
     policy = policy().eval()
     datamodule = SequenceDataModule(root=str(tiny_dataset))
-    datamodule.input_spec = policy.input_spec
+    datamodule.use(policy.data_request())
     datamodule.setup("fit")
     batch = next(iter(datamodule.val_dataloader()))
     with torch.no_grad():
@@ -133,7 +133,7 @@ def test_rollout_frames_overlay_the_attention_of_each_step(tiny_dataset):
             policy.act(obs)
         assert [m.shape for m in policy.attention_maps] == [(8, 12)] * 2
         plain = annotate_frames(observations)
-        shown = annotate_frames(observations, None, policy.attention_maps, threshold)
+        shown = annotate_frames(observations, policy.gazes(observations))
         assert not np.array_equal(shown[0], plain[0]) and np.array_equal(shown[2], plain[2])
         policy.reset()
         assert policy.attention_maps == []

@@ -13,7 +13,7 @@ from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GenerationConfig, generate_dataset
 from lit_attention.data.inspect import crop_informativeness
 from lit_attention.eval.rollout import check_render_settings
-from lit_attention.experiments import evaluate_checkpoint
+from lit_attention.evaluation import evaluate_checkpoint
 from lit_attention.sim.scenes import SCENES, target_texture
 from lit_attention.sim.task import make_env
 

@@ -8,14 +8,14 @@ import torch
 from datamodules.demonstrations import DemonstrationDataModule
 from datamodules.sequences import PaddedDemonstrations, SequenceDataModule, masked_mse
 from lit_attention import keys
-from lit_attention.preprocess import InputSpec
+from lit_attention.preprocess import DataRequest, InputSpec
 
 CROP = InputSpec("crop", 32, 24, coord=True)
 
 
 def prepared(module_class, root, **kwargs):
     datamodule = module_class(root=str(root), **kwargs)
-    datamodule.input_spec = CROP
+    datamodule.use(DataRequest(CROP))
     datamodule.setup("fit")
     return datamodule
 
@@ -88,7 +88,7 @@ def test_validation_errors_split_at_the_experts_slow_down_radius(sequences, tiny
     policy = RecurrentBaseline(input="crop") if sequences else HardAttentionPolicy()
     module_class = SequenceDataModule if sequences else DemonstrationDataModule
     datamodule = module_class(root=str(tiny_dataset))
-    datamodule.input_spec = policy.input_spec
+    datamodule.use(policy.data_request())
     datamodule.setup("validate")
     dataset = open_dataset(tiny_dataset)
     camera = torch.tensor(dataset.arrays[keys.CAMERA_POSE][:, :3])

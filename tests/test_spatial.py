@@ -24,8 +24,9 @@ from lit_attention.models.dsae import (
     own_frames,
     slowness,
 )
-from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy, load_dsae_encoder
+from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy
 from lit_attention.nn.backbone import count_parameters
+from lit_attention.nn.frozen import load_dsae_encoder
 from lit_attention.nn.spatial import (
     DSAEDecoder,
     DSAEEncoder,
@@ -33,7 +34,7 @@ from lit_attention.nn.spatial import (
     keypoint_pixels,
     map_size,
 )
-from lit_attention.preprocess import InputSpec, network_inputs
+from lit_attention.preprocess import DataRequest, InputSpec, network_inputs
 from tests.tiny import ROOT, logged_events, tiny_override
 
 
@@ -157,7 +158,7 @@ def test_run_batches_mix_demos_and_train_a_dsae(tiny_dataset):
     datamodule = DemonstrationDataModule(
         root=str(tiny_dataset), batch_size=16, batch_by_demo=True, run_length=4
     )
-    datamodule.input_spec = model.input_spec
+    datamodule.use(model.data_request())
     datamodule.setup("fit")
     batch = next(iter(datamodule.train_dataloader()))
     own = own_frames(batch)
@@ -172,7 +173,7 @@ def test_run_batches_mix_demos_and_train_a_dsae(tiny_dataset):
 def test_dsae_batches_carry_demo_index_and_input_pixels(tiny_dataset):
     model = DeepSpatialAutoencoder(keypoints=8)
     datamodule = DemonstrationDataModule(root=str(tiny_dataset), batch_size=64, batch_by_demo=True)
-    datamodule.input_spec = model.input_spec
+    datamodule.use(model.data_request())
     datamodule.setup("fit")
     batch = next(iter(datamodule.train_dataloader()))
     assert batch[keys.INPUT].shape[1:] == (3, 96, 128)
@@ -243,8 +244,7 @@ def test_a_dsae_checkpoint_of_another_size_is_refused(tiny_dsae, tmp_path):
 def test_keypoint_features_are_cached_per_dsae_and_match_act(tiny_dsae, tiny_dataset):
     policy = KeypointPolicy(str(tiny_dsae)).eval()
     datamodule = DemonstrationDataModule(root=str(tiny_dataset))
-    datamodule.input_spec, datamodule.feature_key = policy.input_spec, policy.feature_key
-    datamodule.frozen_features = policy.frozen_features
+    datamodule.use(policy.data_request())
     datamodule.setup("fit")
     features = datamodule.split("train").tensors[keys.INPUT]
     assert features.shape[1] == 8  # 4 keypoints
@@ -255,8 +255,7 @@ def test_keypoint_features_are_cached_per_dsae_and_match_act(tiny_dsae, tiny_dat
         raise AssertionError("the cached features should have been used")
 
     again = DemonstrationDataModule(root=str(tiny_dataset))
-    again.input_spec, again.feature_key = policy.input_spec, policy.feature_key
-    again.frozen_features = must_not_run
+    again.use(DataRequest(policy.input_spec, None, must_not_run, policy.feature_key))
     again.setup("fit")
     assert torch.equal(again.split("train").tensors[keys.INPUT], features)
     # act on a raw cached frame gives what training sees for it

@@ -4,19 +4,16 @@ success-versus-threshold figure."""
 from __future__ import annotations
 
 import io
-from collections.abc import Callable
+from collections.abc import Sequence
 
 import cv2
 import numpy as np
 
 from lit_attention import keys
 from lit_attention.data.inspect import draw_marker
+from lit_attention.policy import Gaze, ShowsGaze
 
 SCALE = 2
-
-WindowFn = Callable[[dict], "np.ndarray | None"]
-"""A policy's ``window(obs)``: the box ``(x0, y0, x1, y1)`` it looks at, in the observation's
-image pixels, or ``None`` when it reads the whole image."""
 
 
 def overlay_attention(
@@ -41,46 +38,30 @@ def overlay_attention(
 
 
 def annotate_frames(
-    observations: list[dict],
-    window: WindowFn | None = None,
-    attention: list[np.ndarray] | None = None,
-    threshold: float | None = None,
+    observations: Sequence[dict], gazes: Sequence[Gaze | None] | None = None
 ) -> list[np.ndarray]:
-    """Upscaled frames with the target pixel marked, the policy's window drawn and, for a soft
-    attention policy, the map it attended with at that frame overlaid (``attention[t]`` for
-    frame ``t``; frames after the last map have none)."""
+    """Upscaled frames with the target pixel marked and, where ``gazes[t]`` says, the window
+    the policy read drawn or the attention map it weighted frame ``t`` with overlaid."""
     frames = []
     for step, obs in enumerate(observations):
         image = np.asarray(obs[keys.IMAGE])
         frame = cv2.resize(image, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST)
-        if attention is not None and step < len(attention):
-            frame = overlay_attention(frame, attention[step], threshold)
-        pixel = np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64)
-        draw_marker(frame, pixel, scale=SCALE)
-        box = None if window is None else window(obs)
-        if box is not None:
-            x0, y0, x1, y1 = (np.asarray(box, dtype=np.float64) * SCALE).astype(int)
+        gaze = gazes[step] if gazes is not None and step < len(gazes) else None
+        if gaze is not None and gaze.attention is not None:
+            frame = overlay_attention(frame, gaze.attention, gaze.threshold)
+        draw_marker(frame, np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64), scale=SCALE)
+        if gaze is not None and gaze.box is not None:
+            x0, y0, x1, y1 = (np.asarray(gaze.box, dtype=np.float64) * SCALE).astype(int)
             cv2.rectangle(frame, (x0, y0), (x1 - 1, y1 - 1), (255, 255, 0), 1)
         frames.append(frame)
     return frames
 
 
-def policy_frames(policy, observations: list[dict]) -> list[np.ndarray]:
-    """:func:`annotate_frames` of the episode ``policy`` just ran, with whatever it shows of
-    where it looks: its crop window (``window``; for a window that moves with the episode,
-    the box of each step, ``window_history``) or, for soft attention, the map of each step
-    (``attention_maps``)."""
-    window = getattr(policy, "window", None)
-    history = getattr(policy, "window_history", None)
-    if history is not None:
-        boxes = iter(history)
-        window = lambda observation: next(boxes, None)  # noqa: E731 (frames come in order)
-    return annotate_frames(
-        observations,
-        window,
-        getattr(policy, "attention_maps", None),
-        getattr(policy, "attention_threshold", None),
-    )
+def policy_frames(policy, observations: Sequence[dict]) -> list[np.ndarray]:
+    """:func:`annotate_frames` of the episode ``policy`` just ran, with where it looked at
+    each step when it can say so (:class:`~lit_attention.policy.ShowsGaze`)."""
+    gazes = policy.gazes(observations) if isinstance(policy, ShowsGaze) else None
+    return annotate_frames(observations, gazes)
 
 
 def filmstrip(frames: list[np.ndarray], count: int = 8) -> np.ndarray:

@@ -9,6 +9,7 @@ closed loop. It reads no privileged input: the target pixel is never used.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -17,8 +18,9 @@ import torch
 from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.models.keypoints import dsae_latents, load_dsae_encoder
+from lit_attention.nn.frozen import dsae_latents, load_dsae_encoder
 from lit_attention.nn.stn import grid_to_pixels
+from lit_attention.policy import Gaze
 from lit_attention.preprocess import BASE_SIZE, resize_images, window_boxes
 from lit_attention.rl.crop_env import agent_observation, move_centre, walk
 
@@ -143,3 +145,8 @@ class AgentCropPolicy(HardAttentionPolicy):
         """The box of the latest ``act`` (the window moves with the episode, so a frame's own
         box is ``window_history[t]``)."""
         return self.window_history[-1] if self.window_history else None
+
+    def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        """The box of every ``act`` of the episode, in order (none after the last)."""
+        boxes = [Gaze(box=box) for box in self.window_history[: len(observations)]]
+        return [*boxes, *[None] * (len(observations) - len(boxes))]

@@ -9,6 +9,7 @@ the DataModules.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -20,8 +21,8 @@ from torchmetrics.regression import MeanSquaredError
 
 from lit_attention import keys
 from lit_attention.checkpoints import CheckpointError, init_kwargs, read_checkpoint
-from lit_attention.policy import import_class, qualified_name
-from lit_attention.preprocess import InputSpec, observation_inputs, window_boxes
+from lit_attention.policy import Gaze, import_class, qualified_name
+from lit_attention.preprocess import DataRequest, InputSpec, observation_inputs, window_boxes
 
 LEARNING_RATE = 1e-4  # Adam 1e-4 for full-image and hard-attention nets (original code)
 POLICY_CLASS_KEY = "policy_class"
@@ -212,6 +213,10 @@ class BasePolicy(L.LightningModule):
     def reset(self) -> None:
         """Start of an episode; feed-forward policies keep no state."""
 
+    def data_request(self) -> DataRequest:
+        """What this policy needs from its DataModule: its input, and where its windows go."""
+        return DataRequest(self.input_spec, self.window_centres)
+
     def window_centres(self, images: np.ndarray, target_pixels: np.ndarray) -> np.ndarray:
         """Where the policy looks: the centres ``(N, 2)`` of its crop windows in the pixels of
         ``images`` (uint8 ``(N, H, W, 3)``). Hard attention uses the privileged target pixel
@@ -226,6 +231,11 @@ class BasePolicy(L.LightningModule):
             return None
         height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
         return window_boxes(self._centre(observation), self.input_spec, (width, height))[0]
+
+    def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        """The window of each observation (none for a policy that reads the whole image)."""
+        boxes = [self.window(obs) for obs in observations]
+        return [None if box is None else Gaze(box=box) for box in boxes]
 
     def _centre(self, observation: dict[str, Any]) -> np.ndarray:
         """:meth:`window_centres` of one observation: ``(1, 2)``."""

@@ -22,6 +22,7 @@ import torch.nn.functional as F
 from torchmetrics import Metric
 
 from lit_attention import keys
+from lit_attention.nn.frozen import DSAE_INPUT
 from lit_attention.nn.spatial import (
     DSAE_KEYPOINTS,
     RECONSTRUCTION_SIZE,
@@ -31,10 +32,9 @@ from lit_attention.nn.spatial import (
     DSAEEncoder,
     keypoint_pixels,
 )
-from lit_attention.preprocess import BASE_SIZE, InputSpec
+from lit_attention.preprocess import DataRequest
 
 DSAE_LEARNING_RATE = 1e-3  # Adam 1e-3 (original code section 4)
-DSAE_INPUT = InputSpec("full", *BASE_SIZE)  # the whole 128x96 image
 THESIS_WEIGHTS = (0.0, 1.0, 1.0)  # reconstruction, g_slow, action: the final runs'
 _GRAY = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma
 
@@ -141,6 +141,10 @@ class DeepSpatialAutoencoder(L.LightningModule):
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=1)
         self.keypoint_distance = KeypointDistance(keypoints)
         self.keypoint_distances: torch.Tensor | None = None  # per keypoint, last validation
+
+    def data_request(self) -> DataRequest:
+        """The whole 128x96 frame (with its target pixel, for the keypoint distance)."""
+        return DataRequest(self.input_spec)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         """The keypoints ``(B, 2k)`` in [-1, 1] (x0, y0, x1, y1, ...)."""

@@ -12,63 +12,18 @@ privileged input.
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import numpy as np
 import torch
 
 from lit_attention import keys
-from lit_attention.checkpoints import CheckpointError, read_checkpoint
 from lit_attention.hashing import sha256_file
 from lit_attention.models.base import LEARNING_RATE, BasePolicy
-from lit_attention.models.dsae import DSAE_INPUT
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.nn.spatial import ActionHead, DSAEEncoder, keypoint_pixels
-from lit_attention.preprocess import BASE_SIZE, network_inputs
+from lit_attention.nn.frozen import DSAE_INPUT, dsae_latents, load_dsae_encoder
+from lit_attention.nn.spatial import ActionHead, keypoint_pixels
+from lit_attention.preprocess import BASE_SIZE, DataRequest
 
 KEYPOINT_LEARNING_RATE = 1e-3  # keypoint controller: Adam 1e-3 (original code section 4)
-_ENCODER_PREFIX = "encoder."
-_LOCATE_BATCH = 128  # frames per DSAE pass when locating windows
-
-
-@torch.no_grad()
-def dsae_latents(
-    encoder: DSAEEncoder, images: np.ndarray, batch: int = _LOCATE_BATCH
-) -> torch.Tensor:
-    """The frozen ``encoder``'s latent (keypoints, ``(N, 2k)``) of uint8 frames
-    ``(N, H, W, 3)`` of any size, in chunks of ``batch``, on the encoder's device."""
-    device = next(encoder.parameters()).device
-    chunks = []
-    for start in range(0, len(images), batch):
-        chunk = np.asarray(images[start : start + batch])
-        inputs = network_inputs(
-            chunk, np.zeros((len(chunk), 2)), np.zeros((len(chunk), 6)), DSAE_INPUT
-        )
-        chunks.append(encoder(torch.from_numpy(inputs[keys.INPUT]).to(device)))
-    return torch.cat(chunks)
-
-
-def load_dsae_encoder(checkpoint_path: str | Path, keypoints: int | None = None) -> DSAEEncoder:
-    """The encoder of a ``DeepSpatialAutoencoder`` checkpoint, frozen, in eval mode."""
-    checkpoint = read_checkpoint(checkpoint_path)
-    hparams = checkpoint.get("hyper_parameters", {})
-    stored = hparams.get("keypoints")
-    state = {
-        k[len(_ENCODER_PREFIX) :]: v
-        for k, v in checkpoint.get("state_dict", {}).items()
-        if k.startswith(_ENCODER_PREFIX)
-    }
-    if stored is None or not state:
-        raise CheckpointError(f"{checkpoint_path} is not a DeepSpatialAutoencoder checkpoint")
-    if keypoints is not None and keypoints != stored:
-        raise ValueError(
-            f"the DSAE checkpoint {checkpoint_path} has {stored} keypoints, the config says "
-            f"{keypoints}; pass keypoints: {stored} or another checkpoint"
-        )
-    encoder = DSAEEncoder(stored, channels_last=hparams.get("channels_last", True))
-    encoder.load_state_dict(state)
-    encoder.requires_grad_(False)
-    return encoder.eval()
 
 
 class KeypointPolicy(BasePolicy):
@@ -102,6 +57,10 @@ class KeypointPolicy(BasePolicy):
         super().train(mode)
         self.encoder.eval()  # frozen: its BatchNorm keeps the DSAE's statistics
         return self
+
+    def data_request(self) -> DataRequest:
+        """Frames as the DSAE reads them, replaced by its keypoints once per frame."""
+        return DataRequest(self.input_spec, None, self.frozen_features, self.feature_key)
 
     @torch.no_grad()
     def frozen_features(self, images: torch.Tensor) -> torch.Tensor:

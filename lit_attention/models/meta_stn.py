@@ -36,8 +36,8 @@ import torch.nn.functional as F
 
 from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE, BasePolicy
-from lit_attention.models.keypoints import load_dsae_encoder
 from lit_attention.nn.backbone import ConvPolicyNet
+from lit_attention.nn.frozen import load_dsae_encoder
 from lit_attention.nn.meta import meta_loss
 from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import (

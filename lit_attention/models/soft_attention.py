@@ -11,6 +11,7 @@ Trained on whole demonstrations (``configs/soft_*.yaml``: a ``SequenceDataModule
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -24,6 +25,7 @@ from lit_attention.nn.recurrent import (
     AttentionMode,
     SoftAttentionNet,
 )
+from lit_attention.policy import Gaze
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
 DEFAULT_HIDDEN = {"context": SOFT_CONTEXT_HIDDEN, "mask": SOFT_MASK_HIDDEN}
@@ -86,6 +88,12 @@ class SoftAttentionPolicy(SequencePolicy):
     def reset(self) -> None:
         super().reset()
         self.attention_maps = []
+
+    def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        """The attention map of every ``act`` of the episode, in order (none after the last)."""
+        maps = self.attention_maps[: len(observations)]
+        shown = [Gaze(attention=m, threshold=self.attention_threshold) for m in maps]
+        return [*shown, *[None] * (len(observations) - len(shown))]
 
     def act(self, observation: dict[str, Any]) -> np.ndarray:
         """One step; the step's attention map is kept for the rollout overlays."""

@@ -14,7 +14,7 @@ import numpy as np
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
-from lit_attention.models.keypoints import dsae_latents, load_dsae_encoder
+from lit_attention.nn.frozen import dsae_latents, load_dsae_encoder
 from lit_attention.rl.crop_env import CropEnv, Features
 
 ALGORITHMS = {"sac": SAC, "ppo": PPO}

@@ -1,13 +1,13 @@
-"""Experiments: closed-loop evaluation of a checkpoint, and grids of training runs.
+"""Grids of training runs: what ``lit-attention reproduce`` runs.
 
-:func:`evaluate_checkpoint` is what ``lit-attention evaluate`` and the post-fit test run;
-:func:`run_grid` is what ``lit-attention reproduce`` runs: every config (with each override)
-trained with every seed, each run in its own folder, then one results table.
+Every config (with each override) is trained with every seed, each run in its own folder, each
+best checkpoint evaluated under every test-distractor setting, then one results table.
 
 A run is built in ``OUT/NAME/seedN.partial/`` and renamed ``seedN/`` once its ``result.json``
 exists, so a folder without ``.partial`` is always complete. Rerunning the same grid skips the
 finished runs, resumes a killed one from its ``last.ckpt`` and restarts one killed before its
-first epoch from scratch.
+first epoch from scratch. Runs are fitted in this process, through :mod:`lit_attention.training`
+like every other fit.
 """
 
 from __future__ import annotations
@@ -15,91 +15,17 @@ from __future__ import annotations
 import json
 import os
 import shutil
-import subprocess
-import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from lit_attention.checkpoints import read_checkpoint
-from lit_attention.data.cache import atomic_write_bytes, atomic_write_json, open_dataset
-from lit_attention.data.inspect import write_png
-from lit_attention.eval.metrics import summarise
+from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.report import aggregate, load_results, markdown_table
-from lit_attention.eval.rollout import (
-    RolloutRunner,
-    check_render_settings,
-    evaluate_policy,
-    test_episodes,
-)
-from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
-from lit_attention.models.base import POLICY_CLASS_KEY, policy_from_checkpoint
-
-RESULT = "result.json"
-DEFAULT_SETTING = "dataset"
+from lit_attention.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
 
 
 class ExperimentError(RuntimeError):
     """A run of a grid that failed; the message says which and where to look."""
-
-
-def _datamodule_state(checkpoint: dict) -> dict:
-    """What the DataModule filed in the checkpoint (its render settings and task)."""
-    return next(
-        (v for v in checkpoint.values() if isinstance(v, dict) and "render_settings" in v), {}
-    )
-
-
-def evaluate_checkpoint(
-    ckpt: str | Path,
-    data: str | Path | None = None,
-    trajectories: int | None = None,
-    test_distractors: str = DEFAULT_SETTING,
-    test_seed: int | None = None,
-    workers: int = 1,
-    steps: int | None = None,
-    out: str | Path = RESULT,
-    progress: Callable[[int], None] | None = None,
-    films: int = 0,
-) -> dict:
-    """Closed-loop evaluation of a checkpoint on its dataset's test trajectories (or fresh
-    ones from ``test_seed``); writes and returns the ``result.json`` payload. The checkpoint
-    is read once, safely; a dataset rendered unlike the training frames is refused. With
-    ``films`` the first that many episodes are also recorded (:func:`write_films`)."""
-    if films < 0:
-        raise ValueError(f"films must be >= 0, got {films}")
-    checkpoint = read_checkpoint(ckpt)
-    policy = policy_from_checkpoint(checkpoint)
-    root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
-    if root is None:
-        raise ValueError(f"{ckpt} does not name its dataset; pass --data DIR")
-    dataset = open_dataset(root)
-    check_render_settings(_datamodule_state(checkpoint).get("render_settings"), dataset)
-    task = dataset.task.with_steps(steps)
-    episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
-    results = evaluate_policy(policy, task, episodes, workers, progress)
-    summary = summarise(results, task.success_distance)
-    summary.update(
-        checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
-        test_distractors=test_distractors, test_seed=test_seed,
-        policy=checkpoint.get(POLICY_CLASS_KEY), task=task.to_dict(),
-    )  # fmt: skip
-    atomic_write_json(Path(out), summary)
-    write_films(policy, task, episodes[:films], Path(out))
-    return summary
-
-
-def write_films(policy, task, episodes: Sequence, out: Path) -> None:
-    """Record each episode again, inline, and write it next to ``out`` as an animation
-    (``OUT-STEM_film_NN.gif``) and an 8-frame filmstrip (``.png``), with the target marked
-    and the policy's window or attention drawn."""
-    with RolloutRunner(task) as runner:
-        for index, spec in enumerate(episodes):
-            _, observations = runner.record(policy, spec)
-            frames = policy_frames(policy, observations)
-            stem = out.with_name(f"{out.stem}_film_{index:02d}")
-            atomic_write_bytes(stem.with_suffix(".gif"), gif_bytes(frames))
-            write_png(stem.with_suffix(".png"), filmstrip(frames))
 
 
 @dataclass(frozen=True)
@@ -163,15 +89,22 @@ def _train(experiment: Experiment, seed: int, out: Path, extra, log) -> Path:
     if partial.exists() and not resume:
         shutil.rmtree(partial)  # killed before its first epoch: nothing worth keeping
     log(f"{label}: {'resuming from ' + str(last) if resume else 'training'} ...")
-    command = [
-        sys.executable, "-m", "lit_attention", "fit", *experiment.config_args(),
+    args = [
+        "fit", *experiment.config_args(),
         "--seed_everything", str(seed), "--trainer.enable_progress_bar", "false",
         "--trainer.logger.init_args.save_dir", str(out),
         "--trainer.logger.init_args.name", experiment.name,
         "--trainer.logger.init_args.version", partial.name, *resume, *extra,
     ]  # fmt: skip
-    if subprocess.run(command).returncode != 0 or not (partial / RESULT).is_file():
-        raise ExperimentError(f"training {label} failed; see the output above and {partial}")
+    from lit_attention.training import cli_main  # Lightning only when a run trains
+
+    try:
+        cli_main(args)
+    except Exception as error:  # any failure of one run stops the grid with its name
+        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
+        raise ExperimentError(f"training {label} failed ({reason}); see {partial}") from error
+    if not (partial / RESULT).is_file():
+        raise ExperimentError(f"training {label} wrote no {RESULT}; see the output and {partial}")
     if run_dir.exists():
         shutil.rmtree(run_dir)
     os.replace(partial, run_dir)

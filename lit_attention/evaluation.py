@@ -1,0 +1,83 @@
+"""Closed-loop evaluation of a checkpoint: what ``lit-attention evaluate`` and the test after
+``fit`` run. The checkpoint is read once, safely; its policy runs the dataset's test
+trajectories (or fresh ones) and the result is written atomically as ``result.json``."""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from lit_attention.checkpoints import read_checkpoint
+from lit_attention.data.cache import atomic_write_bytes, atomic_write_json, open_dataset
+from lit_attention.data.inspect import write_png
+from lit_attention.eval.metrics import summarise
+from lit_attention.eval.rollout import (
+    RolloutRunner,
+    check_render_settings,
+    evaluate_policy,
+    test_episodes,
+)
+from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
+from lit_attention.models.base import POLICY_CLASS_KEY, policy_from_checkpoint
+
+RESULT = "result.json"
+DEFAULT_SETTING = "dataset"
+
+
+def _datamodule_state(checkpoint: dict) -> dict:
+    """What the DataModule filed in the checkpoint (its render settings and task)."""
+    return next(
+        (v for v in checkpoint.values() if isinstance(v, dict) and "render_settings" in v), {}
+    )
+
+
+def evaluate_checkpoint(
+    ckpt: str | Path,
+    data: str | Path | None = None,
+    trajectories: int | None = None,
+    test_distractors: str = DEFAULT_SETTING,
+    test_seed: int | None = None,
+    workers: int = 1,
+    steps: int | None = None,
+    out: str | Path = RESULT,
+    progress: Callable[[int], None] | None = None,
+    films: int = 0,
+) -> dict:
+    """Closed-loop evaluation of a checkpoint on its dataset's test trajectories (or fresh
+    ones from ``test_seed``); writes and returns the ``result.json`` payload. The checkpoint
+    is read once, safely; a dataset rendered unlike the training frames is refused. With
+    ``films`` the first that many episodes are also recorded (:func:`write_films`)."""
+    if films < 0:
+        raise ValueError(f"films must be >= 0, got {films}")
+    checkpoint = read_checkpoint(ckpt)
+    policy = policy_from_checkpoint(checkpoint)
+    root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
+    if root is None:
+        raise ValueError(f"{ckpt} does not name its dataset; pass --data DIR")
+    dataset = open_dataset(root)
+    check_render_settings(_datamodule_state(checkpoint).get("render_settings"), dataset)
+    task = dataset.task.with_steps(steps)
+    episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
+    results = evaluate_policy(policy, task, episodes, workers, progress)
+    summary = summarise(results, task.success_distance)
+    summary.update(
+        checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
+        test_distractors=test_distractors, test_seed=test_seed,
+        policy=checkpoint.get(POLICY_CLASS_KEY), task=task.to_dict(),
+    )  # fmt: skip
+    atomic_write_json(Path(out), summary)
+    write_films(policy, task, episodes[:films], Path(out))
+    return summary
+
+
+def write_films(policy, task, episodes: Sequence, out: Path) -> None:
+    """Record each episode again, inline, and write it next to ``out`` as an animation
+    (``OUT-STEM_film_NN.gif``) and an 8-frame filmstrip (``.png``), with the target marked
+    and the policy's window or attention drawn."""
+    with RolloutRunner(task) as runner:
+        for index, spec in enumerate(episodes):
+            _, observations = runner.record(policy, spec)
+            frames = policy_frames(policy, observations)
+            stem = out.with_name(f"{out.stem}_film_{index:02d}")
+            atomic_write_bytes(stem.with_suffix(".gif"), gif_bytes(frames))
+            write_png(stem.with_suffix(".png"), filmstrip(frames))

@@ -1,0 +1,59 @@
+"""Frozen DSAE encoders read from a ``DeepSpatialAutoencoder`` checkpoint, and their keypoints
+of raw frames: what the keypoint controller, the heuristic crop, MetaSTN's localisation, the
+RL cropping agent and the crop controller on its windows share."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lit_attention import keys
+from lit_attention.checkpoints import CheckpointError, read_checkpoint
+from lit_attention.nn.spatial import DSAEEncoder
+from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs
+
+DSAE_INPUT = InputSpec("full", *BASE_SIZE)  # the whole 128x96 image
+_ENCODER_PREFIX = "encoder."
+_LOCATE_BATCH = 128  # frames per DSAE pass when locating windows
+
+
+@torch.no_grad()
+def dsae_latents(
+    encoder: DSAEEncoder, images: np.ndarray, batch: int = _LOCATE_BATCH
+) -> torch.Tensor:
+    """The frozen ``encoder``'s latent (keypoints, ``(N, 2k)``) of uint8 frames
+    ``(N, H, W, 3)`` of any size, in chunks of ``batch``, on the encoder's device."""
+    device = next(encoder.parameters()).device
+    chunks = []
+    for start in range(0, len(images), batch):
+        chunk = np.asarray(images[start : start + batch])
+        inputs = network_inputs(
+            chunk, np.zeros((len(chunk), 2)), np.zeros((len(chunk), 6)), DSAE_INPUT
+        )
+        chunks.append(encoder(torch.from_numpy(inputs[keys.INPUT]).to(device)))
+    return torch.cat(chunks)
+
+
+def load_dsae_encoder(checkpoint_path: str | Path, keypoints: int | None = None) -> DSAEEncoder:
+    """The encoder of a ``DeepSpatialAutoencoder`` checkpoint, frozen, in eval mode."""
+    checkpoint = read_checkpoint(checkpoint_path)
+    hparams = checkpoint.get("hyper_parameters", {})
+    stored = hparams.get("keypoints")
+    state = {
+        k[len(_ENCODER_PREFIX) :]: v
+        for k, v in checkpoint.get("state_dict", {}).items()
+        if k.startswith(_ENCODER_PREFIX)
+    }
+    if stored is None or not state:
+        raise CheckpointError(f"{checkpoint_path} is not a DeepSpatialAutoencoder checkpoint")
+    if keypoints is not None and keypoints != stored:
+        raise ValueError(
+            f"the DSAE checkpoint {checkpoint_path} has {stored} keypoints, the config says "
+            f"{keypoints}; pass keypoints: {stored} or another checkpoint"
+        )
+    encoder = DSAEEncoder(stored, channels_last=hparams.get("channels_last", True))
+    encoder.load_state_dict(state)
+    encoder.requires_grad_(False)
+    return encoder.eval()

@@ -1,0 +1,187 @@
+"""The one way the project runs a fit: the LightningCLI subclass and its base config.
+
+``fit``, ``validate`` and ``test`` (and ``lightning fit``), ``reproduce``, ``sweep`` and
+``dagger`` all build their runs with :func:`cli_main`, in the calling process. In-process,
+because the sweeps and DAgger need the fitted trainer itself (a trial reports every epoch's
+``val/loss`` to Optuna; a DAgger round reads its best checkpoint and warm-starts the next
+model from it), which a subprocess would have to send back by files; a grid's runs go the same
+way so that every fit is configured, checked and evaluated by the same code.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Iterator, Sequence
+from pathlib import Path
+
+import lightning as L
+from lightning.pytorch.callbacks import ModelCheckpoint
+from lightning.pytorch.cli import LightningCLI
+
+from callbacks.guard import NonFiniteError, NonFiniteGuard
+from callbacks.rollout import RolloutEvaluation
+from lit_attention.config_errors import LIGHTNING_COMMANDS, UsageError
+from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
+
+CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+BASE_CONFIG = CONFIG_DIR / "base.yaml"
+"""Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
+
+
+def class_paths(node) -> Iterator[str]:
+    """Every ``class_path`` in a parsed config (any nesting)."""
+    if hasattr(node, "items"):
+        for key, value in node.items():
+            if key == "class_path" and isinstance(value, str):
+                yield value
+            else:
+                yield from class_paths(value)
+    elif isinstance(node, list | tuple):
+        for item in node:
+            yield from class_paths(item)
+
+
+class LitAttentionCLI(LightningCLI):
+    """Checks and wires the parsed config, saves it with each run and, after ``fit``,
+    evaluates the best checkpoint closed-loop on all the dataset's test trajectories
+    when a ``RolloutEvaluation`` callback is configured (writing ``result.json``)."""
+
+    def before_instantiate_classes(self) -> None:
+        config = self.config[self.subcommand] if self.subcommand else self.config
+        for path in class_paths(config):
+            if not is_trusted(path):
+                raise UsageError(
+                    f"class_path {path!r} is not part of {', '.join(TRUSTED_PACKAGES)}; "
+                    "refused, since a config may only name the project's classes"
+                )
+        self._set_precision(config)
+        data_root = config.data.init_args.get("root") if config.get("data") else None
+        for callback in config.trainer.get("callbacks") or []:
+            args = callback.get("init_args")
+            if args is not None and "data_root" in args and args.data_root is None:
+                args.data_root = data_root  # roll out (or draw) where the data lives
+        if self.subcommand == "fit" and config.get("ckpt_path"):
+            self._resume_in_run_folder(config)
+
+    def _set_precision(self, config) -> None:
+        # The precision policy (lit_attention.precision): bf16 mixed precision on a CPU
+        # with native bf16 unless --trainer.precision says otherwise; stated once.
+        from lightning.pytorch.utilities import rank_zero_info
+
+        from lit_attention.precision import default_precision
+
+        trainer = config.trainer
+        if trainer.precision is None:
+            model = import_class(config.model.class_path)
+            trainer.precision, reason = default_precision(trainer.accelerator, model)
+        else:
+            reason = "as set by --trainer.precision or the config"
+        rank_zero_info(f"precision {trainer.precision}: {reason}")
+
+    def _resume_in_run_folder(self, config) -> None:
+        """``--ckpt_path RUN/checkpoints/last.ckpt`` continues in RUN, not a new version."""
+        logger = config.trainer.get("logger")
+        ckpt = Path(config.ckpt_path).resolve()
+        if not hasattr(logger, "init_args") or ckpt.parent.name != "checkpoints":
+            return
+        args = logger.init_args
+        run = ckpt.parent.parent
+        if args.get("version") is not None or "save_dir" not in args:
+            return
+        if (Path(args.save_dir) / (args.get("name") or "")).resolve() == run.parent:
+            args.version = run.name
+
+    def instantiate_classes(self) -> None:
+        super().instantiate_classes()
+        # The model chooses what the DataModule prepares (its input, its windows, features).
+        if hasattr(self.model, "data_request") and hasattr(self.datamodule, "use"):
+            self.datamodule.use(self.model.data_request())
+        self._align_rollout_checkpoints()
+
+    def _align_rollout_checkpoints(self) -> None:
+        """A checkpoint that monitors ``val_rollout/...`` is saved on the epochs that roll
+        out, whatever ``every_n_epochs`` the rollouts use."""
+        rollouts = [c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)]
+        for checkpoint in self.trainer.checkpoint_callbacks:
+            monitor = getattr(checkpoint, "monitor", None) or ""
+            if rollouts and monitor.startswith("val_rollout/"):
+                assert isinstance(checkpoint, ModelCheckpoint)
+                checkpoint._every_n_epochs = rollouts[0].every_n_epochs
+
+    def _parse_ckpt_path(self) -> None:
+        # LightningCLI silently swaps the configured model for the checkpoint's; a
+        # checkpoint of another family is a mistake worth an error instead. Reading it
+        # here also refuses a corrupt or unsafe file before Lightning opens it.
+        from lit_attention.checkpoints import read_checkpoint
+        from lit_attention.models.base import POLICY_CLASS_KEY, family_mismatch
+
+        subcommand = self.config.get("subcommand")
+        ckpt = self.config[subcommand].get("ckpt_path") if subcommand else None
+        if ckpt:
+            stored = read_checkpoint(ckpt).get(POLICY_CLASS_KEY)
+            wanted = self.config[subcommand].model.class_path
+            if stored and stored != wanted:
+                raise ValueError(family_mismatch(stored, wanted))
+        super()._parse_ckpt_path()
+
+    def _run_subcommand(self, subcommand: str) -> None:
+        try:
+            super()._run_subcommand(subcommand)
+        except NonFiniteError as error:
+            if subcommand == "fit":  # keep the last good checkpoint's result
+                self.after_fit()
+            raise UsageError(str(error)) from None
+
+    def after_fit(self) -> None:
+        rollout = next(
+            (c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)), None
+        )
+        log_dir = self.trainer.log_dir  # a collective call under DDP: every rank asks
+        if rollout is None or not self.trainer.is_global_zero:
+            return
+        best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
+        if not best:
+            return
+        from lit_attention.evaluation import evaluate_checkpoint
+
+        out = Path(log_dir or ".") / "result.json"
+        summary = evaluate_checkpoint(
+            best, data=rollout.data_root, workers=rollout.workers, out=out
+        )
+        print(
+            f"final success rate {summary['success_rate']:.3f} "
+            f"({summary['episodes_count']} test episodes, best checkpoint {best}); "
+            f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; "
+            f"wrote {out}"
+        )
+
+
+def cli_main(args: list[str] | None = None, run: bool = True):
+    """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``).
+
+    Any LightningModule and DataModule of the package can be named by ``class_path``; the
+    shared ``configs/base.yaml`` is read before the ``--config`` files."""
+    defaults = [str(BASE_CONFIG)] if BASE_CONFIG.is_file() else []
+    parser = {"default_config_files": defaults, "exit_on_error": False}
+    if run:  # the base config belongs to each subcommand's parser
+        parser = {"exit_on_error": False, **{c: parser for c in LIGHTNING_COMMANDS}}
+    return LitAttentionCLI(
+        L.LightningModule,
+        L.LightningDataModule,
+        subclass_mode_model=True,
+        subclass_mode_data=True,
+        seed_everything_default=0,
+        save_config_kwargs={"overwrite": True},
+        trainer_defaults={"callbacks": [NonFiniteGuard()]},
+        parser_kwargs=parser,
+        args=args,
+        run=run,
+    )
+
+
+def build_fit(args: Sequence[str]) -> LitAttentionCLI:
+    """The configured model, DataModule and trainer of a fit (``args`` without the
+    subcommand), not yet run: the caller fits, as a sweep trial or a DAgger round does."""
+    with warnings.catch_warnings():  # the caller's own argv is not LightningCLI's business
+        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
+        return cli_main(list(args), run=False)
