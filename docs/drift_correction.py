@@ -1,0 +1,114 @@
+"""The README's drift-correction table and figure: success against expert-labelled frames.
+
+Reads the ``result.json`` of ``reproduce`` grids (one folder per protocol, ``NAME/seedN/``) and
+of ``dagger`` runs (``rounds.json``, and each round's test evaluation ``round_K_test.json``,
+written by ``lit-attention evaluate --ckpt ROUND_BEST --out DIR/round_K_test.json`` for this
+report only: DAgger itself selects nothing on the test trajectories). Prints a Markdown table
+and writes the PNG:
+
+    python docs/drift_correction.py --out docs/figures/drift_correction.png \\
+        --grid "thesis demos=results/thesis" --grid "DART 0.4=results/dart04" \\
+        --dagger "DAgger=results/dagger_{model}_s{seed}" --models attention_coord_32x24 ...
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+DAGGER_NAMES = {"attention_coord_32x24": "c32", "attention_coord_64x48": "c64",
+                "full_128x96": "full"}  # fmt: skip
+"""The short model names of the dagger run folders (``results/dagger_c32_s0``)."""
+
+
+def _grid_cell(folder: Path, model: str) -> tuple[list[float], int | None]:
+    """Test success (%) of each seed of ``model`` in a ``reproduce`` folder, and the frames
+    of the dataset it trained on."""
+    runs = sorted((folder / model).glob("seed[0-9]"))
+    results = [json.loads((run / "result.json").read_text()) for run in runs]
+    frames = None
+    if results:
+        manifest = json.loads((Path(results[0]["data"]) / "manifest.json").read_text())
+        frames = manifest["counts"]["samples"]
+    return [100 * r["success_rate"] for r in results], frames
+
+
+def _dagger_cells(pattern: str, model: str) -> dict[int, tuple[list[float], int]]:
+    """Per round: test success (%) of each seed's round checkpoint, and the expert labels."""
+    cells: dict[int, tuple[list[float], int]] = {}
+    for seed in range(10):
+        folder = Path(pattern.format(model=DAGGER_NAMES.get(model, model), seed=seed))
+        if not (folder / "rounds.json").is_file():
+            continue
+        for row in json.loads((folder / "rounds.json").read_text())["rounds"]:
+            test = folder / f"round_{row['round']}_test.json"
+            if test.is_file():
+                rates, _ = cells.get(row["round"], ([], 0))
+                success = 100 * json.loads(test.read_text())["success_rate"]
+                cells[row["round"]] = ([*rates, success], row["expert_labels"])
+    return cells
+
+
+def _cell(rates: list[float]) -> str:
+    if not rates:
+        return "-"
+    per_seed = ", ".join(f"{r:.0f}" for r in rates)
+    return f"{np.mean(rates):.1f} +/- {np.std(rates):.1f} ({per_seed})"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--grid", action="append", default=[], help="LABEL=FOLDER")
+    parser.add_argument("--dagger", action="append", default=[], help="LABEL=PATTERN")
+    parser.add_argument("--models", nargs="+", required=True)
+    parser.add_argument("--out", required=True)
+    args = parser.parse_args()
+    rows: list[tuple[str, int | None, list[list[float]]]] = []
+    for spec in args.grid:
+        label, folder = spec.split("=", 1)
+        cells = [_grid_cell(Path(folder), model) for model in args.models]
+        frames = next((f for _, f in cells if f), None)
+        rows.append((label, frames, [rates for rates, _ in cells]))
+    for spec in args.dagger:
+        label, pattern = spec.split("=", 1)
+        per_model = [_dagger_cells(pattern, model) for model in args.models]
+        for round_ in sorted({r for cells in per_model for r in cells}):
+            frames = next(c[round_][1] for c in per_model if round_ in c)
+            rates = [c.get(round_, ([], 0))[0] for c in per_model]
+            rows.append((f"{label} round {round_}", frames, rates))
+    print("| protocol | expert-labelled frames | " + " | ".join(args.models) + " |")
+    print("|---|---|" + "---|" * len(args.models))
+    for label, frames, rates in rows:
+        print(f"| {label} | {frames or '-'} | " + " | ".join(_cell(r) for r in rates) + " |")
+    _plot(rows, args.models, Path(args.out))
+
+
+def _plot(rows, models: list[str], out: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(7, 4.2))
+    for index, model in enumerate(models):
+        for kind, marker in (("DAgger", "o-"), ("", "s")):
+            points = [(f, np.mean(r[index]), np.std(r[index])) for label, f, r in rows
+                      if r[index] and f and (kind in label if kind else "DAgger" not in label)]
+            if points:
+                x, y, e = map(np.array, zip(*points, strict=True))
+                axis.errorbar(x, y, e, fmt=marker, capsize=3, color=f"C{index}",
+                              label=f"{model} {'DAgger rounds' if kind else 'demonstrations'}")
+    axis.set_xlabel("expert-labelled frames")
+    axis.set_ylabel("test success (%), mean +/- std over seeds")
+    axis.grid(alpha=0.3)
+    axis.legend(fontsize=7)
+    figure.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out, dpi=120)
+
+
+if __name__ == "__main__":
+    main()
