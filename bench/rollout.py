@@ -20,7 +20,8 @@ import torch
 from budgets import ROLLOUT_ONE_WORKER, ROLLOUT_TWO_WORKERS, check, exit_code, no_dataset
 
 from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.eval.rollout import RolloutRunner, test_episodes
+from lit_attention.eval.episodes import test_episodes
+from lit_attention.eval.rollout import RolloutRunner
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.preprocess import observation_inputs
 from lit_attention.sim.task import Task, make_env

@@ -41,7 +41,8 @@ from budgets import (
     no_dataset,
 )
 
-from datamodules.demonstrations import DemonstrationDataModule, batch_loader
+from datamodules.demonstrations import DemonstrationDataModule
+from datamodules.samplers import batch_loader
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline

@@ -11,7 +11,7 @@ import torch
 
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.inspect import write_png
+from lit_attention.data.writing import write_png
 from lit_attention.eval.visualise import keypoint_tracks
 from lit_attention.preprocess import network_inputs
 

@@ -18,9 +18,11 @@ import lightning as L
 import torch
 from torchmetrics import Metric
 
-from lit_attention.data.cache import atomic_write_bytes, open_dataset
+from lit_attention.data.cache import open_dataset
+from lit_attention.data.writing import atomic_write_bytes
+from lit_attention.eval.episodes import validation_episodes
 from lit_attention.eval.metrics import EpisodeResult, summarise
-from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner, validation_episodes
+from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner
 from lit_attention.eval.visualise import (
     add_animation,
     filmstrip,

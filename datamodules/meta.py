@@ -16,7 +16,9 @@ from collections.abc import Iterator
 import torch
 from torch.utils.data import DataLoader
 
-from datamodules.demonstrations import TRAIN_BLOCK, DemonstrationDataModule, batch_loader
+from datamodules.demonstrations import DemonstrationDataModule
+from datamodules.samplers import batch_loader
+from lit_attention.data.splits import TRAIN_BLOCK
 
 META_SPLIT = (0.4, 0.4, 0.1)  # D_train, D_meta, held-out validation (original code section 4)
 

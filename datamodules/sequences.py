@@ -13,7 +13,8 @@ from __future__ import annotations
 import torch
 from torch.utils.data import BatchSampler, DataLoader, Dataset, RandomSampler, SequentialSampler
 
-from datamodules.demonstrations import DemonstrationDataModule, TensorDictDataset
+from datamodules.demonstrations import DemonstrationDataModule
+from datamodules.samplers import TensorDictDataset
 from lit_attention import keys
 
 SEQUENCE_BATCH = 16  # demonstrations per batch (original code section 4)

@@ -95,12 +95,22 @@ def _plot(rows, models: list[str], out: Path) -> None:
     figure, axis = plt.subplots(figsize=(7, 4.2))
     for index, model in enumerate(models):
         for kind, marker in (("DAgger", "o-"), ("", "s")):
-            points = [(f, np.mean(r[index]), np.std(r[index])) for label, f, r in rows
-                      if r[index] and f and (kind in label if kind else "DAgger" not in label)]
+            points = [
+                (f, np.mean(r[index]), np.std(r[index]))
+                for label, f, r in rows
+                if r[index] and f and (kind in label if kind else "DAgger" not in label)
+            ]
             if points:
                 x, y, e = map(np.array, zip(*points, strict=True))
-                axis.errorbar(x, y, e, fmt=marker, capsize=3, color=f"C{index}",
-                              label=f"{model} {'DAgger rounds' if kind else 'demonstrations'}")
+                axis.errorbar(
+                    x,
+                    y,
+                    e,
+                    fmt=marker,
+                    capsize=3,
+                    color=f"C{index}",
+                    label=f"{model} {'DAgger rounds' if kind else 'demonstrations'}",
+                )
     axis.set_xlabel("expert-labelled frames")
     axis.set_ylabel("test success (%), mean +/- std over seeds")
     axis.grid(alpha=0.3)

@@ -17,8 +17,9 @@ from pathlib import Path
 from lit_attention.config_errors import LIGHTNING_COMMANDS, UsageError
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, GenerationConfig, generate_dataset
+from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
-from lit_attention.eval.rollout import TEST_DISTRACTORS, RolloutError
+from lit_attention.eval.rollout import RolloutError
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
 
@@ -58,7 +59,8 @@ def _generate(args: argparse.Namespace) -> int:
 def _inspect(args: argparse.Namespace) -> int:
     import json
 
-    from lit_attention.data.inspect import format_summary, preview_montage, summarise, write_png
+    from lit_attention.data.inspect import format_summary, preview_montage, summarise
+    from lit_attention.data.writing import write_png
 
     dataset = open_dataset(args.root, verify=not args.no_verify)
     summary = summarise(dataset)
@@ -151,8 +153,8 @@ def _sweep(args: argparse.Namespace) -> int:
 
 
 def _rl_crop(args: argparse.Namespace) -> int:
-    from datamodules.demonstrations import split_demos
     from lit_attention.data.cache import open_dataset
+    from lit_attention.data.splits import split_demos
     from lit_attention.rl.agent import dsae_features, train_crop_agent
 
     if args.observation not in ("image", "keypoints"):

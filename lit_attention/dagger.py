@@ -34,15 +34,12 @@ from pathlib import Path
 from callbacks.rollout import VALIDATION_SEED, RolloutEvaluation
 from lit_attention.checkpoints import read_checkpoint
 from lit_attention.data.aggregate import aggregate
-from lit_attention.data.cache import Dataset, atomic_write_json, open_dataset
+from lit_attention.data.cache import Dataset, open_dataset
+from lit_attention.data.writing import atomic_write_json
+from lit_attention.eval.episodes import check_seed_apart, draw_episodes, validation_episodes
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
-from lit_attention.eval.rollout import (
-    check_seed_apart,
-    draw_episodes,
-    evaluate_policy,
-    validation_episodes,
-)
+from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.evaluation import RESULT, evaluate_checkpoint
 from lit_attention.models.base import policy_from_checkpoint
 from lit_attention.training import build_fit

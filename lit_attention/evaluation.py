@@ -8,15 +8,11 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from lit_attention.checkpoints import read_checkpoint
-from lit_attention.data.cache import atomic_write_bytes, atomic_write_json, open_dataset
-from lit_attention.data.inspect import write_png
+from lit_attention.data.cache import open_dataset
+from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
+from lit_attention.eval.episodes import check_render_settings, test_episodes
 from lit_attention.eval.metrics import summarise
-from lit_attention.eval.rollout import (
-    RolloutRunner,
-    check_render_settings,
-    evaluate_policy,
-    test_episodes,
-)
+from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
 from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
 from lit_attention.models.base import POLICY_CLASS_KEY, policy_from_checkpoint
 

@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
-from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
+from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.report import aggregate, load_results, markdown_table
 from lit_attention.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
 

@@ -33,7 +33,7 @@ import optuna
 from optuna.trial import TrialState
 
 from callbacks.guard import NonFiniteError
-from lit_attention.data.cache import atomic_write_bytes, atomic_write_json
+from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 
 SWEEPS = ("window-size", "feature-index")
 WINDOW_WIDTHS = (24, 128)  # the window-size search space (original code section 4)

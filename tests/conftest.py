@@ -51,7 +51,7 @@ def synthetic_batch(policy, batch: int = 4) -> dict[str, torch.Tensor]:
 @pytest.fixture(scope="session")
 def tiny_agent(tiny_dataset, tiny_dsae, tmp_path_factory) -> Path:
     """A PPO cropping agent on the tiny DSAE's keypoints, trained for one rollout."""
-    from datamodules.demonstrations import split_demos
+    from lit_attention.data.splits import split_demos
     from lit_attention.rl.agent import dsae_features, train_crop_agent
 
     train, val, _ = split_demos(10, 0.8)  # the tiny dataset's 10 demonstrations

@@ -14,8 +14,8 @@ from datamodules.demonstrations import DemonstrationDataModule
 from lit_attention import keys
 from lit_attention.dagger import ROUNDS, DaggerConfig, run_dagger
 from lit_attention.data.cache import open_dataset
+from lit_attention.eval.episodes import draw_episodes
 from lit_attention.eval.relabel import ExpertMixture, collect
-from lit_attention.eval.rollout import draw_episodes
 from lit_attention.preprocess import DataRequest, InputSpec
 from lit_attention.sim.expert import ExpertPolicy, expert_action
 from lit_attention.sim.scenes import get_scene

@@ -16,15 +16,9 @@ import pytest
 
 from lit_attention import keys
 from lit_attention.cli import main
-from lit_attention.data.cache import (
-    ARRAY_FILES,
-    DatasetError,
-    atomic_save_npz,
-    atomic_write_json,
-    open_dataset,
-    partial_path,
-)
+from lit_attention.data.cache import ARRAY_FILES, DatasetError, open_dataset, partial_path
 from lit_attention.data.generate import generate_dataset
+from lit_attention.data.writing import atomic_save_npz, atomic_write_json
 
 from .conftest import TINY
 

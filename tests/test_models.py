@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.demonstrations import DemonstrationDataModule, split_demos
+from datamodules.demonstrations import DemonstrationDataModule
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import demo_spec
+from lit_attention.data.splits import split_demos
 from lit_attention.models.base import alignment_loss
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy

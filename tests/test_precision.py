@@ -6,7 +6,7 @@ import lightning as L
 import pytest
 import torch
 
-from datamodules.demonstrations import TensorDictDataset, batch_loader
+from datamodules.samplers import TensorDictDataset, batch_loader
 from lit_attention import precision
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy

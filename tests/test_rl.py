@@ -9,9 +9,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env as gymnasium_check_env
 from stable_baselines3.common.env_checker import check_env as sb3_check_env
 
-from datamodules.demonstrations import split_demos
 from lit_attention import keys
 from lit_attention.cli import main
+from lit_attention.data.splits import split_demos
 from lit_attention.rl.crop_env import CropEnv
 from tests.tiny import logged_events
 

@@ -19,10 +19,10 @@ import numpy as np
 import pytest
 
 from lit_attention import keys
-from lit_attention.data.generate import episode_rng
-from lit_attention.eval.rollout import RolloutError, RolloutRunner, evaluate_policy, snapshot_of
+from lit_attention.eval.rollout import RolloutError, RolloutRunner, evaluate_policy
+from lit_attention.eval.snapshots import snapshot_of
 from lit_attention.sim.camera_robot import CameraIntrinsics
-from lit_attention.sim.scenes import get_scene, sample_episode
+from lit_attention.sim.scenes import episode_rng, get_scene, sample_episode
 from lit_attention.sim.task import Task
 
 TASK = Task("scene1", CameraIntrinsics(64, 48)).with_steps(4)

@@ -12,10 +12,11 @@ from lit_attention.cli import main
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GenerationConfig, generate_dataset
 from lit_attention.data.inspect import crop_informativeness
-from lit_attention.eval.rollout import check_render_settings
+from lit_attention.eval.episodes import check_render_settings
 from lit_attention.evaluation import evaluate_checkpoint
-from lit_attention.sim.scenes import SCENES, target_texture
+from lit_attention.sim.scenes import SCENES
 from lit_attention.sim.task import make_env
+from lit_attention.sim.textures import target_texture
 
 BLANK_32X24_OVERALL = 0.01  # at most 1% blank 32x24 windows over all frames
 BLANK_32X24_CLOSE = 0.02  # and at most 2% within 10 cm of the target centre

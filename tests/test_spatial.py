@@ -9,11 +9,8 @@ import numpy as np
 import pytest
 import torch
 
-from datamodules.demonstrations import (
-    ConsecutiveFrames,
-    DemoBatchSampler,
-    DemonstrationDataModule,
-)
+from datamodules.demonstrations import DemonstrationDataModule
+from datamodules.samplers import ConsecutiveFrames, DemoBatchSampler
 from lit_attention import keys
 from lit_attention.cli import main
 from lit_attention.data.cache import open_dataset
@@ -281,7 +278,7 @@ def test_the_keypoint_controller_trains_and_rolls_out(tiny_dsae, tiny_dataset, t
 
 
 def test_the_heuristic_crop_follows_a_keypoint_not_the_target(tiny_dsae, tiny_dataset):
-    from lit_attention.eval.rollout import ModuleSnapshot
+    from lit_attention.eval.snapshots import ModuleSnapshot
 
     policy = HeuristicCropPolicy(str(tiny_dsae), feature_index=2).eval()
     dataset = open_dataset(tiny_dataset)

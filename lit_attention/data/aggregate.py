@@ -25,11 +25,11 @@ from lit_attention.data.cache import (
     MANIFEST,
     TEST_TRAJECTORIES,
     Dataset,
-    atomic_write_json,
     partial_path,
     publish,
     write_arrays,
 )
+from lit_attention.data.writing import atomic_write_json
 from lit_attention.sim.scenes import EpisodeSpec
 
 

@@ -29,18 +29,18 @@ from lit_attention.data.cache import (
     MANIFEST,
     TEST_TRAJECTORIES,
     DatasetError,
-    atomic_save_npz,
-    atomic_write_json,
     partial_path,
     publish,
     write_arrays,
 )
+from lit_attention.data.writing import atomic_save_npz, atomic_write_json
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.expert import MAX_NOISE, demonstrate
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
     EpisodeSpec,
+    episode_rng,
     get_scene,
     sample_episode,
 )
@@ -109,13 +109,6 @@ class GenerationConfig:
 
 GENERATION_DEFAULTS = GenerationConfig()
 """The defaults of ``generate``, of the DataModule's generation options and of the benchmarks."""
-
-
-def episode_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
-    """The random stream of episode ``index``: independent of workers and of resumption.
-    ``stream > 0`` gives another independent stream of the same episode."""
-    key = (index,) if stream == 0 else (index, stream)
-    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
 def demo_spec(config: GenerationConfig, index: int) -> tuple[EpisodeSpec, np.random.Generator]:

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-
 import cv2
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.data.cache import Dataset, atomic_write_bytes
+from lit_attention.data.cache import Dataset
 from lit_attention.preprocess import BASE_SIZE, crop_boxes, resize_images
 from lit_attention.sim.scenes import get_scene
 
@@ -181,11 +179,3 @@ def preview_montage(dataset: Dataset, demos: int = 8, columns: int = 4, scale: i
         tiles.append(np.zeros_like(tiles[0]))
     rows = [np.concatenate(tiles[i : i + columns], axis=1) for i in range(0, len(tiles), columns)]
     return np.concatenate(rows, axis=0)
-
-
-def write_png(path: str | Path, image_rgb: np.ndarray) -> None:
-    """Encode and write an RGB image atomically."""
-    ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image_rgb[:, :, ::-1]))
-    if not ok:
-        raise RuntimeError(f"could not encode {path} as PNG")
-    atomic_write_bytes(Path(path), encoded.tobytes())

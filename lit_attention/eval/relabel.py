@@ -16,11 +16,10 @@ from typing import Any
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.data.generate import episode_rng
 from lit_attention.eval.rollout import run_episode
 from lit_attention.policy import Policy
 from lit_attention.sim.expert import Demonstration, ExpertPolicy
-from lit_attention.sim.scenes import EpisodeSpec, get_scene
+from lit_attention.sim.scenes import EpisodeSpec, episode_rng, get_scene
 from lit_attention.sim.task import Task, make_env
 
 DAGGER_SEED = 11

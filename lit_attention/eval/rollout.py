@@ -14,7 +14,6 @@ evaluation kills its pool, so no worker outlives it.
 from __future__ import annotations
 
 import contextlib
-import io
 import multiprocessing
 import time
 import uuid
@@ -23,26 +22,15 @@ from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessP
 from concurrent.futures import TimeoutError as FutureTimeoutError
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any
 
-from lit_attention.data.cache import Dataset
-from lit_attention.data.generate import episode_rng
 from lit_attention.eval.metrics import EpisodeResult, episode_result
-from lit_attention.policy import Policy, import_class, qualified_name
+from lit_attention.eval.snapshots import PolicySnapshot, snapshot_of
+from lit_attention.policy import Policy
 from lit_attention.sim.env import ReachingEnv
-from lit_attention.sim.scenes import (
-    EpisodeSpec,
-    add_random_distractors,
-    get_scene,
-    sample_distractors,
-    sample_episode,
-)
+from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task, make_env
 
-TEST_DISTRACTORS = ("dataset", "scene", "random")
-"""``dataset``: the episodes' own distractors; ``scene``: the scene's fixed distractors placed
-afresh; ``random``: the episodes' distractors plus three random ones each."""
-_INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
 _WATCH_S = 0.25  # how often the parent reads the workers' episode start times
 
 
@@ -56,98 +44,6 @@ before its first episode; generous, since a loaded machine starts processes slow
 
 class RolloutError(RuntimeError):
     """An evaluation that could not complete (workers died twice, or an episode hung)."""
-
-
-def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
-    """Refuse to evaluate a policy on frames rendered unlike its training frames
-    (``trained_on``: the render settings its checkpoint recorded; ``None`` skips the check)."""
-    here = dataset.render_settings
-    if trained_on is None or trained_on == here:
-        return
-    differences = [
-        f"{part}.{key} {value!r} in training, {here.get(part, {}).get(key)!r} here"
-        for part, settings in trained_on.items()
-        for key, value in settings.items()
-        if here.get(part, {}).get(key) != value
-    ]
-    raise ValueError(
-        f"{dataset.root} is rendered differently from the policy's training data "
-        f"({'; '.join(differences)}); evaluate on a dataset generated with the same settings"
-    )
-
-
-_SEED_ROLES = {"seed": "demonstration", "test_seed": "test"}
-
-
-def check_seed_apart(dataset: Dataset, seed: int, role: str, others=tuple(_SEED_ROLES)) -> None:
-    """Refuse a seed for fresh ``role`` episodes that equals the dataset's demonstration or
-    test seed: the same seed draws the same episodes."""
-    generator = dataset.manifest["generator"]
-    for key in others:
-        if seed == generator[key]:
-            raise ValueError(
-                f"the {role} seed {seed} is the dataset's {_SEED_ROLES[key]} seed, so its "
-                f"episodes would be the {_SEED_ROLES[key]} episodes; choose another seed"
-            )
-
-
-def draw_episodes(dataset: Dataset, count: int, seed: int, first: int = 0) -> list[EpisodeSpec]:
-    """``count`` fresh episodes from ``seed`` with the dataset's scene and distractor mode,
-    episodes ``first`` .. ``first + count - 1`` of that seed's sequence."""
-    scene, mode = get_scene(dataset.scene), dataset.manifest["generator"]["distractors"]
-    return [sample_episode(scene, mode, episode_rng(seed, j)) for j in range(first, first + count)]
-
-
-def validation_episodes(dataset: Dataset, count: int, seed: int) -> list[EpisodeSpec]:
-    """Held-out validation episodes for closed-loop checkpoint selection during training:
-    drawn from their own seed, never the demonstrations' or the test trajectories'."""
-    if count < 1:
-        raise ValueError(f"validation episodes must be at least 1, got {count}")
-    check_seed_apart(dataset, seed, "validation")
-    return draw_episodes(dataset, count, seed)
-
-
-def test_episodes(
-    dataset: Dataset,
-    trajectories: int | None = None,
-    test_distractors: str = "dataset",
-    test_seed: int | None = None,
-) -> list[EpisodeSpec]:
-    """The episodes to evaluate on.
-
-    By default the dataset's stored test trajectories; ``test_seed`` draws fresh ones (with
-    the dataset's distractor mode); ``trajectories`` keeps the first N; ``test_distractors``
-    then changes their distractors (see :data:`TEST_DISTRACTORS`).
-    """
-    if test_distractors not in TEST_DISTRACTORS:
-        raise ValueError(
-            f"unknown test distractors {test_distractors!r}; "
-            f"choose one of {', '.join(TEST_DISTRACTORS)}"
-        )
-    scene = get_scene(dataset.scene)
-    stored = dataset.test_trajectories
-    count = len(stored) if trajectories is None else trajectories
-    if count < 1:
-        raise ValueError(f"trajectories must be at least 1, got {count}")
-    if test_seed is None:
-        if count > len(stored):
-            raise ValueError(
-                f"the dataset stores {len(stored)} test trajectories, {count} were asked for; "
-                "pass --test-seed to draw new ones"
-            )
-        specs, seed = list(stored[:count]), int(dataset.manifest["generator"]["test_seed"])
-    else:
-        check_seed_apart(dataset, test_seed, "test", ("seed",))
-        specs, seed = draw_episodes(dataset, count, test_seed), test_seed
-    rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
-    if test_distractors == "scene":
-        return [
-            EpisodeSpec(s.start_offset, sample_distractors(scene, "scene", rng))
-            for s, rng in zip(specs, rngs, strict=True)
-        ]
-    if test_distractors == "random":
-        return [add_random_distractors(s, scene, rng) for s, rng in zip(specs, rngs, strict=True)]
-    return specs
 
 
 def run_episode(
@@ -171,65 +67,6 @@ def run_episode(
     if on_frame is not None:
         on_frame(obs)
     return episode_result(distances, success, start_yaw=spec.start_offset[5])
-
-
-# --- policies across processes ------------------------------------------------------------
-class PolicySnapshot(Protocol):
-    """What travels to a rollout worker: anything picklable that rebuilds the policy there."""
-
-    def build(self) -> Policy: ...
-
-
-@dataclass(frozen=True)
-class ModuleSnapshot:
-    """A torch module policy as class path, init kwargs and its weights, serialised.
-
-    The weights travel as ``torch.save`` bytes, not tensors: multiprocessing pickles tensors
-    through shared memory, and after that the training process's own steps ran at half speed
-    (measured: 150 CoordConv 32x24 steps took 2.2 s instead of 1.1 s with the pool idle).
-    """
-
-    class_path: str
-    init_kwargs: dict
-    weights: bytes
-
-    @classmethod
-    def of(cls, policy: Any) -> ModuleSnapshot:
-        import torch
-
-        buffer = io.BytesIO()
-        torch.save({k: v.detach().cpu() for k, v in policy.state_dict().items()}, buffer)
-        # LightningCLI records private keys such as ``_class_path`` beside the init kwargs.
-        kwargs = {k: v for k, v in policy.hparams.items() if not k.startswith("_")}
-        return cls(qualified_name(type(policy)), kwargs, buffer.getvalue())
-
-    def build(self) -> Policy:
-        import torch
-
-        policy = import_class(self.class_path)(**self.init_kwargs)
-        state = torch.load(io.BytesIO(self.weights), map_location="cpu", weights_only=True)
-        policy.load_state_dict(state)
-        return policy.eval()
-
-
-@dataclass(frozen=True)
-class PickledPolicy:
-    """A plain-Python policy, sent as itself."""
-
-    policy: Any
-
-    def build(self) -> Policy:
-        return self.policy
-
-
-def snapshot_of(policy: Any) -> PolicySnapshot:
-    """The policy's own ``snapshot()``; a module's class, hyperparameters and weights; or the
-    object itself."""
-    if callable(getattr(policy, "snapshot", None)):
-        return policy.snapshot()
-    if hasattr(policy, "hparams") and callable(getattr(policy, "state_dict", None)):
-        return ModuleSnapshot.of(policy)
-    return PickledPolicy(policy)
 
 
 _WORKER: dict = {}

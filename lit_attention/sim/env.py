@@ -22,11 +22,9 @@ from lit_attention.sim.scenes import (
     EpisodeSpec,
     PlacedDistractor,
     SceneSpec,
-    floor_texture,
     get_scene,
-    table_texture,
-    target_texture,
 )
+from lit_attention.sim.textures import floor_texture, table_texture, target_texture
 
 SUCCESS_DISTANCE = 0.03
 """An episode succeeds when the final distance to the target point is below 3 cm (thesis)."""

@@ -1,0 +1,65 @@
+"""Writing files so that readers see either the old file or the whole new one (results,
+manifests, shards, films, figures)."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import cv2
+import numpy as np
+
+
+# --- atomic writes ------------------------------------------------------------------------
+def _new_file_mode() -> int:
+    """The mode ``open()`` would give a new file (0666 less the umask), for the temporary file."""
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+def _atomic_write(path: Path, write: Callable[[BinaryIO], None], sync: bool) -> None:
+    """Write through ``write`` to a temporary file beside ``path``, then rename it over ``path``.
+
+    Readers see either the old file or the whole new one. ``mkstemp`` creates its file 0600;
+    the file gets the mode a plain ``open()`` would give it, so results stay readable to others.
+    """
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.fchmod(fd, _new_file_mode())
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
+            if sync:
+                handle.flush()
+                os.fsync(handle.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def atomic_write_bytes(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` so readers see either the old file or the whole new one."""
+    _atomic_write(path, lambda handle: handle.write(data), sync=True)
+
+
+def atomic_write_json(path: Path, payload: Any) -> None:
+    atomic_write_bytes(path, (json.dumps(payload, indent=2, sort_keys=True) + "\n").encode())
+
+
+def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Save arrays to an uncompressed ``.npz`` atomically (used for per-demo shards)."""
+    _atomic_write(path, lambda handle: np.savez(handle, **arrays), sync=False)
+
+
+def write_png(path: str | Path, image_rgb: np.ndarray) -> None:
+    """Encode and write an RGB image atomically."""
+    ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image_rgb[:, :, ::-1]))
+    if not ok:
+        raise RuntimeError(f"could not encode {path} as PNG")
+    atomic_write_bytes(Path(path), encoded.tobytes())
