@@ -71,15 +71,8 @@ def _project_files() -> list[Path]:
 
 def _project_imports(path: Path) -> set[str]:
     """The project modules ``path`` imports (``from pkg import mod`` names the module)."""
-    found = set()
-    for node in ast.walk(ast.parse(path.read_text())):
-        if isinstance(node, ast.Import):
-            found.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            found.add(node.module)
-            found.update(f"{node.module}.{alias.name}" for alias in node.names)
     known = {_module_name(p) for p in _project_files()}
-    return {name for name in found if name in known}
+    return {name for name in _imports(path, with_names=True) if name in known}
 
 
 def test_no_module_imports_from_a_higher_layer():
@@ -112,13 +105,16 @@ def test_there_is_no_import_cycle():
         visit(module, [])
 
 
-def _imports(path: Path) -> set[str]:
+def _imports(path: Path, with_names: bool = False) -> set[str]:
+    """Modules ``path`` imports; ``with_names`` adds ``pkg.name`` for ``from pkg import name``."""
     names = set()
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
             names.add(node.module)
+            if with_names:
+                names.update(f"{node.module}.{alias.name}" for alias in node.names)
     return names
 
 
