@@ -1,10 +1,11 @@
-"""The ``lit-attention`` command: the one place where the packages are wired together.
+"""The ``lit-attention`` command: the argparse front end, holding no library logic.
 
 Subcommands: ``generate`` and ``inspect`` (datasets), ``fit``, ``validate`` and ``test``
-(LightningCLI, also reachable as ``lightning fit ...``), ``evaluate`` (closed-loop
-evaluation of a checkpoint) and ``reproduce`` (configs x seeds, tabulated). Bad input ends
-with a one-line ``error: ...`` on stderr and a non-zero exit status, leaving whatever is on
-disk untouched.
+(handed to the LightningCLI of :mod:`lit_attention.training`, also reachable as ``lightning
+fit ...``), ``evaluate`` (closed-loop evaluation of a checkpoint), ``reproduce`` (configs x
+seeds, tabulated), ``dagger`` (DAgger rounds), ``sweep`` and ``rl-crop``. Bad input ends with a
+one-line ``error: ...`` on stderr and a non-zero exit status, leaving whatever is on disk
+untouched.
 """
 
 from __future__ import annotations
