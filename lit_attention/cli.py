@@ -280,15 +280,17 @@ def build_parser() -> argparse.ArgumentParser:
     dg.add_argument(
         "--seed", type=int, default=DAGGER_SEED,
         help="seed of the rollouts' start offsets (not the dataset's seeds nor the validation "
-        "episodes' 7)",
+        "episodes' 7; default %(default)s)",
     )  # fmt: skip
     dg.add_argument(
         "--val-episodes",
         type=int,
         default=VALIDATION_EPISODES,
-        help="validation episodes after each round",
+        help="validation episodes after each round (default %(default)s)",
     )
-    dg.add_argument("--workers", type=int, default=2, help="rollout processes for evaluations")
+    dg.add_argument(
+        "--workers", type=int, default=2, help="rollout processes for evaluations (default 2)"
+    )
     dg.add_argument("--out", required=True, help="rounds, dataset versions and results go here")
     dg.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     dg.set_defaults(func=_dagger)
