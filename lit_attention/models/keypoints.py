@@ -16,10 +16,9 @@ import numpy as np
 import torch
 
 from lit_attention import keys
-from lit_attention.hashing import sha256_file
 from lit_attention.models.base import LEARNING_RATE, BasePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.nn.frozen import DSAE_INPUT, dsae_latents, load_dsae_encoder
+from lit_attention.nn.frozen import DSAE_INPUT, dsae_latents, frozen_dsae, weights_key
 from lit_attention.nn.spatial import ActionHead, keypoint_pixels
 from lit_attention.preprocess import BASE_SIZE, DataRequest
 
@@ -35,23 +34,30 @@ class KeypointPolicy(BasePolicy):
             different number is refused).
         lr: Adam learning rate (original code: 1e-3).
         weight_decay: AdamW weight decay. align_weight: alignment loss.
+        dsae: the DSAE's architecture, recorded from ``dsae_checkpoint`` when the policy is
+            built; a policy checkpoint carries it with the encoder's weights and is rebuilt
+            from it without the DSAE's file (not a setting for configs).
     """
 
     def __init__(
         self,
-        dsae_checkpoint: str,
+        dsae_checkpoint: str | None = None,
         keypoints: int | None = None,
         lr: float = KEYPOINT_LEARNING_RATE,
         weight_decay: float = 0.0,
         align_weight: float = 0.0,
+        dsae: dict | None = None,
     ):
         super().__init__(lr, weight_decay, align_weight)
         self.save_hyperparameters()
-        self.encoder = load_dsae_encoder(dsae_checkpoint, keypoints)
+        self.encoder, self.hparams["dsae"] = frozen_dsae(dsae_checkpoint, dsae, keypoints)
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=2)
         self.input_spec = DSAE_INPUT
-        # The DataModule's feature cache is valid for this DSAE's weights only.
-        self.feature_key = f"dsae-{sha256_file(dsae_checkpoint)[:16]}"
+
+    @property
+    def feature_key(self) -> str:
+        """The DataModule's feature cache is valid for this DSAE's weights only."""
+        return f"dsae-{weights_key(self.encoder)}"
 
     def train(self, mode: bool = True) -> KeypointPolicy:
         super().train(mode)
@@ -92,11 +98,12 @@ class HeuristicCropPolicy(HardAttentionPolicy):
         keypoints: the DSAE's number of keypoints (``None``: the checkpoint's).
         window_width, window_height, encoding, pe_levels, lr, weight_decay, align_weight,
         channels_last: as for ``HardAttentionPolicy``.
+        dsae: the DSAE's architecture, as for ``KeypointPolicy`` (not a setting for configs).
     """
 
     def __init__(
         self,
-        dsae_checkpoint: str,
+        dsae_checkpoint: str | None = None,
         feature_index: int = 0,
         keypoints: int | None = None,
         window_width: int = 32,
@@ -107,11 +114,12 @@ class HeuristicCropPolicy(HardAttentionPolicy):
         weight_decay: float = 0.0,
         align_weight: float = 0.0,
         channels_last: bool = True,
+        dsae: dict | None = None,
     ):
         super().__init__(window_width, window_height, encoding, pe_levels, lr, weight_decay,
                          align_weight, channels_last)  # fmt: skip
         self.save_hyperparameters()
-        self.locator = load_dsae_encoder(dsae_checkpoint, keypoints)
+        self.locator, self.hparams["dsae"] = frozen_dsae(dsae_checkpoint, dsae, keypoints)
         if not 0 <= feature_index < self.locator.keypoints:
             raise ValueError(
                 f"feature_index {feature_index} is not a keypoint of the DSAE "

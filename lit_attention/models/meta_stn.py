@@ -35,9 +35,10 @@ import torch
 import torch.nn.functional as F
 
 from lit_attention import keys
-from lit_attention.models.base import LEARNING_RATE, BasePolicy
+from lit_attention.checkpoints import init_kwargs, read_checkpoint
+from lit_attention.models.base import LEARNING_RATE, BasePolicy, policy_from_checkpoint
 from lit_attention.nn.backbone import ConvPolicyNet
-from lit_attention.nn.frozen import load_dsae_encoder
+from lit_attention.nn.frozen import frozen_dsae
 from lit_attention.nn.meta import meta_loss
 from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import (
@@ -81,6 +82,8 @@ class MetaSTNPolicy(BasePolicy):
         anneal: scale annealing: the window scale starts at 1 and shrinks as
             ``max(scale, exp(-0.02 epoch))``, fed to the regressor as an input; the window's
             pixel size is always that of ``scale``.
+        dsae: the DSAE's architecture, recorded from ``dsae_checkpoint``; a checkpoint is
+            rebuilt from it without the DSAE's file (not a setting for configs).
     """
 
     automatic_optimization = False
@@ -97,13 +100,14 @@ class MetaSTNPolicy(BasePolicy):
         guide_keypoint: int | None = None,
         guide_epochs: int = GUIDE_EPOCHS,
         anneal: bool = False,
+        dsae: dict | None = None,
     ):
         super().__init__(lr=controller_lr)
         if localisation not in LOCALISATIONS:
             raise ValueError(
                 f"unknown localisation {localisation!r}; choose from {list(LOCALISATIONS)}"
             )
-        if localisation == "dsae" and dsae_checkpoint is None:
+        if localisation == "dsae" and dsae_checkpoint is None and dsae is None:
             raise ValueError("localisation: dsae needs model.dsae_checkpoint")
         if sampler not in SAMPLERS:
             raise ValueError(f"unknown sampler {sampler!r}; choose from {sorted(SAMPLERS)}")
@@ -123,8 +127,11 @@ class MetaSTNPolicy(BasePolicy):
         self.guide_keypoint = guide_keypoint
         self.guide_epochs = guide_epochs if guide_keypoint is not None else 0
         self.input_spec = STN_INPUT
+        self.dsae_architecture: dict | None = None  # the DSAE's, recorded to rebuild without it
         if localisation == "dsae":
-            encoder = load_dsae_encoder(dsae_checkpoint).requires_grad_(True)
+            encoder, self.dsae_architecture = frozen_dsae(dsae_checkpoint, dsae)
+            self.hparams["dsae"] = self.dsae_architecture
+            encoder.requires_grad_(True)
             if guide_keypoint is not None and not 0 <= guide_keypoint < encoder.keypoints:
                 raise ValueError(
                     f"guide_keypoint {guide_keypoint} is not a keypoint of the DSAE "
@@ -255,14 +262,27 @@ class RetrainedSTNPolicy(BasePolicy):
     Args:
         stn_checkpoint: a ``MetaSTNPolicy`` checkpoint.
         lr: Adam learning rate (original code: 1e-4).
+        stn: the MetaSTN's hyperparameters, recorded from ``stn_checkpoint``; a checkpoint
+            carries them with the transformer's weights and is rebuilt from them without the
+            MetaSTN's file (not a setting for configs).
     """
 
-    def __init__(self, stn_checkpoint: str, lr: float = LEARNING_RATE):
+    def __init__(
+        self, stn_checkpoint: str | None = None, lr: float = LEARNING_RATE, stn: dict | None = None
+    ):
         super().__init__(lr)
         self.save_hyperparameters()
-        stn = MetaSTNPolicy.load_policy(stn_checkpoint)
-        self.net = stn.net.requires_grad_(True)
-        self.net.current_scale.fill_(stn.scale)  # annealed or not, the final scale
+        if stn is None and stn_checkpoint is None:
+            raise ValueError("the retraining stage needs model.stn_checkpoint (a MetaSTN's)")
+        if stn is None:  # read the file, and keep what rebuilds the MetaSTN without it
+            checkpoint = read_checkpoint(stn_checkpoint)
+            meta = policy_from_checkpoint(checkpoint, MetaSTNPolicy)
+            stn = {**init_kwargs(checkpoint), "dsae": meta.dsae_architecture}
+        else:  # its weights come with this policy's state_dict
+            meta = MetaSTNPolicy(**stn)
+        self.hparams["stn"] = stn
+        self.net = meta.net.requires_grad_(True)
+        self.net.current_scale.fill_(meta.scale)  # annealed or not, the final scale
         width, height = self.net.transformer.width, self.net.transformer.height
         self.net.controller = ConvPolicyNet(STN_INPUT.channels, width, height)
         self.input_spec = STN_INPUT

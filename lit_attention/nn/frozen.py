@@ -1,9 +1,14 @@
 """Frozen DSAE encoders read from a ``DeepSpatialAutoencoder`` checkpoint, and their keypoints
 of raw frames: what the keypoint controller, the heuristic crop, MetaSTN's localisation, the
-RL cropping agent and the crop controller on its windows share."""
+RL cropping agent and the crop controller on its windows share.
+
+A policy on a DSAE records the encoder's architecture (:func:`frozen_dsae`) in its own
+hyperparameters, and the encoder's weights are part of its ``state_dict``: its checkpoint is
+self-contained, rebuilt without the DSAE's file."""
 
 from __future__ import annotations
 
+import hashlib
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +39,36 @@ def dsae_latents(
         )
         chunks.append(encoder(torch.from_numpy(inputs[keys.INPUT]).to(device)))
     return torch.cat(chunks)
+
+
+def frozen_dsae(
+    checkpoint_path: str | Path | None, architecture: dict | None, keypoints: int | None = None
+) -> tuple[DSAEEncoder, dict]:
+    """A frozen DSAE encoder and its architecture (``keypoints``, ``channels_last``).
+
+    With ``architecture`` (recorded in a policy's checkpoint, which carries the encoder's
+    weights) the encoder is built without reading any file, its weights to come with the
+    policy's ``state_dict``; otherwise it is read from ``checkpoint_path``."""
+    if architecture is not None:
+        keypoints, channels_last = architecture["keypoints"], architecture["channels_last"]
+        encoder = DSAEEncoder(keypoints, channels_last=channels_last)
+        return encoder.requires_grad_(False).eval(), dict(architecture)
+    if checkpoint_path is None:
+        raise ValueError("a DSAE is needed: pass model.dsae_checkpoint (a DeepSpatialAutoencoder "
+                         "checkpoint)")  # fmt: skip
+    encoder = load_dsae_encoder(checkpoint_path, keypoints)
+    channels_last = encoder.memory_format == torch.channels_last
+    return encoder, {"keypoints": encoder.keypoints, "channels_last": channels_last}
+
+
+def weights_key(module: torch.nn.Module) -> str:
+    """A short key of a module's current weights (the DataModule's feature cache is valid for
+    these weights only)."""
+    digest = hashlib.sha256()
+    for name, tensor in module.state_dict().items():
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()[:16]
 
 
 def load_dsae_encoder(checkpoint_path: str | Path, keypoints: int | None = None) -> DSAEEncoder:
