@@ -15,8 +15,8 @@ from lit_attention.cli import main
 from lit_attention.models.dsae import DeepSpatialAutoencoder
 from lit_attention.models.meta_stn import MetaSTNPolicy, RetrainedSTNPolicy
 from lit_attention.nn.backbone import count_parameters
+from lit_attention.nn.dsae import keypoint_pixels
 from lit_attention.nn.meta import adapted_parameters, meta_loss
-from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import AttentionTransformer
 from tests.conftest import synthetic_batch
 from tests.tiny import ROOT, logged_events, tiny_override

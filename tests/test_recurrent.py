@@ -15,11 +15,9 @@ from lit_attention.nn.recurrent import (
     RECURRENT_BASELINE_HIDDEN,
     RECURRENT_CROP_HIDDEN,
     RECURRENT_FULL_HIDDEN,
-    SOFT_CONTEXT_HIDDEN,
-    SOFT_MASK_HIDDEN,
     RecurrentHead,
-    SoftAttentionNet,
 )
+from lit_attention.nn.soft_attention import SOFT_CONTEXT_HIDDEN, SOFT_MASK_HIDDEN, SoftAttentionNet
 
 
 def recurrent_baseline_size(channels: int, width: int, height: int, hidden: int) -> int:

@@ -23,14 +23,14 @@ from lit_attention.models.dsae import (
 )
 from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy
 from lit_attention.nn.backbone import count_parameters
-from lit_attention.nn.frozen import load_dsae_encoder
-from lit_attention.nn.spatial import (
+from lit_attention.nn.dsae import (
     DSAEDecoder,
     DSAEEncoder,
     SpatialSoftArgmax,
     keypoint_pixels,
     map_size,
 )
+from lit_attention.nn.frozen import load_dsae_encoder
 from lit_attention.preprocess import DataRequest, InputSpec, network_inputs
 from tests.tiny import ROOT, logged_events, tiny_override
 

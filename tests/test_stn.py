@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from lit_attention.nn.spatial import DSAEEncoder
+from lit_attention.nn.dsae import DSAEEncoder
 from lit_attention.nn.stn import (
     AttentionTransformer,
     BilinearSampler,

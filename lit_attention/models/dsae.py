@@ -22,8 +22,7 @@ import torch.nn.functional as F
 from torchmetrics import Metric
 
 from lit_attention import keys
-from lit_attention.nn.frozen import DSAE_INPUT
-from lit_attention.nn.spatial import (
+from lit_attention.nn.dsae import (
     DSAE_KEYPOINTS,
     RECONSTRUCTION_SIZE,
     SOFTMAX_TEMPERATURE,
@@ -32,6 +31,7 @@ from lit_attention.nn.spatial import (
     DSAEEncoder,
     keypoint_pixels,
 )
+from lit_attention.nn.frozen import DSAE_INPUT
 from lit_attention.preprocess import DataRequest
 
 DSAE_LEARNING_RATE = 1e-3  # Adam 1e-3 (original code section 4)

@@ -18,8 +18,8 @@ import torch
 from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE, BasePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
+from lit_attention.nn.dsae import ActionHead, keypoint_pixels
 from lit_attention.nn.frozen import DSAE_INPUT, dsae_latents, frozen_dsae, weights_key
-from lit_attention.nn.spatial import ActionHead, keypoint_pixels
 from lit_attention.preprocess import BASE_SIZE, DataRequest
 
 KEYPOINT_LEARNING_RATE = 1e-3  # keypoint controller: Adam 1e-3 (original code section 4)

@@ -38,9 +38,9 @@ from lit_attention import keys
 from lit_attention.checkpoints import init_kwargs, read_checkpoint
 from lit_attention.models.base import LEARNING_RATE, BasePolicy, policy_from_checkpoint
 from lit_attention.nn.backbone import ConvPolicyNet
+from lit_attention.nn.dsae import keypoint_pixels
 from lit_attention.nn.frozen import frozen_dsae
 from lit_attention.nn.meta import meta_loss
-from lit_attention.nn.spatial import keypoint_pixels
 from lit_attention.nn.stn import (
     SAMPLERS,
     KeypointLocalisation,

@@ -19,12 +19,8 @@ import torch
 
 from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE, RecurrentState, SequencePolicy
-from lit_attention.nn.recurrent import (
-    SOFT_CONTEXT_HIDDEN,
-    SOFT_MASK_HIDDEN,
-    AttentionMode,
-    SoftAttentionNet,
-)
+from lit_attention.nn.recurrent import AttentionMode
+from lit_attention.nn.soft_attention import SOFT_CONTEXT_HIDDEN, SOFT_MASK_HIDDEN, SoftAttentionNet
 from lit_attention.policy import Gaze
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 

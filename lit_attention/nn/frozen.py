@@ -16,7 +16,7 @@ import torch
 
 from lit_attention import keys
 from lit_attention.checkpoints import CheckpointError, read_checkpoint
-from lit_attention.nn.spatial import DSAEEncoder
+from lit_attention.nn.dsae import DSAEEncoder
 from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs
 
 DSAE_INPUT = InputSpec("full", *BASE_SIZE)  # the whole 128x96 image
