@@ -13,174 +13,21 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
-from pathlib import Path
 
-from lit_attention.config_errors import LIGHTNING_COMMANDS, UsageError
-from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GENERATION_DEFAULTS, GenerationConfig, generate_dataset
+from lit_attention import commands
+from lit_attention.config_errors import LIGHTNING_COMMANDS
+from lit_attention.data.generate import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
-from lit_attention.eval.rollout import RolloutError
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
 
 
-def _generate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    config = GenerationConfig(
-        scene=args.scene,
-        distractors=args.distractors,
-        demos=args.demos,
-        test_trajectories=args.test_trajectories,
-        seed=args.seed,
-        test_seed=args.test_seed,
-        width=args.width,
-        height=args.height,
-        supersample=args.supersample,
-        expert_noise=args.expert_noise,
-    )
-    bar = tqdm(total=args.demos, unit="demo", desc=f"generate {args.scene}", disable=args.quiet)
-
-    def progress(done: int, total: int) -> None:
-        bar.n = done
-        bar.refresh()
-
-    try:
-        root = generate_dataset(
-            config, args.out, args.workers, args.overwrite, args.resume, progress=progress
-        )
-    finally:
-        bar.close()
-    dataset = open_dataset(root, verify=False)
-    print(f"wrote {len(dataset)} samples from {dataset.num_demos} demos to {root}")
-    return 0
-
-
-def _inspect(args: argparse.Namespace) -> int:
-    import json
-
-    from lit_attention.data.inspect import format_summary, preview_montage, summarise
-    from lit_attention.data.writing import write_png
-
-    dataset = open_dataset(args.root, verify=not args.no_verify)
-    summary = summarise(dataset)
-    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
-    if args.preview:
-        write_png(args.preview, preview_montage(dataset, demos=args.preview_demos))
-        print(f"preview written to {args.preview}")
-    return 0
-
-
-def _evaluate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from lit_attention.evaluation import evaluate_checkpoint
-
-    bar = tqdm(total=args.trajectories, unit="episode", desc="evaluate", disable=args.quiet)
-    try:
-        summary = evaluate_checkpoint(
-            args.ckpt, data=args.data, trajectories=args.trajectories,
-            test_distractors=args.test_distractors, test_seed=args.test_seed,
-            workers=args.workers, steps=args.steps, out=args.out, progress=bar.update,
-            films=args.films,
-        )  # fmt: skip
-    finally:
-        bar.close()
-    print(
-        f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
-        f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
-    )
-    if args.films:
-        stem = Path(args.out).with_suffix("")
-        print(f"wrote {args.films} films: {stem}_film_NN.gif and .png (NN from 00)")
-    bands = summary["success_by_start_yaw"]
-    phases = summary["failures_by_phase"]
-    print(
-        "by |start yaw| (rad): " + ", ".join(
-            f"{band} {stats['success_rate'] or 0:.2f} ({stats['episodes']})"
-            for band, stats in bands.items()
-        ) + f"; failures: far {phases['far']}, slow-down {phases['slow_down']}, "
-        f"hover {phases['hover']}"
-    )  # fmt: skip
-    return 0
-
-
-def _reproduce(args: argparse.Namespace) -> int:
-    from lit_attention.grid import run_grid
-
-    for setting in args.test_distractors:
-        if setting not in TEST_DISTRACTORS:
-            raise UsageError(
-                f"unknown test distractors {setting!r}; choose one of {', '.join(TEST_DISTRACTORS)}"
-            )
-    run_grid(
-        args.config, args.seeds, args.out, overrides=args.override or [None],
-        settings=["dataset", *[s for s in args.test_distractors if s != "dataset"]],
-        extra=args.extra,
-    )  # fmt: skip
-    return 0
-
-
-def _dagger(args: argparse.Namespace) -> int:
-    from lit_attention.dagger import DaggerConfig, run_dagger
-
-    config = DaggerConfig(
-        configs=tuple(args.config), rounds=args.rounds, episodes=args.episodes, beta=args.beta,
-        warm_start=args.warm_start, seed=args.seed, val_episodes=args.val_episodes,
-        fit_args=tuple(args.extra),
-    )  # fmt: skip
-    config.validate()  # before Lightning is imported: bad input fails at once
-    try:
-        run_dagger(config, args.out, workers=args.workers)
-    except _lightning_errors() as error:
-        raise UsageError(config_error_line(error)) from None
-    return 0
-
-
-def _sweep(args: argparse.Namespace) -> int:
-    from lit_attention.sweeps import run_sweep
-
-    try:
-        run_sweep(
-            args.kind, args.config, args.out, trials=args.trials, storage=args.storage,
-            study_name=args.study, workers=1 if args.worker else args.workers,
-            fit_args=args.extra, keypoints=args.keypoints, seed=args.seed,
-            evaluate=not args.no_evaluate, worker_only=args.worker,
-        )  # fmt: skip
-    except _lightning_errors() as error:
-        raise UsageError(config_error_line(error)) from None
-    return 0
-
-
-def _rl_crop(args: argparse.Namespace) -> int:
-    from lit_attention.data.cache import open_dataset
-    from lit_attention.data.splits import split_demos
-    from lit_attention.rl.agent import dsae_features, train_crop_agent
-
-    if args.observation not in ("image", "keypoints"):
-        raise UsageError(f"unknown observation {args.observation!r}; choose image or keypoints")
-    if (args.observation == "keypoints") != (args.dsae_checkpoint is not None):
-        raise UsageError("--observation keypoints needs --dsae-checkpoint, and only it does")
-    train, val, _ = split_demos(len(open_dataset(args.data).demo_slices()), 0.8)
-    features = None if args.dsae_checkpoint is None else dsae_features(args.dsae_checkpoint)
-    summary = train_crop_agent(
-        args.data, (train, val), args.algo, args.timesteps, args.out, features=features,
-        inner_epochs=args.inner_epochs, every=args.every, seed=args.seed,
-        buffer_size=args.buffer_size,
-    )  # fmt: skip
-    print(
-        f"{args.algo}: validation crop-to-target distance {summary['val_pixel_distance']:.1f} px "
-        f"(the image centre: {summary['centre_pixel_distance']:.1f} px); wrote {args.out}"
-    )
-    return 0
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
-    commands = parser.add_subparsers(dest="command", required=True)
+    subcommands = parser.add_subparsers(dest="command", required=True)
 
-    gen = commands.add_parser("generate", help="record expert demonstrations into a dataset")
+    gen = subcommands.add_parser("generate", help="record expert demonstrations into a dataset")
     d = GENERATION_DEFAULTS
     gen.add_argument("--scene", default=d.scene, help=f"one of {', '.join(SCENES)}")
     gen.add_argument(
@@ -211,17 +58,17 @@ def build_parser() -> argparse.ArgumentParser:
     mode.add_argument("--overwrite", action="store_true", help="replace an existing dataset")
     mode.add_argument("--resume", action="store_true", help="continue an interrupted generation")
     gen.add_argument("--quiet", action="store_true", help="no progress bar")
-    gen.set_defaults(func=_generate)
+    gen.set_defaults(func=commands.generate)
 
-    ins = commands.add_parser("inspect", help="print statistics and write a preview montage")
+    ins = subcommands.add_parser("inspect", help="print statistics and write a preview montage")
     ins.add_argument("root", help="dataset directory")
     ins.add_argument("--preview", help="write a PNG montage of first frames here")
     ins.add_argument("--preview-demos", type=int, default=8, help="demos in the montage")
     ins.add_argument("--json", action="store_true", help="print the summary as JSON")
     ins.add_argument("--no-verify", action="store_true", help="skip checksum verification")
-    ins.set_defaults(func=_inspect)
+    ins.set_defaults(func=commands.inspect)
 
-    ev = commands.add_parser("evaluate", help="closed-loop evaluation of a checkpoint")
+    ev = subcommands.add_parser("evaluate", help="closed-loop evaluation of a checkpoint")
     ev.add_argument("--ckpt", required=True, help="checkpoint written by `fit`")
     ev.add_argument("--data", help="dataset directory (default: the one the model trained on)")
     ev.add_argument("--trajectories", type=int, help="number of test trajectories (default: all)")
@@ -239,9 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
         "with the policy's window or attention drawn",
     )  # fmt: skip
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
-    ev.set_defaults(func=_evaluate)
+    ev.set_defaults(func=commands.evaluate)
 
-    rep = commands.add_parser(
+    rep = subcommands.add_parser(
         "reproduce", help="train configs over several seeds and tabulate mean +/- std"
     )
     rep.add_argument("--config", action="append", required=True, help="a config (repeatable)")
@@ -256,9 +103,9 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
-    rep.set_defaults(func=_reproduce)
+    rep.set_defaults(func=commands.reproduce)
 
-    dg = commands.add_parser(
+    dg = subcommands.add_parser(
         "dagger", help="DAgger: retrain on the policy's own rollouts, relabelled by the expert"
     )
     dg.add_argument("--config", action="append", required=True, help="a config (repeatable)")
@@ -293,9 +140,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     dg.add_argument("--out", required=True, help="rounds, dataset versions and results go here")
     dg.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
-    dg.set_defaults(func=_dagger)
+    dg.set_defaults(func=commands.dagger)
 
-    sw = commands.add_parser(
+    sw = subcommands.add_parser(
         "sweep", help="Optuna sweep of a crop network's window size or of its DSAE keypoint"
     )
     sw.add_argument("kind", help="what the trials vary: window-size or feature-index")
@@ -314,9 +161,9 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument("--seed", type=int, default=0, help="sampler seed")
     sw.add_argument("--no-evaluate", action="store_true", help="skip the best trial's rollouts")
     sw.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
-    sw.set_defaults(func=_sweep, extra=[])  # `fit` arguments after `--` (see main)
+    sw.set_defaults(func=commands.sweep, extra=[])  # `fit` arguments after `--` (see main)
 
-    rl = commands.add_parser("rl-crop", help="train the RL cropping agent (SAC or PPO)")
+    rl = subcommands.add_parser("rl-crop", help="train the RL cropping agent (SAC or PPO)")
     rl.add_argument(
         "--algo", required=True, choices=("sac", "ppo"), help="stable-baselines3 algorithm"
     )
@@ -329,10 +176,11 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--every", type=int, default=25_000, help="steps between validation walks")
     rl.add_argument("--seed", type=int, default=0, help="agent and inner-network seed")
     rl.add_argument("--buffer-size", type=int, help="SAC replay buffer (default: 1e6)")
-    rl.set_defaults(func=_rl_crop)
+    rl.set_defaults(func=commands.rl_crop)
 
     for name in LIGHTNING_COMMANDS:
-        commands.add_parser(name, help=f"LightningCLI {name} (see `lit-attention {name} --help`)")
+        help = f"LightningCLI {name} (see `lit-attention {name} --help`)"
+        subcommands.add_parser(name, help=help)
     return parser
 
 
@@ -346,53 +194,20 @@ def lightning_main() -> None:
     sys.exit(_run_lightning(None))
 
 
-def one_line(error: BaseException) -> str:
-    """The line of an error message that names the problem.
-
-    jsonargparse wraps a constructor's ``ValueError`` in a report over every type of a Union
-    ("Does not validate against any of the Union subtypes ... - <ours> - Expected NoneType");
-    the constructor's own message is the useful one.
-    """
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
-    causes = [line[2:] for line in lines if line.startswith("- ") and "NoneType" not in line]
-    return causes[0] if causes else (lines[0] if lines else type(error).__name__)
-
-
-def user_errors() -> tuple[type[BaseException], ...]:
-    """What every command reports as one ``error:`` line (exit 2) instead of a traceback:
-    bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
-    (``OSError``: a full disk, an unwritable directory), and failed rollouts."""
-    return UsageError, ValueError, OSError, RolloutError
-
-
-def _lightning_errors() -> tuple[type[BaseException], ...]:
-    from jsonargparse import ArgumentError
-    from lightning.fabric.utilities.exceptions import MisconfigurationException
-
-    return (*user_errors(), ArgumentError, MisconfigurationException)
-
-
 def _run_lightning(args: Sequence[str] | None) -> int:
-    errors = _lightning_errors()
+    errors = commands.lightning_errors()
     try:
         from lit_attention.training import cli_main
 
         cli_main(None if args is None else list(args))
     except errors as error:
-        print(f"error: {config_error_line(error)}", file=sys.stderr)
+        print(f"error: {commands.config_error_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted; continue with --ckpt_path RUN/checkpoints/last.ckpt",
               file=sys.stderr)  # fmt: skip
         return 130
     return 0
-
-
-def config_error_line(error: BaseException) -> str:
-    """One line for a LightningCLI error; an unknown key gets the nearest valid one."""
-    from lit_attention.config_errors import explain
-
-    return explain(error) or one_line(error)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -411,8 +226,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.extra = extra
     try:
         return args.func(args)
-    except user_errors() as error:
-        print(f"error: {one_line(error)}", file=sys.stderr)
+    except commands.user_errors() as error:
+        print(f"error: {commands.one_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         again = "--resume" if args.command == "generate" else "the same command"

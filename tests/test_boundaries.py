@@ -37,8 +37,9 @@ LAYERS = (
     ("callbacks",),
     ("lit_attention.evaluation",),
     ("lit_attention.training",),
+    ("lit_attention.study",),
     ("lit_attention.grid", "lit_attention.sweeps", "lit_attention.dagger"),
-    ("lit_attention.cli", "lit_attention.__main__"),
+    ("lit_attention.cli", "lit_attention.commands", "lit_attention.__main__"),
 )  # fmt: skip
 """The layer order, lowest first: a module imports from its own layer or the ones below."""
 PROJECT = ("lit_attention", "datamodules", "callbacks")
@@ -146,3 +147,14 @@ def test_no_module_reaches_into_another_through_the_trainer():
         text = path.read_text()
         for reach in reaches:
             assert reach not in text, f"{path.relative_to(ROOT)} uses {reach}"
+
+
+MAX_LINES = 350  # a module longer than this is two rooms
+
+
+def test_no_library_file_is_too_long():
+    for path in _project_files():
+        lines = len(path.read_text().splitlines())
+        assert lines <= MAX_LINES, (
+            f"{path.relative_to(ROOT)} has {lines} lines (at most {MAX_LINES})"
+        )

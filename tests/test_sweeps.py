@@ -13,7 +13,7 @@ import optuna
 import pytest
 
 from lit_attention.cli import main
-from lit_attention.sweeps import JOURNAL, window_size
+from lit_attention.study import JOURNAL, window_size
 from tests.tiny import ROOT
 
 COORD = ROOT / "configs/attention_coord_32x24.yaml"

@@ -1,0 +1,197 @@
+"""What each ``lit-attention`` subcommand runs, from its parsed arguments: thin calls into the
+library, and the one-line reports of user errors every command shares."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from lit_attention.config_errors import UsageError
+from lit_attention.data.cache import open_dataset
+from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.eval.episodes import TEST_DISTRACTORS
+from lit_attention.eval.rollout import RolloutError
+
+
+def generate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    config = GenerationConfig(
+        scene=args.scene,
+        distractors=args.distractors,
+        demos=args.demos,
+        test_trajectories=args.test_trajectories,
+        seed=args.seed,
+        test_seed=args.test_seed,
+        width=args.width,
+        height=args.height,
+        supersample=args.supersample,
+        expert_noise=args.expert_noise,
+    )
+    bar = tqdm(total=args.demos, unit="demo", desc=f"generate {args.scene}", disable=args.quiet)
+
+    def progress(done: int, total: int) -> None:
+        bar.n = done
+        bar.refresh()
+
+    try:
+        root = generate_dataset(
+            config, args.out, args.workers, args.overwrite, args.resume, progress=progress
+        )
+    finally:
+        bar.close()
+    dataset = open_dataset(root, verify=False)
+    print(f"wrote {len(dataset)} samples from {dataset.num_demos} demos to {root}")
+    return 0
+
+
+def inspect(args: argparse.Namespace) -> int:
+    import json
+
+    from lit_attention.data.inspect import format_summary, preview_montage, summarise
+    from lit_attention.data.writing import write_png
+
+    dataset = open_dataset(args.root, verify=not args.no_verify)
+    summary = summarise(dataset)
+    print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
+    if args.preview:
+        write_png(args.preview, preview_montage(dataset, demos=args.preview_demos))
+        print(f"preview written to {args.preview}")
+    return 0
+
+
+def evaluate(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from lit_attention.evaluation import evaluate_checkpoint
+
+    bar = tqdm(total=args.trajectories, unit="episode", desc="evaluate", disable=args.quiet)
+    try:
+        summary = evaluate_checkpoint(
+            args.ckpt, data=args.data, trajectories=args.trajectories,
+            test_distractors=args.test_distractors, test_seed=args.test_seed,
+            workers=args.workers, steps=args.steps, out=args.out, progress=bar.update,
+            films=args.films,
+        )  # fmt: skip
+    finally:
+        bar.close()
+    print(
+        f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
+        f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
+    )
+    if args.films:
+        stem = Path(args.out).with_suffix("")
+        print(f"wrote {args.films} films: {stem}_film_NN.gif and .png (NN from 00)")
+    bands = summary["success_by_start_yaw"]
+    phases = summary["failures_by_phase"]
+    print(
+        "by |start yaw| (rad): " + ", ".join(
+            f"{band} {stats['success_rate'] or 0:.2f} ({stats['episodes']})"
+            for band, stats in bands.items()
+        ) + f"; failures: far {phases['far']}, slow-down {phases['slow_down']}, "
+        f"hover {phases['hover']}"
+    )  # fmt: skip
+    return 0
+
+
+def reproduce(args: argparse.Namespace) -> int:
+    from lit_attention.grid import run_grid
+
+    for setting in args.test_distractors:
+        if setting not in TEST_DISTRACTORS:
+            raise UsageError(
+                f"unknown test distractors {setting!r}; choose one of {', '.join(TEST_DISTRACTORS)}"
+            )
+    run_grid(
+        args.config, args.seeds, args.out, overrides=args.override or [None],
+        settings=["dataset", *[s for s in args.test_distractors if s != "dataset"]],
+        extra=args.extra,
+    )  # fmt: skip
+    return 0
+
+
+def dagger(args: argparse.Namespace) -> int:
+    from lit_attention.dagger import DaggerConfig, run_dagger
+
+    config = DaggerConfig(
+        configs=tuple(args.config), rounds=args.rounds, episodes=args.episodes, beta=args.beta,
+        warm_start=args.warm_start, seed=args.seed, val_episodes=args.val_episodes,
+        fit_args=tuple(args.extra),
+    )  # fmt: skip
+    config.validate()  # before Lightning is imported: bad input fails at once
+    try:
+        run_dagger(config, args.out, workers=args.workers)
+    except lightning_errors() as error:
+        raise UsageError(config_error_line(error)) from None
+    return 0
+
+
+def sweep(args: argparse.Namespace) -> int:
+    from lit_attention.sweeps import run_sweep
+
+    try:
+        run_sweep(
+            args.kind, args.config, args.out, trials=args.trials, storage=args.storage,
+            study_name=args.study, workers=1 if args.worker else args.workers,
+            fit_args=args.extra, keypoints=args.keypoints, seed=args.seed,
+            evaluate=not args.no_evaluate, worker_only=args.worker,
+        )  # fmt: skip
+    except lightning_errors() as error:
+        raise UsageError(config_error_line(error)) from None
+    return 0
+
+
+def rl_crop(args: argparse.Namespace) -> int:
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.data.splits import split_demos
+    from lit_attention.rl.agent import dsae_features, train_crop_agent
+
+    if args.observation not in ("image", "keypoints"):
+        raise UsageError(f"unknown observation {args.observation!r}; choose image or keypoints")
+    if (args.observation == "keypoints") != (args.dsae_checkpoint is not None):
+        raise UsageError("--observation keypoints needs --dsae-checkpoint, and only it does")
+    train, val, _ = split_demos(len(open_dataset(args.data).demo_slices()), 0.8)
+    features = None if args.dsae_checkpoint is None else dsae_features(args.dsae_checkpoint)
+    summary = train_crop_agent(
+        args.data, (train, val), args.algo, args.timesteps, args.out, features=features,
+        inner_epochs=args.inner_epochs, every=args.every, seed=args.seed,
+        buffer_size=args.buffer_size,
+    )  # fmt: skip
+    print(
+        f"{args.algo}: validation crop-to-target distance {summary['val_pixel_distance']:.1f} px "
+        f"(the image centre: {summary['centre_pixel_distance']:.1f} px); wrote {args.out}"
+    )
+    return 0
+
+
+def one_line(error: BaseException) -> str:
+    """The line of an error message that names the problem.
+
+    jsonargparse wraps a constructor's ``ValueError`` in a report over every type of a Union
+    ("Does not validate against any of the Union subtypes ... - <ours> - Expected NoneType");
+    the constructor's own message is the useful one.
+    """
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    causes = [line[2:] for line in lines if line.startswith("- ") and "NoneType" not in line]
+    return causes[0] if causes else (lines[0] if lines else type(error).__name__)
+
+
+def user_errors() -> tuple[type[BaseException], ...]:
+    """What every command reports as one ``error:`` line (exit 2) instead of a traceback:
+    bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
+    (``OSError``: a full disk, an unwritable directory), and failed rollouts."""
+    return UsageError, ValueError, OSError, RolloutError
+
+
+def lightning_errors() -> tuple[type[BaseException], ...]:
+    from jsonargparse import ArgumentError
+    from lightning.fabric.utilities.exceptions import MisconfigurationException
+
+    return (*user_errors(), ArgumentError, MisconfigurationException)
+
+
+def config_error_line(error: BaseException) -> str:
+    """One line for a LightningCLI error; an unknown key gets the nearest valid one."""
+    from lit_attention.config_errors import explain
+
+    return explain(error) or one_line(error)
