@@ -96,21 +96,19 @@ def _plot(rows, models: list[str], out: Path) -> None:
     for index, model in enumerate(models):
         for kind, marker in (("DAgger", "o-"), ("", "s")):
             points = [
-                (f, np.mean(r[index]), np.std(r[index]))
+                (f, np.mean(r[index]), np.std(r[index]), label)
                 for label, f, r in rows
                 if r[index] and f and (kind in label if kind else "DAgger" not in label)
             ]
-            if points:
-                x, y, e = map(np.array, zip(*points, strict=True))
-                axis.errorbar(
-                    x,
-                    y,
-                    e,
-                    fmt=marker,
-                    capsize=3,
-                    color=f"C{index}",
-                    label=f"{model} {'DAgger rounds' if kind else 'demonstrations'}",
-                )
+            if not points:
+                continue
+            x, y, e, labels = zip(*points, strict=True)
+            name = f"{model} {'DAgger rounds' if kind else 'demonstrations'}"
+            axis.errorbar(x, y, e, fmt=marker, capsize=3, color=f"C{index}", label=name)
+            if not kind:  # name each set of demonstrations
+                for xi, yi, text in zip(x, y, labels, strict=True):
+                    axis.annotate(text, (xi, yi), textcoords="offset points", xytext=(4, -10),
+                                  fontsize=6, color=f"C{index}")  # fmt: skip
     axis.set_xlabel("expert-labelled frames")
     axis.set_ylabel("test success (%), mean +/- std over seeds")
     axis.grid(alpha=0.3)
