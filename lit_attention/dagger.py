@@ -73,7 +73,7 @@ class DaggerConfig:
             raise DaggerError(f"--beta must be in 0..1, got {self.beta}")
         if self.val_episodes < 1:
             raise DaggerError(f"--val-episodes must be at least 1, got {self.val_episodes}")
-        if self.seed in (VALIDATION_SEED,) or self.seed < 0:
+        if self.seed == VALIDATION_SEED or self.seed < 0:
             raise DaggerError(
                 f"--seed {self.seed} is the validation episodes' seed or negative: the DAgger "
                 "rollouts need start offsets of their own; choose another seed"
