@@ -42,7 +42,7 @@ from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
 from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.evaluation import RESULT, evaluate_checkpoint
 from lit_attention.models.base import policy_from_checkpoint
-from lit_attention.training import build_fit
+from lit_attention.training import build_fit, run_folder_args
 
 ROUNDS = "rounds.json"
 
@@ -140,11 +140,7 @@ def _fit_args(config: DaggerConfig, data: Path | None = None, round_: int | None
         args += ["--data.root", str(data)]
     if out is None:
         return args
-    return args + [
-        "--trainer.logger.init_args.save_dir", str(out),
-        "--trainer.logger.init_args.name", "rounds",
-        "--trainer.logger.init_args.version", f"round_{round_}",
-    ]  # fmt: skip
+    return args + run_folder_args(out, "rounds", f"round_{round_}")
 
 
 def _configured_data(config: DaggerConfig) -> Path:

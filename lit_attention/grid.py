@@ -89,14 +89,13 @@ def _train(experiment: Experiment, seed: int, out: Path, extra, log) -> Path:
     if partial.exists() and not resume:
         shutil.rmtree(partial)  # killed before its first epoch: nothing worth keeping
     log(f"{label}: {'resuming from ' + str(last) if resume else 'training'} ...")
+    from lit_attention.training import cli_main, run_folder_args  # Lightning only to train
+
     args = [
         "fit", *experiment.config_args(),
         "--seed_everything", str(seed), "--trainer.enable_progress_bar", "false",
-        "--trainer.logger.init_args.save_dir", str(out),
-        "--trainer.logger.init_args.name", experiment.name,
-        "--trainer.logger.init_args.version", partial.name, *resume, *extra,
+        *run_folder_args(out, experiment.name, partial.name), *resume, *extra,
     ]  # fmt: skip
-    from lit_attention.training import cli_main  # Lightning only when a run trains
 
     try:
         cli_main(args)

@@ -73,12 +73,11 @@ def trained_before(study: optuna.Study, trial: optuna.Trial) -> optuna.trial.Fro
 def train_trial(trial: optuna.Trial, base_args: list[str], out: Path) -> float:
     """Train one trial (its ``fit_args``) through the LightningCLI; its best validation loss."""
     from callbacks.rollout import RolloutEvaluation
-    from lit_attention.training import build_fit
+    from lit_attention.training import build_fit, run_folder_args
 
     args = [
         *base_args, *trial.user_attrs["fit_args"], "--trainer.enable_progress_bar", "false",
-        "--trainer.logger.init_args.save_dir", str(out), "--trainer.logger.init_args.name",
-        "trials", "--trainer.logger.init_args.version", f"trial_{trial.number}",
+        *run_folder_args(out, "trials", f"trial_{trial.number}"),
     ]  # fmt: skip
     cli = build_fit(args)
     trainer = cli.trainer

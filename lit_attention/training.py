@@ -179,6 +179,15 @@ def cli_main(args: list[str] | None = None, run: bool = True):
     )
 
 
+def run_folder_args(save_dir: str | Path, name: str, version: str) -> list[str]:
+    """Fit arguments that put a run's logs and checkpoints in ``SAVE_DIR/NAME/VERSION``."""
+    return [
+        "--trainer.logger.init_args.save_dir", str(save_dir),
+        "--trainer.logger.init_args.name", name,
+        "--trainer.logger.init_args.version", version,
+    ]  # fmt: skip
+
+
 def build_fit(args: Sequence[str]) -> LitAttentionCLI:
     """The configured model, DataModule and trainer of a fit (``args`` without the
     subcommand), not yet run: the caller fits, as a sweep trial or a DAgger round does."""
