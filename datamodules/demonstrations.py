@@ -1,10 +1,10 @@
 """``DemonstrationDataModule``: frames (full images, crops or relative poses) of a dataset cache.
 
 The cache is read once into memory and every frame is preprocessed once, for the model's
-``input_spec``, with :func:`lit_attention.preprocess.network_inputs` (the thesis cached crops
-in RAM the same way). Splits are by whole demonstrations, in order: the first 80% train, the
-next 10% validate, the last 10% test; ``train_fraction`` takes fewer training demonstrations
-from the start of the training block while validation and test stay fixed.
+:class:`~lit_attention.preprocess.DataRequest`, with
+:func:`lit_attention.preprocess.network_inputs` (the thesis cached crops in RAM the same way).
+Splits are by whole demonstrations (:mod:`lit_attention.data.splits`); demonstrations a DAgger
+round added all join the training split.
 """
 
 from __future__ import annotations
