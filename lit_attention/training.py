@@ -15,10 +15,10 @@ from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import lightning as L
-from lightning.pytorch.callbacks import ModelCheckpoint
 from lightning.pytorch.cli import LightningCLI
 
 from callbacks.guard import NonFiniteError, NonFiniteGuard
+from callbacks.rollout import TAG as ROLLOUT_TAG
 from callbacks.rollout import RolloutEvaluation
 from lit_attention.config_errors import LIGHTNING_COMMANDS, UsageError
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
@@ -41,6 +41,21 @@ def class_paths(node) -> Iterator[str]:
             yield from class_paths(item)
 
 
+def align_rollout_checkpoints(callbacks: Sequence) -> None:
+    """A configured checkpoint that monitors ``val_rollout/...`` saves on the epochs that
+    roll out: its ``every_n_epochs`` becomes the rollouts' (in the parsed config, so the
+    run's saved config says so). Lightning refuses a monitored key missing after validation.
+    """
+
+    def init_args(kind: str) -> list:
+        return [c.init_args for c in callbacks if c.get("class_path", "").endswith(kind)]
+
+    rollouts = init_args(".RolloutEvaluation")
+    for args in init_args(".ModelCheckpoint") if rollouts else []:
+        if (args.get("monitor") or "").startswith(f"{ROLLOUT_TAG}/"):
+            args.every_n_epochs = rollouts[0].get("every_n_epochs", 1)
+
+
 class LitAttentionCLI(LightningCLI):
     """Checks and wires the parsed config, saves it with each run and, after ``fit``,
     evaluates the best checkpoint closed-loop on all the dataset's test trajectories
@@ -56,10 +71,12 @@ class LitAttentionCLI(LightningCLI):
                 )
         self._set_precision(config)
         data_root = config.data.init_args.get("root") if config.get("data") else None
-        for callback in config.trainer.get("callbacks") or []:
+        callbacks = config.trainer.get("callbacks") or []
+        for callback in callbacks:
             args = callback.get("init_args")
             if args is not None and "data_root" in args and args.data_root is None:
                 args.data_root = data_root  # roll out (or draw) where the data lives
+        align_rollout_checkpoints(callbacks)
         if self.subcommand == "fit" and config.get("ckpt_path"):
             self._resume_in_run_folder(config)
 
@@ -96,17 +113,6 @@ class LitAttentionCLI(LightningCLI):
         # The model chooses what the DataModule prepares (its input, its windows, features).
         if hasattr(self.model, "data_request") and hasattr(self.datamodule, "use"):
             self.datamodule.use(self.model.data_request())
-        self._align_rollout_checkpoints()
-
-    def _align_rollout_checkpoints(self) -> None:
-        """A checkpoint that monitors ``val_rollout/...`` is saved on the epochs that roll
-        out, whatever ``every_n_epochs`` the rollouts use."""
-        rollouts = [c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)]
-        for checkpoint in self.trainer.checkpoint_callbacks:
-            monitor = getattr(checkpoint, "monitor", None) or ""
-            if rollouts and monitor.startswith("val_rollout/"):
-                assert isinstance(checkpoint, ModelCheckpoint)
-                checkpoint._every_n_epochs = rollouts[0].every_n_epochs
 
     def _parse_ckpt_path(self) -> None:
         # LightningCLI silently swaps the configured model for the checkpoint's; a

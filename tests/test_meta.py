@@ -179,6 +179,12 @@ def test_guided_initialisation_then_annealed_meta_steps(tiny_dsae, tiny_dataset,
     (run,) = (tmp_path / "runs" / "meta_stn").iterdir()
     policy = MetaSTNPolicy.load_policy(run / "checkpoints" / "last.ckpt")
     assert float(policy.net.current_scale) == pytest.approx(math.exp(-0.02))  # epoch 1
+    # The plateau schedulers stepped once, after the guided epoch, on epoch 1's val/loss.
+    schedulers = torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)["lr_schedulers"]
+    (epoch_1_loss,) = [e.value for e in logged_events(run).Scalars("val/loss") if e.step > 0][-1:]
+    for scheduler in schedulers:
+        assert scheduler["last_epoch"] == 1
+        assert scheduler["best"] == pytest.approx(epoch_1_loss, rel=1e-5)
     images = synthetic_batch(policy)[keys.INPUT]
     with torch.no_grad():
         pixels = keypoint_pixels(policy.net.locate.encoder(images[:, :3]), 128, 96)[:, 1]

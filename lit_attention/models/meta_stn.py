@@ -206,13 +206,25 @@ class MetaSTNPolicy(BasePolicy):
         for name, (total, count) in self._pass_sums.items():  # the plain and the meta pass
             self.log(f"train/{name}_loss", total / count, sync_dist=True)
         self.log("train/scale", self.net.current_scale)
-        loss = self.trainer.callback_metrics.get("val/loss")  # this epoch's validation
-        if loss is not None and not self.guiding():
+
+    def on_validation_epoch_start(self) -> None:
+        self._val_sum, self._val_count = 0.0, 0
+
+    def on_validation_epoch_end(self) -> None:
+        super().on_validation_epoch_end()
+        # Manual optimisation steps its schedulers itself, on this epoch's val/loss (the
+        # mean over samples, as logged); the validation runs before on_train_epoch_end.
+        if self._val_count and not self.trainer.sanity_checking and not self.guiding():
             for scheduler in self.lr_schedulers():
-                scheduler.step(loss)
+                scheduler.step(self._val_sum / self._val_count)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         loss = super().validation_step(batch, batch_idx)  # runs the net: last_centres
+        size = len(batch[keys.ACTION])
+        self._val_sum, self._val_count = (
+            self._val_sum + loss.detach() * size,
+            self._val_count + size,
+        )
         if keys.TARGET_PIXEL in batch:  # where the window looks (privileged; a metric only)
             centres = self.last_centres
             pixels = grid_to_pixels(centres, centres.new_tensor(BASE_SIZE))
