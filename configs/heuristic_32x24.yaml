@@ -5,7 +5,7 @@
 #       --model.dsae_checkpoint DSAE.ckpt --model.feature_index N
 # Data, trainer and callbacks not named here: configs/base.yaml.
 model:
-  class_path: lit_attention.models.keypoints.HeuristicCropPolicy
+  class_path: lit_attention.models.heuristic_crop.HeuristicCropPolicy
   init_args:
     dsae_checkpoint: runs/dsae/version_0/checkpoints/last.ckpt
     feature_index: 0

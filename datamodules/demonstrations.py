@@ -255,7 +255,7 @@ class DemonstrationDataModule(L.LightningDataModule):
     def split(self, name: str) -> TensorDictDataset:
         return self._splits[name]
 
-    def _loader(self, name: str, shuffle: bool) -> DataLoader:
+    def split_loader(self, name: str, shuffle: bool) -> DataLoader:
         split = self._splits[name]
         if not self.batch_by_demo:
             return batch_loader(split, self.batch_size, shuffle)
@@ -264,13 +264,13 @@ class DemonstrationDataModule(L.LightningDataModule):
         return DataLoader(split, sampler=sampler, batch_size=None)
 
     def train_dataloader(self) -> DataLoader:
-        return self._loader("train", shuffle=True)
+        return self.split_loader("train", shuffle=True)
 
     def val_dataloader(self) -> DataLoader:
-        return self._loader("val", shuffle=False)
+        return self.split_loader("val", shuffle=False)
 
     def test_dataloader(self) -> DataLoader:
-        return self._loader("test", shuffle=False)
+        return self.split_loader("test", shuffle=False)
 
 
 def _input_pixels(pixels: np.ndarray, images: np.ndarray, spec: InputSpec) -> np.ndarray:

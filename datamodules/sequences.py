@@ -70,7 +70,7 @@ class SequenceDataModule(DemonstrationDataModule):
         kwargs["batch_by_demo"] = True  # keep each frame's demo_index to find the sequences
         super().__init__(*args, batch_size=batch_size, **kwargs)
 
-    def _loader(self, name: str, shuffle: bool) -> DataLoader:
+    def split_loader(self, name: str, shuffle: bool) -> DataLoader:
         demos = PaddedDemonstrations(self.split(name))
         order = RandomSampler(demos) if shuffle else SequentialSampler(demos)
         sampler = BatchSampler(order, self.batch_size, drop_last=False)

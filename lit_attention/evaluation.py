@@ -14,7 +14,7 @@ from lit_attention.eval.episodes import check_render_settings, test_episodes
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
 from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
-from lit_attention.models.base import POLICY_CLASS_KEY, policy_from_checkpoint
+from lit_attention.models.base import policy_from_checkpoint, stored_policy_class
 
 RESULT = "result.json"
 DEFAULT_SETTING = "dataset"
@@ -59,7 +59,7 @@ def evaluate_checkpoint(
     summary.update(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
-        policy=checkpoint.get(POLICY_CLASS_KEY), task=task.to_dict(),
+        policy=stored_policy_class(checkpoint), task=task.to_dict(),
     )  # fmt: skip
     atomic_write_json(Path(out), summary)
     write_films(policy, task, episodes[:films], Path(out))

@@ -61,6 +61,19 @@ def qualified_name(cls: type) -> str:
     return f"{cls.__module__}.{cls.__qualname__}"
 
 
+MOVED_CLASSES = {
+    "lit_attention.models.keypoints.HeuristicCropPolicy": (
+        "lit_attention.models.heuristic_crop.HeuristicCropPolicy"
+    ),
+}
+"""Where classes that checkpoints name have moved: older checkpoints keep loading."""
+
+
+def current_name(path: str) -> str:
+    """A stored class name as the code spells it today (:data:`MOVED_CLASSES`)."""
+    return MOVED_CLASSES.get(path, path)
+
+
 def import_class(path: str) -> type:
     """The class a :func:`qualified_name` names, from a trusted package only."""
     if not is_trusted(path):

@@ -119,12 +119,12 @@ class LitAttentionCLI(LightningCLI):
         # checkpoint of another family is a mistake worth an error instead. Reading it
         # here also refuses a corrupt or unsafe file before Lightning opens it.
         from lit_attention.checkpoints import read_checkpoint
-        from lit_attention.models.base import POLICY_CLASS_KEY, family_mismatch
+        from lit_attention.models.base import family_mismatch, stored_policy_class
 
         subcommand = self.config.get("subcommand")
         ckpt = self.config[subcommand].get("ckpt_path") if subcommand else None
         if ckpt:
-            stored = read_checkpoint(ckpt).get(POLICY_CLASS_KEY)
+            stored = stored_policy_class(read_checkpoint(ckpt))
             wanted = self.config[subcommand].model.class_path
             if stored and stored != wanted:
                 raise ValueError(family_mismatch(stored, wanted))

@@ -21,7 +21,8 @@ from lit_attention.models.dsae import (
     own_frames,
     slowness,
 )
-from lit_attention.models.keypoints import HeuristicCropPolicy, KeypointPolicy
+from lit_attention.models.heuristic_crop import HeuristicCropPolicy
+from lit_attention.models.keypoints import KeypointPolicy
 from lit_attention.nn.backbone import count_parameters
 from lit_attention.nn.dsae import (
     DSAEDecoder,
@@ -293,3 +294,16 @@ def test_the_heuristic_crop_follows_a_keypoint_not_the_target(tiny_dsae, tiny_da
     assert rebuilt.feature_index == 2 and rebuilt.input_spec == policy.input_spec
     with pytest.raises(ValueError, match="feature_index 9 is not a keypoint of the DSAE"):
         HeuristicCropPolicy(str(tiny_dsae), feature_index=9)
+
+
+def test_a_checkpoint_naming_the_heuristic_crops_former_module_still_loads(tiny_dsae, tmp_path):
+    from lit_attention.models.base import POLICY_CLASS_KEY, BasePolicy
+
+    policy = HeuristicCropPolicy(str(tiny_dsae), feature_index=2)
+    path = tmp_path / "heuristic.ckpt"
+    former = "lit_attention.models.keypoints.HeuristicCropPolicy"
+    torch.save({"hyper_parameters": dict(policy.hparams), "state_dict": policy.state_dict(),
+                POLICY_CLASS_KEY: former}, path)  # fmt: skip
+    for loader in (BasePolicy, HeuristicCropPolicy):
+        loaded = loader.load_policy(path)
+        assert type(loaded) is HeuristicCropPolicy and loaded.feature_index == 2

@@ -128,7 +128,7 @@ class AgentCropPolicy(HardAttentionPolicy):
         self._grid_centre = np.zeros(2, np.float32)
         self.window_history = []
 
-    def _centre(self, observation: dict[str, Any]) -> np.ndarray:
+    def observation_centre(self, observation: dict[str, Any]) -> np.ndarray:
         """One step of the agent: the window of this frame, moved from the last frame's
         (``act`` calls it once a frame); its box is kept for the rollout frames."""
         image = np.asarray(observation[keys.IMAGE])

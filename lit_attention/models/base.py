@@ -21,7 +21,7 @@ from torchmetrics.regression import MeanSquaredError
 
 from lit_attention import keys
 from lit_attention.checkpoints import CheckpointError, init_kwargs, read_checkpoint
-from lit_attention.policy import Gaze, import_class, qualified_name
+from lit_attention.policy import Gaze, current_name, import_class, qualified_name
 from lit_attention.preprocess import DataRequest, InputSpec, observation_inputs, window_boxes
 
 LEARNING_RATE = 1e-4  # Adam 1e-4 for full-image and hard-attention nets (original code)
@@ -52,12 +52,19 @@ def family_mismatch(stored: str, wanted: str) -> str:
     )
 
 
+def stored_policy_class(checkpoint: dict[str, Any]) -> str | None:
+    """The qualified name of the policy class a checkpoint holds (``None``: not a policy's),
+    as the code names it today."""
+    stored = checkpoint.get(POLICY_CLASS_KEY)
+    return None if stored is None else current_name(stored)
+
+
 def policy_from_checkpoint(
     checkpoint: dict[str, Any], expected: type[BasePolicy] | None = None
 ) -> BasePolicy:
     """The policy a checkpoint dictionary (:func:`read_checkpoint`) holds, on the CPU, in eval
     mode: built from its recorded class and hyperparameters, then given its weights."""
-    stored = checkpoint.get(POLICY_CLASS_KEY)
+    stored = stored_policy_class(checkpoint)
     if stored is None:
         raise CheckpointError("the checkpoint is not a lit-attention policy checkpoint")
     if expected is not None and expected is not BasePolicy and stored != qualified_name(expected):
@@ -230,14 +237,16 @@ class BasePolicy(L.LightningModule):
         if self.input_spec.kind != "crop":
             return None
         height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
-        return window_boxes(self._centre(observation), self.input_spec, (width, height))[0]
+        return window_boxes(self.observation_centre(observation), self.input_spec, (width, height))[
+            0
+        ]
 
     def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
         """The window of each observation (none for a policy that reads the whole image)."""
         boxes = [self.window(obs) for obs in observations]
         return [None if box is None else Gaze(box=box) for box in boxes]
 
-    def _centre(self, observation: dict[str, Any]) -> np.ndarray:
+    def observation_centre(self, observation: dict[str, Any]) -> np.ndarray:
         """:meth:`window_centres` of one observation: ``(1, 2)``."""
         image = np.asarray(observation[keys.IMAGE])[None]
         return self.window_centres(image, np.asarray(observation[keys.TARGET_PIXEL])[None])
@@ -246,7 +255,7 @@ class BasePolicy(L.LightningModule):
         """One raw observation as a network batch of one (eval mode, on the policy's device)."""
         if self.training:
             self.eval()
-        centre = self._centre(observation) if self.input_spec.kind == "crop" else None
+        centre = self.observation_centre(observation) if self.input_spec.kind == "crop" else None
         inputs = observation_inputs(observation, self.input_spec, centre)
         return {k: torch.from_numpy(v).to(self.device) for k, v in inputs.items()}
 
@@ -264,7 +273,7 @@ class BasePolicy(L.LightningModule):
         checkpoint[POLICY_CLASS_KEY] = qualified_name(type(self))
 
     def on_load_checkpoint(self, checkpoint: dict[str, Any]) -> None:
-        stored = checkpoint.get(POLICY_CLASS_KEY)
+        stored = stored_policy_class(checkpoint)
         if stored is not None and stored != qualified_name(type(self)):
             raise ValueError(family_mismatch(stored, qualified_name(type(self))))
 
