@@ -42,7 +42,7 @@ BATCH_SIZE = 32  # original code
 
 
 class DemonstrationDataModule(L.LightningDataModule):
-    """Frame batches ``{input, action, crop_box?}`` from a dataset cache.
+    """Frame batches ``{input, action, window_box?}`` from a dataset cache.
 
     The generation options describe the dataset at ``root``: a missing one is generated with
     them (``None``: the ``generate`` default), and an existing one whose manifest differs from

@@ -37,8 +37,8 @@ ACTION_COMPONENTS: Final = ("vx", "vy", "vz", "rx", "ry", "rz")
 # Network-side keys (batches built by the datamodules and by ``Policy.act``).
 INPUT: Final = "input"
 """Preprocessed network input, float32 (B, C, H, W) in [-1, 1]."""
-CROP_BOX: Final = "crop_box"
-"""Crop window as (x0, y0, x1, y1) pixels of the full image, float32 (B, 4)."""
+WINDOW_BOX: Final = "window_box"
+"""The window's box: (x0, y0, x1, y1) pixels of the full image, float32 (B, 4)."""
 MASK: Final = "mask"
 """Valid-step mask for padded sequences, bool (B, T)."""
 PREVIOUS_FRAME: Final = "previous_frame"

@@ -121,8 +121,10 @@ def positional_encoding(maps: np.ndarray, levels: int) -> np.ndarray:
     return np.stack(out).astype(np.float32)
 
 
-def crop_boxes(pixels: np.ndarray, window: tuple[int, int], image: tuple[int, int]) -> np.ndarray:
-    """Crop boxes ``(N, 4)`` as ``(x0, y0, x1, y1)``: windows centred on ``pixels`` (N, 2),
+def centred_boxes(
+    pixels: np.ndarray, window: tuple[int, int], image: tuple[int, int]
+) -> np.ndarray:
+    """Window boxes ``(N, 4)`` as ``(x0, y0, x1, y1)``: windows centred on ``pixels`` (N, 2),
     shifted to lie inside the image. A pixel that is not finite centres the window."""
     (w, h), (width, height) = window, image
     pixels = np.asarray(pixels, dtype=np.float64).reshape(-1, 2)
@@ -154,11 +156,11 @@ def _extra_maps(spec: InputSpec, width: int, height: int) -> np.ndarray | None:
 
 
 def window_boxes(centres: np.ndarray, spec: InputSpec, image_size: tuple[int, int]) -> np.ndarray:
-    """Crop boxes ``(N, 4)`` in the pixels of images of ``image_size`` (``(width, height)``):
+    """Window boxes ``(N, 4)`` in the pixels of images of ``image_size`` (``(width, height)``):
     the windows of ``spec`` centred on ``centres`` (given in those pixels)."""
     base_w, base_h = BASE_SIZE
     scale = np.array([base_w / image_size[0], base_h / image_size[1]])
-    boxes = crop_boxes(np.asarray(centres) * scale, (spec.width, spec.height), BASE_SIZE)
+    boxes = centred_boxes(np.asarray(centres) * scale, (spec.width, spec.height), BASE_SIZE)
     return boxes / np.tile(scale, 2)
 
 
@@ -170,7 +172,7 @@ def network_inputs(
     ``images``: uint8 ``(N, H, W, 3)`` as rendered; ``centres`` ``(N, 2)``: where each crop
     window is centred, in those pixels (the policy chooses them; ignored unless ``spec`` is a
     crop); ``relative_poses`` ``(N, 6)``. Returns ``{keys.INPUT: float32 (N, C, h, w) or
-    (N, 6)}`` plus ``keys.CROP_BOX`` (in 128x96 pixels) for crops.
+    (N, 6)}`` plus ``keys.WINDOW_BOX`` (in 128x96 pixels) for crops.
     """
     if spec.kind == "relative":
         return {keys.INPUT: np.array(relative_poses, dtype=np.float32).reshape(-1, 6)}
@@ -186,7 +188,7 @@ def network_inputs(
 
     base_w, base_h = BASE_SIZE
     scale = np.array([base_w / images.shape[2], base_h / images.shape[1]])
-    boxes = crop_boxes(np.asarray(centres) * scale, (spec.width, spec.height), BASE_SIZE)
+    boxes = centred_boxes(np.asarray(centres) * scale, (spec.width, spec.height), BASE_SIZE)
     full = _to_unit_range(resize_images(images, base_w, base_h))
     maps = _extra_maps(spec, base_w, base_h)
     channels = spec.channels
@@ -195,7 +197,7 @@ def network_inputs(
         x[i, :3] = full[i, :, y0:y1, x0:x1]
         if maps is not None:
             x[i, 3:] = maps[:, y0:y1, x0:x1]
-    return {keys.INPUT: x, keys.CROP_BOX: boxes}
+    return {keys.INPUT: x, keys.WINDOW_BOX: boxes}
 
 
 def observation_inputs(

@@ -273,7 +273,7 @@ def test_the_policys_window_is_used_in_training_acting_and_drawing(tiny_dataset)
     datamodule = DemonstrationDataModule(root=str(tiny_dataset))
     datamodule.use(policy.data_request())
     datamodule.setup("fit")
-    boxes = datamodule.split("train").tensors[keys.CROP_BOX]
+    boxes = datamodule.split("train").tensors[keys.WINDOW_BOX]
     assert (boxes == torch.tensor([0.0, 0.0, 32.0, 24.0])).all()
     dataset = open_dataset(tiny_dataset)
     obs = {k: np.asarray(dataset.arrays[k][5]) for k in (keys.IMAGE, keys.TARGET_PIXEL)}

@@ -15,7 +15,7 @@ from lit_attention.models.base import alignment_loss
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.nn.backbone import count_parameters
-from lit_attention.preprocess import InputSpec, crop_boxes, network_inputs, observation_inputs
+from lit_attention.preprocess import InputSpec, centred_boxes, network_inputs, observation_inputs
 from lit_attention.sim.env import ReachingEnv
 
 from .conftest import TINY, synthetic_batch
@@ -86,8 +86,8 @@ def test_alignment_loss_is_zero_for_aligned_actions_and_skips_zero_labels():
     assert opposite == pytest.approx(np.pi, abs=1e-2)
 
 
-def test_crop_boxes_are_centred_and_shifted_inside():
-    boxes = crop_boxes(
+def test_window_boxes_are_centred_and_shifted_inside():
+    boxes = centred_boxes(
         np.array([[64, 48], [2, 2], [127, 95], [np.nan, np.nan]]), (32, 24), (128, 96)
     )
     np.testing.assert_array_equal(boxes[0], [48, 36, 80, 60])

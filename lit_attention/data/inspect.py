@@ -7,7 +7,7 @@ import numpy as np
 
 from lit_attention import keys
 from lit_attention.data.cache import Dataset
-from lit_attention.preprocess import BASE_SIZE, crop_boxes, resize_images
+from lit_attention.preprocess import BASE_SIZE, centred_boxes, resize_images
 from lit_attention.sim.scenes import get_scene
 
 BLANK_STD = 5.0
@@ -55,7 +55,7 @@ def blank_window_mask(dataset: Dataset, window: tuple[int, int]) -> np.ndarray:
     images = resize_images(np.asarray(dataset.arrays[keys.IMAGE]), *BASE_SIZE)
     scale = np.array([BASE_SIZE[0] / dataset.image_size[0], BASE_SIZE[1] / dataset.image_size[1]])
     pixels = np.asarray(dataset.arrays[keys.TARGET_PIXEL]) * scale
-    boxes = crop_boxes(pixels, window, BASE_SIZE).astype(int)
+    boxes = centred_boxes(pixels, window, BASE_SIZE).astype(int)
     blank = np.empty(len(images), bool)
     for i, (image, (x0, y0, x1, y1)) in enumerate(zip(images, boxes, strict=True)):
         grey = cv2.cvtColor(np.ascontiguousarray(image[y0:y1, x0:x1]), cv2.COLOR_RGB2GRAY)

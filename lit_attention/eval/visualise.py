@@ -1,4 +1,4 @@
-"""Pictures of rollouts: frames with the crop box and target marked, filmstrips, GIFs and the
+"""Pictures of rollouts: frames with the window box and target marked, filmstrips, GIFs and the
 success-versus-threshold figure."""
 
 from __future__ import annotations

@@ -75,7 +75,7 @@ class HardAttentionPolicy(BasePolicy):
         x = batch[keys.INPUT]
         if self.encoding in ("coord", "pe"):
             return self.net(x)
-        boxes = batch[keys.CROP_BOX]
+        boxes = batch[keys.WINDOW_BOX]
         if self.encoding == "v1":
             return self.net(x, side=top_left_pixel(boxes))
         corners = normalised_corners(boxes, *BASE_SIZE)

@@ -1,6 +1,6 @@
 """Encodings of where a hard-attention crop came from (thesis section 5.1).
 
-All take crop boxes ``(B, 4)`` as ``(x0, y0, x1, y1)`` in pixels of the 128x96 image.
+All take window boxes ``(B, 4)`` as ``(x0, y0, x1, y1)`` in pixels of the 128x96 image.
 """
 
 from __future__ import annotations
