@@ -1,5 +1,5 @@
-"""Self-contained checkpoints: a policy on a frozen part (a DSAE, a MetaSTN) is evaluated from
-its own checkpoint after the part's file is gone."""
+"""Self-contained checkpoints: a policy on frozen parts (a DSAE, a MetaSTN, an RL agent) is
+evaluated from its own checkpoint after the parts' files are gone."""
 
 from __future__ import annotations
 
@@ -14,10 +14,14 @@ from lit_attention.evaluation import evaluate_checkpoint
 from tests.tiny import tiny_config
 
 ROOT = Path(__file__).resolve().parents[1]
-CASES = {  # config: (the option naming the frozen part, the fixture holding it)
-    "keypoint_controller": ("--model.dsae_checkpoint", "tiny_dsae"),
-    "heuristic_32x24": ("--model.dsae_checkpoint", "tiny_dsae"),
-    "meta_stn_retrained": ("--model.stn_checkpoint", "tiny_stn"),
+CASES = {  # config: {the option naming a frozen part: the fixture holding it}, more options
+    "keypoint_controller": ({"--model.dsae_checkpoint": "tiny_dsae"}, []),
+    "heuristic_32x24": ({"--model.dsae_checkpoint": "tiny_dsae"}, []),
+    "meta_stn_retrained": ({"--model.stn_checkpoint": "tiny_stn"}, []),
+    "agent_crop_32x24": (
+        {"--model.agent": "tiny_agent", "--model.dsae_checkpoint": "tiny_dsae"},
+        ["--model.algo", "ppo"],
+    ),
 }
 
 
@@ -26,15 +30,21 @@ CASES = {  # config: (the option naming the frozen part, the fixture holding it)
 def test_a_policy_is_evaluated_after_its_frozen_part_is_deleted(
     name, request, tiny_dataset, tmp_path
 ):
-    option, fixture = CASES[name]
-    part = tmp_path / "part" / "frozen.ckpt"
-    part.parent.mkdir()
-    shutil.copy(request.getfixturevalue(fixture), part)
+    parts, options = CASES[name]
+    folder = tmp_path / "parts"
+    folder.mkdir()
+    for option, fixture in parts.items():
+        source = request.getfixturevalue(fixture)
+        part = folder / f"{fixture}{source.suffix}"
+        shutil.copy(source, part)
+        options = [*options, option, str(part)]
     args = tiny_config(ROOT / "configs" / f"{name}.yaml", tiny_dataset, tmp_path, 1000)
-    assert main(["fit", *args, option, str(part), "--trainer.max_epochs", "1"]) == 0
+    assert main(["fit", *args, *options, "--trainer.max_epochs", "1"]) == 0
     (best,) = (tmp_path / "runs").glob("*/*/checkpoints/best-*.ckpt")
-    shutil.rmtree(part.parent)  # the DSAE's (or the MetaSTN's) run is gone
+    shutil.rmtree(folder)  # the DSAE's, the MetaSTN's, the agent's files are gone
     summary = evaluate_checkpoint(best, out=tmp_path / "result.json", trajectories=1)
     assert 0.0 <= summary["success_rate"] <= 1.0
     hparams = read_checkpoint(best)["hyper_parameters"]
-    assert hparams.get("dsae") or hparams.get("stn")  # what rebuilt it instead of the file
+    recorded = {"dsae_checkpoint": "dsae", "stn_checkpoint": "stn", "agent": "agent_network"}
+    for option in parts:  # what rebuilt each part instead of its file
+        assert hparams[recorded[option.removeprefix("--model.")]]

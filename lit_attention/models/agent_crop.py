@@ -18,11 +18,11 @@ import torch
 from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.nn.frozen import dsae_latents, load_dsae_encoder
+from lit_attention.nn.frozen import dsae_latents, frozen_dsae
 from lit_attention.nn.stn import grid_to_pixels
 from lit_attention.policy import Gaze
 from lit_attention.preprocess import BASE_SIZE, resize_images, window_boxes
-from lit_attention.rl.crop_env import agent_observation, move_centre, walk
+from lit_attention.rl.crop_env import agent_observation, agent_spaces, move_centre, walk
 
 AGENT_ALGORITHMS = ("sac", "ppo")
 
@@ -39,8 +39,35 @@ def load_agent(path: str, algo: str) -> torch.nn.Module:
     return agent.eval()
 
 
+def frozen_agent(
+    path: str | None, algo: str, feature_width: int | None, architecture: dict | None
+) -> tuple[torch.nn.Module, dict]:
+    """The agent's frozen policy network and its architecture (``algo``, ``feature_width``).
+
+    With ``architecture`` (recorded in a crop controller's checkpoint, which carries the
+    network's weights) the network is built without reading ``agent.zip``; otherwise it is
+    read from ``path`` and must observe what ``feature_width`` says (the image or that many
+    DSAE features)."""
+    from lit_attention.rl.agent import agent_network
+
+    if architecture is not None:
+        return agent_network(architecture["algo"], architecture["feature_width"]), architecture
+    if path is None:
+        raise ValueError("an agent is needed: pass model.agent (the agent.zip rl-crop saved)")
+    agent = load_agent(path, algo)
+    wanted, _ = agent_spaces(feature_width)
+    if agent.observation_space != wanted:
+        seen = "the image" if feature_width is None else f"{feature_width // 2} keypoints"
+        raise ValueError(
+            f"the agent {path} does not observe {seen} (its observation space is "
+            f"{agent.observation_space}); pass the dsae_checkpoint it was trained with, or none"
+        )
+    return agent, {"algo": algo, "feature_width": feature_width}
+
+
 class AgentCropPolicy(HardAttentionPolicy):
-    """The CoordConv crop net on the windows of a trained RL cropping agent.
+    """The CoordConv crop net on the windows of a trained RL cropping agent. Its checkpoint
+    carries the agent's network and the DSAE's encoder: it needs neither file again.
 
     Args:
         agent: the agent ``rl-crop`` saved (``OUT/agent.zip``).
@@ -50,11 +77,13 @@ class AgentCropPolicy(HardAttentionPolicy):
         window_width, window_height: the agent's window (``rl-crop`` trains 32x24).
         encoding, pe_levels, lr, weight_decay, align_weight, channels_last: as for
             ``HardAttentionPolicy``.
+        dsae, agent_network: the DSAE's and the agent's architectures, recorded in the
+            checkpoint (not settings for configs).
     """
 
     def __init__(
         self,
-        agent: str,
+        agent: str | None = None,
         algo: str = "sac",
         dsae_checkpoint: str | None = None,
         window_width: int = 32,
@@ -65,29 +94,20 @@ class AgentCropPolicy(HardAttentionPolicy):
         weight_decay: float = 0.0,
         align_weight: float = 0.0,
         channels_last: bool = True,
+        dsae: dict | None = None,
+        agent_network: dict | None = None,
     ):
         super().__init__(window_width, window_height, encoding, pe_levels, lr, weight_decay,
                          align_weight, channels_last)  # fmt: skip
         self.save_hyperparameters()
-        self.agent = load_agent(agent, algo)
-        self.locator = None if dsae_checkpoint is None else load_dsae_encoder(dsae_checkpoint)
-        self._check_observation(agent)
+        self.locator = None
+        if dsae_checkpoint is not None or dsae is not None:
+            self.locator, self.hparams["dsae"] = frozen_dsae(dsae_checkpoint, dsae)
+        width = None if self.locator is None else 2 * self.locator.keypoints
+        self.agent, self.hparams["agent_network"] = frozen_agent(agent, algo, width, agent_network)
         self.window_size = (window_width, window_height)
         self._grid_centre = np.zeros(2, np.float32)  # the previous crop centre, in [-1, 1]
         self.window_history: list[np.ndarray] = []  # the box of every act() this episode
-
-    def _check_observation(self, path: str) -> None:
-        space = self.agent.observation_space
-        wanted = "the image" if self.locator is None else f"{self.locator.keypoints} keypoints"
-        if self.locator is None:
-            fits = "image" in getattr(space, "spaces", {})
-        else:  # the keypoints and the previous centre (a Dict space has no shape)
-            fits = space.shape == (2 * self.locator.keypoints + 2,)
-        if not fits:
-            raise ValueError(
-                f"the agent {path} does not observe {wanted} (its observation space is "
-                f"{space}); pass the dsae_checkpoint it was trained with, or none"
-            )
 
     def train(self, mode: bool = True) -> AgentCropPolicy:
         super().train(mode)

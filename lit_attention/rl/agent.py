@@ -11,11 +11,12 @@ import json
 from pathlib import Path
 
 import numpy as np
+import torch
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
 
 from lit_attention.nn.frozen import dsae_latents, load_dsae_encoder
-from lit_attention.rl.crop_env import CropEnv, Features
+from lit_attention.rl.crop_env import CropEnv, Features, agent_spaces
 
 ALGORITHMS = {"sac": SAC, "ppo": PPO}
 # original code section 5: gamma 1 (the only reward comes at the end of the walk)
@@ -24,6 +25,21 @@ HYPERPARAMETERS = {
     "ppo": {"gamma": 1.0, "ent_coef": 0.01, "n_steps": 128, "batch_size": 32},  # 4 minibatches
 }
 DISTANCE_EVERY = 25_000  # steps between validation walks (thesis section 8.2)
+
+
+def policy_name(feature_width: int | None) -> str:
+    """stable-baselines3's policy for the agent's observation (a vector or image and centre)."""
+    return "MlpPolicy" if feature_width is not None else "MultiInputPolicy"
+
+
+def agent_network(algo: str, feature_width: int | None) -> torch.nn.Module:
+    """An untrained policy network of the architecture ``train_crop_agent`` trains (the
+    algorithm's default policy on :func:`agent_spaces`), for weights that come from elsewhere
+    (a crop controller's checkpoint); frozen, in eval mode."""
+    observation, action = agent_spaces(feature_width)
+    network = ALGORITHMS[algo].policy_aliases[policy_name(feature_width)]
+    agent = network(observation, action, lr_schedule=lambda _: 0.0)
+    return agent.requires_grad_(False).eval()
 
 
 class PixelDistanceLog(BaseCallback):
@@ -83,11 +99,11 @@ def train_crop_agent(
     options = dict(HYPERPARAMETERS[algo])
     if buffer_size is not None and algo == "sac":
         options["buffer_size"] = buffer_size
-    policy = "MlpPolicy" if features is not None else "MultiInputPolicy"
+    width = env.frames["train"]["features"].shape[1] if features is not None else None
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model = ALGORITHMS[algo](
-        policy, env, seed=seed, tensorboard_log=str(out / "tensorboard"), **options
+        policy_name(width), env, seed=seed, tensorboard_log=str(out / "tensorboard"), **options
     )
     env.predict = lambda observation: model.predict(observation, deterministic=True)[0]
     log = PixelDistanceLog(env, every)

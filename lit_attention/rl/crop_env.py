@@ -36,6 +36,18 @@ Features = Callable[[np.ndarray], np.ndarray]
 """Frozen features (e.g. DSAE keypoints) of uint8 128x96 frames ``(N, 96, 128, 3)``."""
 
 
+def agent_spaces(feature_width: int | None) -> tuple[spaces.Space, spaces.Box]:
+    """The agent's observation and action spaces: the 128x96 image and its previous centre
+    (``feature_width`` ``None``), or ``feature_width`` features and the centre in one vector;
+    the action moves the centre, in [-1, 1]."""
+    action = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    if feature_width is not None:
+        return spaces.Box(-np.inf, np.inf, (feature_width + 2,), np.float32), action
+    image = spaces.Box(0, 255, (BASE_SIZE[1], BASE_SIZE[0], 3), np.uint8)
+    centre = spaces.Box(-1.0, 1.0, (2,), np.float32)
+    return spaces.Dict({"image": image, "centre": centre}), action
+
+
 def agent_observation(frame: np.ndarray, centre: np.ndarray, features: bool) -> Observation:
     """What the agent sees at one frame: the 128x96 image (or the frame's features, for a
     feature agent) and the previous crop centre in ``[-1, 1]``."""
@@ -119,14 +131,8 @@ class CropEnv(gym.Env):
         self.inner_epochs = inner_epochs
         self.seed_value = seed
         self.predict: Predict | None = None
-        centre = spaces.Box(-1.0, 1.0, (2,), np.float32)
-        if self.use_features:
-            width = self.frames["train"]["features"].shape[1] + 2
-            self.observation_space = spaces.Box(-np.inf, np.inf, (width,), np.float32)
-        else:
-            image = spaces.Box(0, 255, (BASE_SIZE[1], BASE_SIZE[0], 3), np.uint8)
-            self.observation_space = spaces.Dict({"image": image, "centre": centre})
-        self.action_space = spaces.Box(-1.0, 1.0, (2,), np.float32)
+        width = self.frames["train"]["features"].shape[1] if self.use_features else None
+        self.observation_space, self.action_space = agent_spaces(width)
         self._step = 0
         self._centre = np.zeros(2, np.float32)
         self._centres: list[np.ndarray] = []
