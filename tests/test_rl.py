@@ -63,6 +63,35 @@ def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, al
     assert distances[:2] == [80, 160]  # in TensorBoard at its step, SAC's too
 
 
+@pytest.mark.parametrize(("algo", "steps"), [("ppo", [64, 128, 192, 256]), ("sac", [64, 128, 130])])
+def test_rl_crop_prints_each_distance_and_ends_its_history_with_the_saved_agent(
+    tiny_dataset, tiny_dsae, tmp_path, capsys, algo, steps
+):
+    from stable_baselines3 import PPO, SAC
+
+    from lit_attention.rl.agent import dsae_features
+
+    out = tmp_path / algo
+    args = ["rl-crop", "--algo", algo, "--data", str(tiny_dataset), "--out", str(out),
+            "--dsae-checkpoint", str(tiny_dsae), "--timesteps", "130", "--every", "64",
+            "--inner-epochs", "1", "--buffer-size", "1000"]  # fmt: skip
+    assert main(args) == 0
+    result = json.loads((out / "result.json").read_text())
+    assert [step for step, _ in result["history"]] == steps  # PPO ends its 128-step rollout
+    assert result["timesteps"] == steps[-1] and result["requested_timesteps"] == 130
+    assert result["val_pixel_distance"] == result["history"][-1][1]
+    printed = [line for line in capsys.readouterr().out.splitlines() if "rl-crop step" in line]
+    assert printed == [
+        f"rl-crop step {step}/{steps[-1]}: validation crop-to-target distance {distance:.1f} px"
+        for step, distance in result["history"]
+    ]
+    agent = {"ppo": PPO, "sac": SAC}[algo].load(out / "agent.zip")  # the saved agent's distance
+    env = CropEnv(tiny_dataset, _splits(), features=dsae_features(tiny_dsae), inner_epochs=1)
+    env.predict = lambda observation: agent.predict(observation, deterministic=True)[0]
+    saved = env.pixel_distance("val", env.walk("val"))
+    assert saved == pytest.approx(result["val_pixel_distance"], abs=1e-6)
+
+
 def test_bad_rl_crop_arguments_are_one_line_errors(tiny_dataset, tmp_path, capsys):
     args = ["rl-crop", "--algo", "ppo", "--data", str(tiny_dataset), "--out", str(tmp_path)]
     assert main(args) == 2  # keypoints without a DSAE

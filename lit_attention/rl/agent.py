@@ -1,13 +1,14 @@
 """Training the RL cropping agent with stable-baselines3 (thesis chapter 8; original code
 section 5). ``train_crop_agent`` builds the environment over a dataset's training and
-validation demonstrations, trains SAC or PPO on it, logs the crop-to-target pixel distance
-on the validation demonstrations to the agent's TensorBoard run (thesis fig. 8.2) and saves
-the agent.
+validation demonstrations, trains SAC or PPO on it, prints the crop-to-target pixel distance
+on the validation demonstrations and logs it to the agent's TensorBoard run (thesis fig. 8.2)
+and saves the agent.
 """
 
 from __future__ import annotations
 
 import json
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -42,22 +43,48 @@ def agent_network(algo: str, feature_width: int | None) -> torch.nn.Module:
     return agent.requires_grad_(False).eval()
 
 
-class PixelDistanceLog(BaseCallback):
-    """Every ``every`` steps, the mean pixel distance from the agent's deterministic crops
-    to the target on the validation demonstrations; at each episode's end its reward terms."""
+def print_line(line: str) -> None:
+    print(line, flush=True)  # as it happens, also into a pipe or a log file
 
-    def __init__(self, env: CropEnv, every: int):
+
+class PixelDistanceLog(BaseCallback):
+    """Every ``every`` steps, and once more when training ends, the mean pixel distance from
+    the agent's deterministic crops to the target on the validation demonstrations (printed,
+    logged and kept in ``history``); at each episode's end its reward terms.
+
+    Each distance is measured after the update that follows its step. stable-baselines3 calls
+    ``_on_step`` after an environment step but before the update after it (SAC's gradient
+    step; PPO's training at the end of each 128-step rollout), and ``learn`` runs PPO on to
+    the end of its last rollout. Measured in ``_on_step`` itself, the last entry was never the
+    saved agent's: with ``timesteps`` 300, SAC took one more gradient step after it and PPO
+    walked on to step 384 and trained on that rollout, so ``result.json``'s final distance
+    (measured after ``learn``) disagreed with its history's last entry, at step 300. Here step
+    N's distance is measured at step N + 1, or when training ends.
+    """
+
+    def __init__(
+        self, env: CropEnv, every: int, planned: int, log: Callable[[str], None] = print_line
+    ):
         super().__init__()
-        self.env, self.every = env, every
+        self.env, self.every, self.planned, self.log = env, every, planned, log
         self.history: list[tuple[int, float]] = []
+        self.due: int | None = None  # a step whose distance waits for the update after it
+
+    def measure(self, step: int) -> None:
+        distance = self.env.pixel_distance("val", self.env.walk("val"))
+        self.logger.record("rl/val_pixel_distance", distance)
+        self.history.append((step, distance))
+        self.log(f"rl-crop step {step}/{self.planned}: validation crop-to-target distance "
+                 f"{distance:.1f} px")  # fmt: skip
 
     def _on_step(self) -> bool:
+        if self.due is not None:  # the update after step `due` has happened
+            self.measure(self.due)
+            self.logger.dump(self.due)
+            self.due = None
         logged = False
         if self.num_timesteps % self.every == 0:
-            distance = self.env.pixel_distance("val", self.env.walk("val"))
-            self.logger.record("rl/val_pixel_distance", distance)
-            self.history.append((self.num_timesteps, distance))
-            logged = True
+            self.due = self.num_timesteps
         for info in self.locals.get("infos", []):
             if "val_loss" in info:
                 self.logger.record("rl/episode_val_loss", info["val_loss"])
@@ -66,6 +93,21 @@ class PixelDistanceLog(BaseCallback):
         if logged:  # now, at this step: SAC writes its own logs only every 4 episodes
             self.logger.dump(self.num_timesteps)
         return True
+
+    def _on_training_end(self) -> None:
+        """The saved agent's distance, at the steps actually taken, ends the history."""
+        self.due = None
+        self.measure(self.num_timesteps)
+        self.logger.dump(self.num_timesteps)
+
+
+def planned_steps(algo: str, timesteps: int) -> int:
+    """The environment steps ``learn(total_timesteps=timesteps)`` takes: PPO stops only after
+    a whole rollout of ``n_steps``."""
+    if algo == "ppo":
+        rollout = HYPERPARAMETERS["ppo"]["n_steps"]
+        return -(-timesteps // rollout) * rollout
+    return timesteps
 
 
 def dsae_features(checkpoint: str | Path) -> Features:
@@ -88,7 +130,9 @@ def train_crop_agent(
 ) -> dict:
     """Train an agent walking the ``splits`` (training and validation demonstrations) of the
     dataset at ``root``; writes ``OUT/agent.zip``, TensorBoard logs under ``OUT/tensorboard``
-    and ``OUT/result.json`` (the validation pixel distances), and returns that summary."""
+    and ``OUT/result.json`` (the validation pixel distances: ``history`` ends with the saved
+    agent's, ``val_pixel_distance``, at ``timesteps``, the steps taken), and returns that
+    summary."""
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; choose from {sorted(ALGORITHMS)}")
     if timesteps < 1 or every < 1:
@@ -106,12 +150,12 @@ def train_crop_agent(
         policy_name(width), env, seed=seed, tensorboard_log=str(out / "tensorboard"), **options
     )
     env.predict = lambda observation: model.predict(observation, deterministic=True)[0]
-    log = PixelDistanceLog(env, every)
+    log = PixelDistanceLog(env, every, planned_steps(algo, timesteps))
     model.learn(total_timesteps=timesteps, callback=log, tb_log_name=algo, progress_bar=False)
     model.save(out / "agent.zip")
-    final = env.pixel_distance("val", env.walk("val"))
     summary = {
-        "algo": algo, "timesteps": timesteps, "val_pixel_distance": final,
+        "algo": algo, "timesteps": model.num_timesteps, "requested_timesteps": timesteps,
+        "val_pixel_distance": log.history[-1][1],  # the saved agent's (see PixelDistanceLog)
         "history": log.history, "centre_pixel_distance": env.pixel_distance(
             "val", np.zeros((len(env.frames["val"]["starts"]), 2), np.float32)
         ),
