@@ -25,6 +25,7 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import lightning as L
 import optuna
@@ -35,12 +36,26 @@ from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.study import (
     COUNTED,
     SWEEPS,
+    WINDOW_HEIGHTS,
+    WINDOW_WIDTHS,
     Space,
     SweepError,
     enqueue_missing,
     fail_dead_trials,
     open_study,
 )
+
+if TYPE_CHECKING:  # matplotlib is imported only to draw
+    from matplotlib.axis import Axis
+    from matplotlib.figure import Figure
+
+PIXEL_AXES = {
+    "width_offset": ("window width (px)", WINDOW_WIDTHS),
+    "height_offset": ("window height (px)", WINDOW_HEIGHTS),
+}
+"""The window-size sweep's parameters (offsets in [0, 1], see ``study.window_size``) as the
+pixels of the 128x96 image they stand for: an axis label and the range mapped onto [0, 1]."""
+OBJECTIVE = "best val/loss"  # a trial's value, as the plots name it
 
 
 class PruneOnValidation(L.Callback):
@@ -282,14 +297,47 @@ def _plots(study: optuna.Study, space: Space, out: Path) -> None:
     import matplotlib.pyplot as plt
     from optuna.visualization import matplotlib as plots
 
-    figures = {"optimization_history.png": lambda: plots.plot_optimization_history(study)}
+    figures = {
+        "optimization_history.png": lambda: _figure(
+            plots.plot_optimization_history(study, target_name=OBJECTIVE)
+        )
+    }
     if space.kind == "window-size":
-        figures["contour.png"] = lambda: plots.plot_contour(study)
+        figures["contour.png"] = lambda: contour_figure(study)
     for filename, draw in figures.items():
         try:
-            axes = draw()
+            figure = draw()
         except (ValueError, TypeError, RuntimeError):
             continue  # too few completed trials for this plot
-        figure = axes.flat[0].figure if hasattr(axes, "flat") else axes.figure
         figure.savefig(out / filename, dpi=100, bbox_inches="tight")
         plt.close(figure)
+
+
+def _figure(axes) -> Figure:
+    return axes.flat[0].figure if hasattr(axes, "flat") else axes.figure
+
+
+def contour_figure(study: optuna.Study) -> Figure:
+    """Optuna's contour plot of a window-size study with its axes in pixels of the 128x96
+    image: the sampler's offsets map linearly onto window widths and heights, so the contours
+    stand as drawn and only the ticks and labels change."""
+    from optuna.visualization import matplotlib as plots
+
+    axes = plots.plot_contour(study, target_name=OBJECTIVE)  # width and height sorted by name
+    for ax in axes.flat if hasattr(axes, "flat") else [axes]:
+        for axis in (ax.xaxis, ax.yaxis):
+            if axis.get_label_text() in PIXEL_AXES:
+                _offsets_in_pixels(axis)
+    return _figure(axes)
+
+
+def _offsets_in_pixels(axis: Axis) -> None:
+    """Ticks at round pixel values on an axis of offsets, and its label in pixels."""
+    from matplotlib.ticker import MaxNLocator
+
+    label, (low, high) = PIXEL_AXES[axis.get_label_text()]
+    pixels = [p for p in MaxNLocator(6, integer=True).tick_values(low, high) if low <= p <= high]
+    limits = axis.get_view_interval()
+    axis.set_ticks([(p - low) / (high - low) for p in pixels], labels=[f"{p:.0f}" for p in pixels])
+    axis.set_view_interval(*limits, ignore=True)  # ticks do not widen Optuna's range
+    axis.set_label_text(label)

@@ -16,6 +16,13 @@ WINDOWS = {"32x24": (32, 24), "64x48": (64, 48), "full": BASE_SIZE}
 """Windows checked for blankness, cut from the 128x96 image exactly as ``preprocess`` does."""
 DISTANCE_BANDS = (0.0, 0.1, 0.3, 0.6, np.inf)
 """Bands (m) of the camera's distance to the target centre for the blank-crop breakdown."""
+TARGET_MARKER_COLOUR = (255, 0, 255)
+"""RGB of the target marker, pure magenta: no scene object has it (the nearest fixed ones,
+Scene 3's and 4's pink distractors, have a green channel near 100; the targets' and tables'
+noise is grey). On rendered frames of all five scenes the nearest pixel is 108 RGB units away
+(80 with random distractors); the former pure green came within 86 in Scene 1 (its cone)."""
+LABEL_FONT = cv2.FONT_HERSHEY_PLAIN
+LABEL_SCALE = 0.8  # "step 28  12.3 cm" is 110x12 pixels: it fits a 2x frame of a 64x48 image
 
 
 def summarise(dataset: Dataset) -> dict:
@@ -158,7 +165,9 @@ def _format_blank_windows(blank: dict) -> list[str]:
     return lines
 
 
-def draw_marker(image: np.ndarray, pixel: np.ndarray, colour=(0, 255, 0), scale: int = 1) -> None:
+def draw_marker(
+    image: np.ndarray, pixel: np.ndarray, colour=TARGET_MARKER_COLOUR, scale: int = 1
+) -> None:
     """Draw a cross at a ``(x, y)`` pixel in place (RGB image, already upscaled by ``scale``)."""
     if not np.all(np.isfinite(pixel)):
         return
@@ -166,14 +175,30 @@ def draw_marker(image: np.ndarray, pixel: np.ndarray, colour=(0, 255, 0), scale:
     cv2.drawMarker(image, centre, colour, cv2.MARKER_CROSS, markerSize=6 * scale, thickness=1)
 
 
+def draw_label(image: np.ndarray, text: str) -> None:
+    """Write ``text`` small in the top-left corner in place: white on a black outline, legible
+    over any scene (and never in the marker's colour)."""
+    _, height = cv2.getTextSize(text, LABEL_FONT, LABEL_SCALE, 1)[0]
+    x, y = 3, 3 + height
+    # the outline is the text shifted by a pixel each way: a thicker stroke would also space
+    # the letters wider, off the white ones
+    for dx, dy in ((-1, -1), (-1, 1), (1, -1), (1, 1), (-1, 0), (1, 0), (0, -1), (0, 1)):
+        cv2.putText(image, text, (x + dx, y + dy), LABEL_FONT, LABEL_SCALE, (0, 0, 0), 1,
+                    cv2.LINE_AA)  # fmt: skip
+    cv2.putText(image, text, (x, y), LABEL_FONT, LABEL_SCALE, (255, 255, 255), 1, cv2.LINE_AA)
+
+
 def preview_montage(dataset: Dataset, demos: int = 8, columns: int = 4, scale: int = 2):
-    """First frames of up to ``demos`` demonstrations with the target pixel marked."""
-    slices = dataset.demo_slices()[:demos]
+    """First frames of up to ``demos`` demonstrations, each labelled with its demonstration and
+    step index, with the target pixel marked."""
+    arrays = dataset.arrays
     tiles = []
-    for demo in slices:
-        image = np.asarray(dataset.arrays[keys.IMAGE][demo.start])
+    for demo in dataset.demo_slices()[:demos]:
+        image = np.asarray(arrays[keys.IMAGE][demo.start])
         tile = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-        draw_marker(tile, np.asarray(dataset.arrays[keys.TARGET_PIXEL][demo.start]), scale=scale)
+        draw_label(tile, f"demo {arrays[keys.DEMO_INDEX][demo.start]}  "
+                         f"step {arrays[keys.STEP_INDEX][demo.start]}")  # fmt: skip
+        draw_marker(tile, np.asarray(arrays[keys.TARGET_PIXEL][demo.start]), scale=scale)
         tiles.append(tile)
     while len(tiles) % columns:
         tiles.append(np.zeros_like(tiles[0]))

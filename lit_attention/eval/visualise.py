@@ -1,5 +1,6 @@
-"""Pictures of rollouts: frames with the window box and target marked, filmstrips, GIFs and the
-success-versus-threshold figure."""
+"""Pictures of rollouts: frames with the window box and target marked and their step and
+distance to the target written on them, filmstrips, GIFs and the success-versus-threshold
+figure."""
 
 from __future__ import annotations
 
@@ -10,8 +11,10 @@ import cv2
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.data.inspect import draw_marker
+from lit_attention.data.inspect import draw_label, draw_marker
 from lit_attention.policy import Gaze, ShowsGaze
+from lit_attention.sim.camera_robot import euler_to_matrix
+from lit_attention.sim.scenes import TARGET_POINT_HEIGHT
 
 SCALE = 2
 
@@ -37,11 +40,30 @@ def overlay_attention(
     return blended
 
 
+def target_distance(observation: dict) -> float | None:
+    """Distance (m) from the camera to the target point, which success is judged on (the
+    target's centre raised by ``TARGET_POINT_HEIGHT`` in the world), from the target's pose in
+    the camera frame and the camera's orientation; ``None`` without either."""
+    if keys.RELATIVE_POSE not in observation or keys.CAMERA_POSE not in observation:
+        return None
+    relative = np.asarray(observation[keys.RELATIVE_POSE], dtype=np.float64)[:3]
+    rotation = euler_to_matrix(np.asarray(observation[keys.CAMERA_POSE], dtype=np.float64)[3:])
+    return float(np.linalg.norm(rotation @ relative + np.array([0.0, 0.0, TARGET_POINT_HEIGHT])))
+
+
+def frame_label(step: int, observation: dict) -> str:
+    """``step 12  4.3 cm``: the step and the distance to the target, where it is known."""
+    distance = target_distance(observation)
+    return f"step {step}" if distance is None else f"step {step}  {100 * distance:.1f} cm"
+
+
 def annotate_frames(
-    observations: Sequence[dict], gazes: Sequence[Gaze | None] | None = None
+    observations: Sequence[dict], gazes: Sequence[Gaze | None] | None = None, labels: bool = True
 ) -> list[np.ndarray]:
     """Upscaled frames with the target pixel marked and, where ``gazes[t]`` says, the window
-    the policy read drawn or the attention map it weighted frame ``t`` with overlaid."""
+    the policy read drawn or the attention map it weighted frame ``t`` with overlaid. With
+    ``labels`` frame ``t`` is labelled with its step (``observations[t]`` comes after ``t``
+    actions) and its distance to the target."""
     frames = []
     for step, obs in enumerate(observations):
         image = np.asarray(obs[keys.IMAGE])
@@ -49,6 +71,8 @@ def annotate_frames(
         gaze = gazes[step] if gazes is not None and step < len(gazes) else None
         if gaze is not None and gaze.attention is not None:
             frame = overlay_attention(frame, gaze.attention, gaze.threshold)
+        if labels:  # before the marks, which stay on top of it
+            draw_label(frame, frame_label(step, obs))
         draw_marker(frame, np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64), scale=SCALE)
         if gaze is not None and gaze.box is not None:
             x0, y0, x1, y1 = (np.asarray(gaze.box, dtype=np.float64) * SCALE).astype(int)
@@ -65,7 +89,8 @@ def policy_frames(policy, observations: Sequence[dict]) -> list[np.ndarray]:
 
 
 def filmstrip(frames: list[np.ndarray], count: int = 8) -> np.ndarray:
-    """``count`` evenly spaced frames side by side."""
+    """``count`` evenly spaced frames side by side, the first and the last among them (the
+    frames of :func:`policy_frames` carry their step and distance to the target)."""
     picks = np.linspace(0, len(frames) - 1, min(count, len(frames))).round().astype(int)
     return np.concatenate([frames[i] for i in picks], axis=1)
 
