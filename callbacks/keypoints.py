@@ -9,6 +9,7 @@ import lightning as L
 import numpy as np
 import torch
 
+from callbacks.folders import run_folder
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import write_png
@@ -68,6 +69,7 @@ class KeypointTracks(L.Callback):
         experiment = getattr(trainer.logger, "experiment", None)
         if hasattr(experiment, "add_image"):
             experiment.add_image(TAG, figure, trainer.current_epoch, dataformats="HWC")
-        if trainer.log_dir:
-            path = Path(trainer.log_dir) / "keypoints" / f"epoch_{trainer.current_epoch:04d}.png"
+        folder = run_folder(trainer)
+        if folder:
+            path = Path(folder) / "keypoints" / f"epoch_{trainer.current_epoch:04d}.png"
             write_png(path, figure)

@@ -18,10 +18,12 @@ import lightning as L
 import torch
 from torchmetrics import Metric
 
+from callbacks.folders import run_folder
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.eval.episodes import validation_episodes
 from lit_attention.eval.metrics import EpisodeResult, summarise
+from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner
 from lit_attention.eval.visualise import (
     add_animation,
@@ -105,7 +107,7 @@ class RolloutEvaluation(L.Callback):
         self.log_dir: str | None = None
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
-        self.log_dir = trainer.log_dir  # a collective call under DDP: every rank asks
+        self.log_dir = run_folder(trainer)
         if self.data_root is None:
             raise ValueError("RolloutEvaluation needs data_root, the dataset to roll out in")
         dataset = open_dataset(self.data_root, verify=False)
@@ -129,7 +131,11 @@ class RolloutEvaluation(L.Callback):
             pl_module.log(f"{TAG}/{name}", value.float(), sync_dist=False, rank_zero_only=False)
 
     def _roll_out(self, trainer: L.Trainer, pl_module: L.LightningModule) -> list[EpisodeResult]:
-        results = self.runner.run(pl_module, self.specs)
+        shown = trainer.progress_bar_callback is not None  # --trainer.enable_progress_bar
+        advance = (
+            episode_bar("validation rollouts", leave=False)(len(self.specs)) if shown else None
+        )
+        results = self.runner.run(pl_module, self.specs, advance)
         summary = summarise(results, self.runner.task.success_distance)
         print(  # only rank 0 gets here
             f"validation rollouts epoch {trainer.current_epoch}: success "

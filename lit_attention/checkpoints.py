@@ -14,16 +14,25 @@ from typing import Any
 
 import torch
 
+SUMMARY_KEY = "validation_summary"
+"""A checkpoint entry: headline validation figures of the epoch it was saved at (plain
+floats), printed after ``fit`` by models that have no closed-loop evaluation (the DSAE)."""
+
 
 class CheckpointError(ValueError):
     """A checkpoint that is missing, unreadable or unsafe to load."""
 
 
-def read_checkpoint(path: str | Path) -> dict[str, Any]:
-    """The checkpoint's dictionary, loaded onto the CPU with ``weights_only=True``."""
+def read_checkpoint(path: str | Path, option: str = "checkpoint") -> dict[str, Any]:
+    """The checkpoint's dictionary, loaded onto the CPU with ``weights_only=True``; a missing
+    file's error names the ``option`` that gave the path."""
     path = Path(path)
+    if path.is_dir():
+        found = sorted(str(p) for p in path.glob("**/*.ckpt"))[:3]
+        hint = f" such as {', '.join(found)}" if found else " (it holds no .ckpt)"
+        raise CheckpointError(f"{option} {path} is a directory; pass a checkpoint file{hint}")
     if not path.is_file():
-        raise CheckpointError(f"checkpoint {path} does not exist")
+        raise CheckpointError(f"{option} {path} does not exist")
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:

@@ -23,6 +23,17 @@ from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
 
 
+class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
+    """``--help`` shows each option's default, unless its help already says it."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = action.help or ""
+        unset = action.default is None or action.default is False  # (not 0)
+        if "default" in text or unset or action.default == argparse.SUPPRESS:
+            return text
+        return super()._get_help_string(action)
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
     subcommands = parser.add_subparsers(dest="command", required=True)
@@ -181,6 +192,9 @@ def build_parser() -> argparse.ArgumentParser:
     for name in LIGHTNING_COMMANDS:
         help = f"LightningCLI {name} (see `lit-attention {name} --help`)"
         subcommands.add_parser(name, help=help)
+    for command in (parser, *subcommands.choices.values()):
+        command.formatter_class = DefaultsHelp
+        command.allow_abbrev = False  # `--demo 10` is refused, not read as --demos
     return parser
 
 

@@ -61,20 +61,15 @@ def inspect(args: argparse.Namespace) -> int:
 
 
 def evaluate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
+    from lit_attention.eval.progress import episode_bar
     from lit_attention.evaluation import evaluate_checkpoint
 
-    bar = tqdm(total=args.trajectories, unit="episode", desc="evaluate", disable=args.quiet)
-    try:
-        summary = evaluate_checkpoint(
-            args.ckpt, data=args.data, trajectories=args.trajectories,
-            test_distractors=args.test_distractors, test_seed=args.test_seed,
-            workers=args.workers, steps=args.steps, out=args.out, progress=bar.update,
-            films=args.films,
-        )  # fmt: skip
-    finally:
-        bar.close()
+    summary = evaluate_checkpoint(
+        args.ckpt, data=args.data, trajectories=args.trajectories,
+        test_distractors=args.test_distractors, test_seed=args.test_seed,
+        workers=args.workers, steps=args.steps, out=args.out,
+        progress=episode_bar("evaluate", disable=args.quiet), films=args.films,
+    )  # fmt: skip
     print(
         f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
         f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"

@@ -38,6 +38,7 @@ from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_json
 from lit_attention.eval.episodes import check_seed_apart, draw_episodes, validation_episodes
 from lit_attention.eval.metrics import summarise
+from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
 from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.evaluation import RESULT, evaluate_checkpoint
@@ -165,7 +166,13 @@ def _dataset_version(
     specs = draw_episodes(base, config.episodes, config.seed, first)
     beta = config.beta_of(round_)
     demos, rollouts = collect(
-        policy, base.task, specs, beta, config.seed, first, _bar(config.episodes, "collect")
+        policy,
+        base.task,
+        specs,
+        beta,
+        config.seed,
+        first,
+        episode_bar("collect", leave=False)(config.episodes),
     )
     info = {
         "round": round_, "seed": config.seed, "episodes": [first, first + config.episodes],
@@ -173,19 +180,6 @@ def _dataset_version(
         "rollout_success_rate": sum(r["success"] for r in rollouts) / len(rollouts),
     }  # fmt: skip
     return aggregate(previous, demos, specs, info, root)
-
-
-def _bar(total: int, desc: str):
-    from tqdm import tqdm
-
-    bar = tqdm(total=total, unit="episode", desc=desc, leave=False)
-
-    def advance(count: int) -> None:
-        bar.update(count)
-        if bar.n >= total:
-            bar.close()
-
-    return advance
 
 
 def _train_round(
@@ -227,7 +221,11 @@ def _validation_rollouts(checkpoint: str, data: Path, config: DaggerConfig, work
     episodes = validation_episodes(dataset, config.val_episodes, VALIDATION_SEED)
     policy = policy_from_checkpoint(read_checkpoint(checkpoint))
     results = evaluate_policy(
-        policy, dataset.task, episodes, workers, _bar(len(episodes), "validation episodes")
+        policy,
+        dataset.task,
+        episodes,
+        workers,
+        episode_bar("validation episodes", leave=False)(len(episodes)),
     )
     summary = summarise(results, dataset.task.success_distance)
     return {
@@ -264,9 +262,10 @@ def _final_test(state: dict, out: Path, workers: int, log: Callable[[str], None]
             log(f"test trajectories: done already ({path})")
             return summary
     last = state["rounds"][-1]
-    count = len(open_dataset(state["base_data"], verify=False).test_trajectories)
-    summary = evaluate_checkpoint(last["checkpoint"], data=state["base_data"], workers=workers,
-                                  out=path, progress=_bar(count, "test trajectories"))  # fmt: skip
+    summary = evaluate_checkpoint(
+        last["checkpoint"], data=state["base_data"], workers=workers, out=path,
+        progress=episode_bar("test trajectories", leave=False),
+    )  # fmt: skip
     summary["rounds"] = state["rounds"]
     atomic_write_json(path, summary)
     log(

@@ -4,7 +4,7 @@ trajectories (or fresh ones) and the result is written atomically as ``result.js
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 
 from lit_attention.checkpoints import read_checkpoint
@@ -12,6 +12,7 @@ from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
 from lit_attention.eval.episodes import check_render_settings, test_episodes
 from lit_attention.eval.metrics import summarise
+from lit_attention.eval.progress import StartBar
 from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
 from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
 from lit_attention.models.base import policy_from_checkpoint, stored_policy_class
@@ -35,17 +36,19 @@ def evaluate_checkpoint(
     test_seed: int | None = None,
     workers: int = 1,
     steps: int | None = None,
-    out: str | Path = RESULT,
-    progress: Callable[[int], None] | None = None,
+    out: str | Path | None = RESULT,
+    progress: StartBar | None = None,
     films: int = 0,
 ) -> dict:
     """Closed-loop evaluation of a checkpoint on its dataset's test trajectories (or fresh
-    ones from ``test_seed``); writes and returns the ``result.json`` payload. The checkpoint
+    ones from ``test_seed``); writes (to ``out``, unless ``None``) and returns the
+    ``result.json`` payload. The checkpoint
     is read once, safely; a dataset rendered unlike the training frames is refused. With
-    ``films`` the first that many episodes are also recorded (:func:`write_films`)."""
+    ``films`` the first that many episodes are also recorded (:func:`write_films`);
+    ``progress(count)`` starts a bar once the inputs are checked."""
     if films < 0:
         raise ValueError(f"films must be >= 0, got {films}")
-    checkpoint = read_checkpoint(ckpt)
+    checkpoint = read_checkpoint(ckpt, option="--ckpt")
     policy = policy_from_checkpoint(checkpoint)
     root = data or checkpoint.get("datamodule_hyper_parameters", {}).get("root")
     if root is None:
@@ -54,15 +57,17 @@ def evaluate_checkpoint(
     check_render_settings(_datamodule_state(checkpoint).get("render_settings"), dataset)
     task = dataset.task.with_steps(steps)
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
-    results = evaluate_policy(policy, task, episodes, workers, progress)
+    advance = progress(len(episodes)) if progress else None
+    results = evaluate_policy(policy, task, episodes, workers, advance)
     summary = summarise(results, task.success_distance)
     summary.update(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
         policy=stored_policy_class(checkpoint), task=task.to_dict(),
     )  # fmt: skip
-    atomic_write_json(Path(out), summary)
-    write_films(policy, task, episodes[:films], Path(out))
+    if out is not None:  # None: a fit without a run folder, which writes nothing
+        atomic_write_json(Path(out), summary)
+        write_films(policy, task, episodes[:films], Path(out))
     return summary
 
 

@@ -60,9 +60,14 @@ def run_grid(
     for path in [e.config for e in experiments] + [e.override for e in experiments]:
         if path is not None and not path.is_file():
             raise ValueError(f"config {path} does not exist")
-    rows = []
-    for experiment in experiments:
-        run_dirs = [_train(experiment, seed, out, extra, log) for seed in seeds]
+    rows, total = [], len(experiments) * len(seeds)
+    for index, experiment in enumerate(experiments):
+        run_dirs = [
+            _train(
+                experiment, seed, out, extra, f"run {k}/{total} {experiment.name} seed {seed}", log
+            )
+            for k, seed in enumerate(seeds, start=index * len(seeds) + 1)
+        ]
         for setting in settings:
             filename = RESULT if setting == DEFAULT_SETTING else f"result_{setting}.json"
             for run_dir in run_dirs:
@@ -72,42 +77,47 @@ def run_grid(
     table = markdown_table(rows)
     atomic_write_bytes(out / "results.md", table.encode())
     atomic_write_json(out / "results.json", rows)
-    log(table + f"wrote {out / 'results.md'}")
+    log(table + f"wrote the table: {out / 'results.md'} (and {out / 'results.json'})")
     return rows
 
 
-def _train(experiment: Experiment, seed: int, out: Path, extra, log) -> Path:
+def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log) -> Path:
     """The finished run folder of one seed, training (or resuming) it if needed."""
     run_dir = out / experiment.name / f"seed{seed}"
     partial = run_dir.with_name(run_dir.name + ".partial")
-    label = f"{experiment.name} seed {seed}"
     if (run_dir / RESULT).is_file():
         log(f"{label}: done already ({run_dir / RESULT})")
         return run_dir
     last = partial / "checkpoints" / "last.ckpt"
-    resume = ["--ckpt_path", str(last)] if last.is_file() else []
-    if partial.exists() and not resume:
+    resume = last if last.is_file() else None
+    if partial.exists() and resume is None:
         shutil.rmtree(partial)  # killed before its first epoch: nothing worth keeping
-    log(f"{label}: {'resuming from ' + str(last) if resume else 'training'} ...")
-    from lit_attention.training import cli_main, run_folder_args  # Lightning only to train
+    log(f"{label}: {f'resuming from {last}' if resume else 'training'} ...")
+    from lit_attention.training import build_fit, result_line, run_folder_args
 
     args = [
-        "fit", *experiment.config_args(),
-        "--seed_everything", str(seed), "--trainer.enable_progress_bar", "false",
-        *run_folder_args(out, experiment.name, partial.name), *resume, *extra,
+        *experiment.config_args(), "--seed_everything", str(seed),
+        *run_folder_args(out, experiment.name, partial.name), *extra,
     ]  # fmt: skip
-
     try:
-        cli_main(args)
+        cli = build_fit(args)
+        cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=resume)
+        best = cli.best_checkpoint()
+        if not best or cli.rollouts() is None:
+            raise ExperimentError("a grid's config needs a ModelCheckpoint with a monitor and "
+                                  "a RolloutEvaluation callback")  # fmt: skip
+        summary = cli.test_best(partial / RESULT)
     except Exception as error:  # any failure of one run stops the grid with its name
         reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
         raise ExperimentError(f"training {label} failed ({reason}); see {partial}") from error
-    if not (partial / RESULT).is_file():
-        raise ExperimentError(f"training {label} wrote no {RESULT}; see the output and {partial}")
     if run_dir.exists():
         shutil.rmtree(run_dir)
-    os.replace(partial, run_dir)
+    os.replace(partial, run_dir)  # the paths printed from here on are the final ones
     _repoint(run_dir / RESULT, partial, run_dir)
+    log(
+        f"{label}: "
+        + result_line(summary, run_dir / Path(best).relative_to(partial), run_dir / RESULT)
+    )
     return run_dir
 
 

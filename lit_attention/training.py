@@ -10,13 +10,15 @@ way so that every fit is configured, checked and evaluated by the same code.
 
 from __future__ import annotations
 
+import sys
 import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import lightning as L
-from lightning.pytorch.cli import LightningCLI
+from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
 
+from callbacks.folders import run_folder
 from callbacks.guard import NonFiniteError, NonFiniteGuard
 from callbacks.rollout import TAG as ROLLOUT_TAG
 from callbacks.rollout import RolloutEvaluation
@@ -54,6 +56,16 @@ def align_rollout_checkpoints(callbacks: Sequence) -> None:
     for args in init_args(".ModelCheckpoint") if rollouts else []:
         if (args.get("monitor") or "").startswith(f"{ROLLOUT_TAG}/"):
             args.every_n_epochs = rollouts[0].get("every_n_epochs", 1)
+
+
+class RunConfig(SaveConfigCallback):
+    """Saves the parsed config as ``config.yaml`` in the run's folder, and nowhere when the
+    run has none (``--trainer.logger false``, ``fast_dev_run``), never in the working
+    directory."""
+
+    def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        if run_folder(trainer) is not None:
+            super().setup(trainer, pl_module, stage)
 
 
 class LitAttentionCLI(LightningCLI):
@@ -124,13 +136,19 @@ class LitAttentionCLI(LightningCLI):
         subcommand = self.config.get("subcommand")
         ckpt = self.config[subcommand].get("ckpt_path") if subcommand else None
         if ckpt:
-            stored = stored_policy_class(read_checkpoint(ckpt))
+            stored = stored_policy_class(read_checkpoint(ckpt, option="--ckpt_path"))
             wanted = self.config[subcommand].model.class_path
             if stored and stored != wanted:
                 raise ValueError(family_mismatch(stored, wanted))
         super()._parse_ckpt_path()
 
     def _run_subcommand(self, subcommand: str) -> None:
+        if subcommand in ("validate", "test") and not self.config_init[subcommand].get("ckpt_path"):
+            print(
+                f"warning: {subcommand} without --ckpt_path scores the model's untrained "
+                "weights; pass --ckpt_path RUN/checkpoints/best-EPOCH.ckpt",
+                file=sys.stderr,
+            )
         try:
             super()._run_subcommand(subcommand)
         except NonFiniteError as error:
@@ -139,27 +157,55 @@ class LitAttentionCLI(LightningCLI):
             raise UsageError(str(error)) from None
 
     def after_fit(self) -> None:
-        rollout = next(
-            (c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)), None
-        )
-        log_dir = self.trainer.log_dir  # a collective call under DDP: every rank asks
-        if rollout is None or not self.trainer.is_global_zero:
+        best = self.best_checkpoint()
+        if not self.trainer.is_global_zero or not best:
             return
-        best = getattr(self.trainer.checkpoint_callback, "best_model_path", "")
-        if not best:
+        if self.rollouts() is None:  # a DSAE, say: its best checkpoint and what it recorded
+            print(f"best checkpoint {best}; " + checkpoint_summary(best))
             return
+        folder = run_folder(self.trainer)
+        out = Path(folder) / "result.json" if folder else None
+        print(result_line(self.test_best(out), best, out))
+
+    def rollouts(self) -> RolloutEvaluation | None:
+        return next((c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)), None)
+
+    def best_checkpoint(self) -> str:
+        """The fitted trainer's best checkpoint ("" when none was kept)."""
+        return getattr(self.trainer.checkpoint_callback, "best_model_path", "")
+
+    def test_best(self, out: Path | None) -> dict:
+        """The best checkpoint on all the dataset's test trajectories, closed loop, with the
+        rollout callback's dataset and workers; ``result.json`` goes to ``out`` (not None)."""
         from lit_attention.evaluation import evaluate_checkpoint
 
-        out = Path(log_dir or ".") / "result.json"
-        summary = evaluate_checkpoint(
-            best, data=rollout.data_root, workers=rollout.workers, out=out
+        rollout = self.rollouts()
+        assert rollout is not None, "test_best needs a RolloutEvaluation callback"
+        return evaluate_checkpoint(
+            self.best_checkpoint(), data=rollout.data_root, workers=rollout.workers, out=out
         )
-        print(
-            f"final success rate {summary['success_rate']:.3f} "
-            f"({summary['episodes_count']} test episodes, best checkpoint {best}); "
-            f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; "
-            f"wrote {out}"
-        )
+
+
+def result_line(summary: dict, best: str | Path, out: Path | None) -> str:
+    """The test trajectories' result of a fit, in one line."""
+    return (
+        f"final success rate {summary['success_rate']:.3f} "
+        f"({summary['episodes_count']} test episodes, best checkpoint {best}); "
+        f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm"
+        + (f"; wrote {out}" if out else "")
+    )
+
+
+def checkpoint_summary(path: str) -> str:
+    """The monitored score and the validation figures a checkpoint recorded, in one line."""
+    from lit_attention.checkpoints import SUMMARY_KEY, read_checkpoint
+
+    checkpoint = read_checkpoint(path)
+    figures = dict(checkpoint.get(SUMMARY_KEY, {}))
+    for name, state in checkpoint.get("callbacks", {}).items():
+        if name.startswith("ModelCheckpoint") and state.get("monitor"):
+            figures.setdefault(state["monitor"], float(state["best_model_score"]))
+    return ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"
 
 
 def cli_main(args: list[str] | None = None, run: bool = True):
@@ -168,15 +214,19 @@ def cli_main(args: list[str] | None = None, run: bool = True):
     Any LightningModule and DataModule of the package can be named by ``class_path``; the
     shared ``configs/base.yaml`` is read before the ``--config`` files."""
     defaults = [str(BASE_CONFIG)] if BASE_CONFIG.is_file() else []
-    parser = {"default_config_files": defaults, "exit_on_error": False}
+    # An abbreviated option (--trainer.max_epoch) is refused, not taken for the one it
+    # starts: a misspelt key must not silently set another.
+    common = {"exit_on_error": False, "allow_abbrev": False}
+    parser = {"default_config_files": defaults, **common}
     if run:  # the base config belongs to each subcommand's parser
-        parser = {"exit_on_error": False, **{c: parser for c in LIGHTNING_COMMANDS}}
+        parser = {**common, **{c: parser for c in LIGHTNING_COMMANDS}}
     return LitAttentionCLI(
         L.LightningModule,
         L.LightningDataModule,
         subclass_mode_model=True,
         subclass_mode_data=True,
         seed_everything_default=0,
+        save_config_callback=RunConfig,
         save_config_kwargs={"overwrite": True},
         trainer_defaults={"callbacks": [NonFiniteGuard()]},
         parser_kwargs=parser,

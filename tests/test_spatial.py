@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import numpy as np
@@ -206,7 +207,7 @@ def test_a_lower_start_temperature_sharpens_the_softmax():
     assert sharp[0, 0, 0] > 0.99 > 0.2 > faithful[0, 0, 0] > 0  # pulled to x = 1 only when sharp
 
 
-def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
+def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path, capsys):
     override = tiny_override(tiny_dataset, tmp_path)
     small = tmp_path / "small.yaml"
     small.write_text(
@@ -227,6 +228,9 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path):
     assert list((run / "checkpoints").glob("last.ckpt"))
     assert "val/keypoint_tracks" in events.Tags()["images"]
     assert (run / "keypoints" / "epoch_0000.png").is_file()
+    (best,) = (run / "checkpoints").glob("epoch=*.ckpt")  # the monitored checkpoint
+    summary = re.search(rf"best checkpoint {re.escape(str(best))}; (.*)", capsys.readouterr().out)
+    assert summary and "val/keypoint_min_distance_px" in summary[1] and "val/loss" in summary[1]
 
 
 # --- the keypoint controller ---------------------------------------------------------------

@@ -201,7 +201,12 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
             "--test-distractors", "dataset", "random",
             "--", "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(args) == 0
+    printed = capsys.readouterr().out
     name = "attention_coord_32x24+tiny"
+    assert f"run 1/2 {name} seed 0: training" in printed and f"run 2/2 {name} seed 1" in printed
+    assert f"wrote the table: {out / 'results.md'}" in printed
+    paths = re.findall(rf"{re.escape(str(tmp_path))}[^\s;,()]*", printed)
+    assert paths and all(Path(path).exists() for path in paths)  # none of seedN.partial
     rows = json.loads((out / "results.json").read_text())
     assert rows[0]["name"] == name and rows[0]["runs"] == 2
     assert rows[1]["name"] == f"{name} [random]"  # each best checkpoint, random distractors

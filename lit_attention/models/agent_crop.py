@@ -10,6 +10,7 @@ closed loop. It reads no privileged input: the target pixel is never used.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -52,8 +53,11 @@ def frozen_agent(
 
     if architecture is not None:
         return agent_network(architecture["algo"], architecture["feature_width"]), architecture
-    if path is None:
-        raise ValueError("an agent is needed: pass model.agent (the agent.zip rl-crop saved)")
+    if path is None or not Path(path).is_file():
+        raise ValueError(
+            f"model.agent {path} does not exist; train an agent first (lit-attention rl-crop "
+            "--out DIR) and pass --model.agent DIR/agent.zip"
+        )
     agent = load_agent(path, algo)
     wanted, _ = agent_spaces(feature_width)
     if agent.observation_space != wanted:

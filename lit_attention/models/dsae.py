@@ -16,12 +16,15 @@ encoder is then used by keypoint-based controllers.
 
 from __future__ import annotations
 
+from typing import Any
+
 import lightning as L
 import torch
 import torch.nn.functional as F
 from torchmetrics import Metric
 
 from lit_attention import keys
+from lit_attention.checkpoints import SUMMARY_KEY
 from lit_attention.nn.dsae import (
     DSAE_KEYPOINTS,
     RECONSTRUCTION_SIZE,
@@ -197,6 +200,11 @@ class DeepSpatialAutoencoder(L.LightningModule):
         self.log("val/temperature", self.encoder.softargmax.temperature.detach().float())
         self.keypoint_distances = distances.detach()  # ranks the keypoints (KeypointTracks)
         self.keypoint_distance.reset()
+
+    def on_save_checkpoint(self, checkpoint: dict[str, Any]) -> None:
+        if self.keypoint_distances is not None:  # the figure `fit` prints for its best
+            distance = float(self.keypoint_distances.min())
+            checkpoint[SUMMARY_KEY] = {"val/keypoint_min_distance_px": distance}
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         return torch.optim.Adam(self.parameters(), lr=self.lr, fused=True)

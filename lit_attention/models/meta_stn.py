@@ -287,7 +287,7 @@ class RetrainedSTNPolicy(BasePolicy):
         if stn is None and stn_checkpoint is None:
             raise ValueError("the retraining stage needs model.stn_checkpoint (a MetaSTN's)")
         if stn is None:  # read the file, and keep what rebuilds the MetaSTN without it
-            checkpoint = read_checkpoint(stn_checkpoint)
+            checkpoint = read_checkpoint(stn_checkpoint, option="model.stn_checkpoint")
             meta = policy_from_checkpoint(checkpoint, MetaSTNPolicy)
             stn = {**init_kwargs(checkpoint), "dsae": meta.dsae_architecture}
         else:  # its weights come with this policy's state_dict

@@ -56,7 +56,13 @@ def frozen_dsae(
     if checkpoint_path is None:
         raise ValueError("a DSAE is needed: pass model.dsae_checkpoint (a DeepSpatialAutoencoder "
                          "checkpoint)")  # fmt: skip
-    encoder = load_dsae_encoder(checkpoint_path, keypoints)
+    if not Path(checkpoint_path).exists():
+        raise ValueError(
+            f"model.dsae_checkpoint {checkpoint_path} does not exist; train a DSAE first "
+            "(lit-attention fit --config configs/dsae.yaml) and pass --model.dsae_checkpoint "
+            "RUN/checkpoints/best-EPOCH.ckpt"
+        )
+    encoder = load_dsae_encoder(checkpoint_path, keypoints, option="model.dsae_checkpoint")
     channels_last = encoder.memory_format == torch.channels_last
     return encoder, {"keypoints": encoder.keypoints, "channels_last": channels_last}
 
@@ -71,9 +77,12 @@ def weights_key(module: torch.nn.Module) -> str:
     return digest.hexdigest()[:16]
 
 
-def load_dsae_encoder(checkpoint_path: str | Path, keypoints: int | None = None) -> DSAEEncoder:
-    """The encoder of a ``DeepSpatialAutoencoder`` checkpoint, frozen, in eval mode."""
-    checkpoint = read_checkpoint(checkpoint_path)
+def load_dsae_encoder(
+    checkpoint_path: str | Path, keypoints: int | None = None, option: str = "DSAE checkpoint"
+) -> DSAEEncoder:
+    """The encoder of a ``DeepSpatialAutoencoder`` checkpoint, frozen, in eval mode (an error
+    names the ``option`` that gave the path)."""
+    checkpoint = read_checkpoint(checkpoint_path, option)
     hparams = checkpoint.get("hyper_parameters", {})
     stored = hparams.get("keypoints")
     state = {

@@ -14,9 +14,34 @@ from dataclasses import dataclass
 
 import cv2
 import numpy as np
-import pybullet
 
 from lit_attention.sim.camera_robot import CameraIntrinsics, CameraRobot
+
+
+def _import_pybullet_quietly():
+    """PyBullet prints its build time to stderr when it is imported, in every process (each
+    rollout worker too): the import runs with file descriptor 2 on the null device."""
+    import sys
+
+    sys.stderr.flush()
+    try:
+        saved = os.dup(2)
+    except OSError:  # no stderr to protect
+        import pybullet
+
+        return pybullet
+    try:
+        null = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(null, 2)
+        os.close(null)
+        import pybullet
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+    return pybullet
+
+
+pybullet = _import_pybullet_quietly()
 
 RENDERER = "tiny_renderer"
 """Recorded in every manifest; TinyRenderer runs on the CPU without a display."""

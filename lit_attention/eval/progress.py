@@ -1,0 +1,28 @@
+"""Progress bars over episodes, started once the episodes are known."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+Advance = Callable[[int], None]
+"""Called with the number of episodes just finished."""
+StartBar = Callable[[int], Advance]
+"""Called with the number of episodes once the inputs are checked; returns the bar's advance."""
+
+
+def episode_bar(desc: str, disable: bool = False, leave: bool = True) -> StartBar:
+    """A :data:`StartBar` whose tqdm bar closes itself when its episodes are done."""
+
+    def start(total: int) -> Advance:
+        from tqdm import tqdm
+
+        bar = tqdm(total=total, unit="episode", desc=desc, disable=disable, leave=leave)
+
+        def advance(count: int) -> None:
+            bar.update(count)
+            if bar.n >= total:
+                bar.close()
+
+        return advance
+
+    return start

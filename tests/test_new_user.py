@@ -1,0 +1,82 @@
+"""What a new user meets: a clean working directory, refused abbreviations, errors that name
+the option, quiet imports, defaults in --help."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from lit_attention.cli import build_parser, main
+from tests.tiny import ROOT, tiny_config
+
+COORD = ROOT / "configs/attention_coord_32x24.yaml"
+
+
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["validate", "--trainer.logger", "false"],
+        ["test", "--trainer.fast_dev_run", "1"],
+        ["fit", "--trainer.fast_dev_run", "1"],
+    ],
+)
+def test_a_run_without_a_run_folder_leaves_the_working_directory_alone(
+    command, tiny_dataset, tmp_path, monkeypatch, capsys
+):
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)
+    args = tiny_config(COORD, tiny_dataset, tmp_path)
+    assert main([command[0], *args, "--trainer.default_root_dir", str(cwd), *command[1:]]) == 0
+    assert list(cwd.iterdir()) == []  # no config.yaml, no rollouts/epoch_0000.gif
+    untrained = "scores the model's untrained weights; pass --ckpt_path"
+    assert (untrained in capsys.readouterr().err) == (command[0] != "fit")
+
+
+def test_abbreviated_options_are_refused(tiny_dataset, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["generate", "--demo", "10", "--out", str(tmp_path / "x")])
+    assert exit_.value.code == 2 and "unrecognized arguments: --demo" in capsys.readouterr().err
+    assert not (tmp_path / "x").exists()
+    args = tiny_config(COORD, tiny_dataset, tmp_path)
+    assert main(["fit", *args, "--trainer.max_epoch", "1"]) == 2
+    assert "unknown key 'trainer.max_epoch'; did you mean 'max_epochs'?" in capsys.readouterr().err
+
+
+def test_help_shows_the_defaults():
+    (generate,) = [
+        p for name, p in build_parser()._subparsers._group_actions[0].choices.items()
+        if name == "generate"
+    ]  # fmt: skip
+    text = " ".join(generate.format_help().split())
+    assert "number of demonstrations (default: 150)" in text
+    assert "seed of the demonstrations (default: 0)" in text
+
+
+def test_a_checkpoint_path_that_is_a_run_directory_is_named_as_one(tiny_dataset, tmp_path, capsys):
+    run = tmp_path / "run"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "best-epoch=3.ckpt").write_bytes(b"")
+    assert main(["evaluate", "--ckpt", str(run), "--out", str(tmp_path / "r.json")]) == 2
+    err = capsys.readouterr().err
+    assert f"--ckpt {run} is a directory; pass a checkpoint file such as {run}/checkpoints" in err
+    assert "evaluate:" not in err  # no progress bar before the inputs are checked
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_a_missing_dsae_names_its_option_and_the_fix(tiny_dataset, tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # the config's default DSAE path does not exist here
+    args = ["fit", "--config", str(ROOT / "configs/keypoint_controller.yaml"),
+            "--data.root", str(tiny_dataset), "--trainer.fast_dev_run", "1"]  # fmt: skip
+    assert main(args) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()[-1:]
+    assert line.startswith("error: model.dsae_checkpoint runs/dsae/")
+    assert "configs/dsae.yaml" in line and "--model.dsae_checkpoint" in line
+
+
+def test_importing_the_simulator_prints_no_banner():
+    code = "import lit_attention.sim.bullet"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert done.returncode == 0 and done.stdout == "" and done.stderr == ""
