@@ -76,7 +76,10 @@ def evaluate(args: argparse.Namespace) -> int:
     )
     if args.films:
         stem = Path(args.out).with_suffix("")
-        print(f"wrote {args.films} films: {stem}_film_NN.gif and .png (NN from 00)")
+        films = [
+            f"{stem}_film_{i:02d}{suffix}" for i in range(args.films) for suffix in (".gif", ".png")
+        ]
+        print(f"wrote {args.films} films: {', '.join(films)}")
     bands = summary["success_by_start_yaw"]
     phases = summary["failures_by_phase"]
     print(

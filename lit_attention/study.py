@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import random
 import socket
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -97,26 +98,28 @@ def open_study(
     space: Space, out: Path, storage: str | None, name: str, definition: dict, seed: int
 ) -> optuna.Study:
     """The sweep's study, created or joined; refuses a study of that name defined otherwise."""
-    try:
-        if storage is None:
-            out.mkdir(parents=True, exist_ok=True)
-            backend = optuna.storages.journal.JournalFileBackend(str(out / JOURNAL))
-            store: optuna.storages.BaseStorage = optuna.storages.JournalStorage(backend)
-        else:
-            store = optuna.storages.RDBStorage(
-                storage, heartbeat_interval=60, grace_period=180,
-                failed_trial_callback=optuna.storages.RetryFailedTrialCallback(),
+    with warnings.catch_warnings():  # the journal, GP sampler and heartbeat: "experimental"
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        try:
+            if storage is None:
+                out.mkdir(parents=True, exist_ok=True)
+                backend = optuna.storages.journal.JournalFileBackend(str(out / JOURNAL))
+                store: optuna.storages.BaseStorage = optuna.storages.JournalStorage(backend)
+            else:
+                store = optuna.storages.RDBStorage(
+                    storage, heartbeat_interval=60, grace_period=180,
+                    failed_trial_callback=optuna.storages.RetryFailedTrialCallback(),
+                )  # fmt: skip
+            study = optuna.create_study(
+                study_name=name, storage=store, direction="minimize", load_if_exists=True,
+                sampler=space.sampler(seed), pruner=optuna.pruners.MedianPruner(RANDOM_TRIALS, 3),
             )  # fmt: skip
-        study = optuna.create_study(
-            study_name=name, storage=store, direction="minimize", load_if_exists=True,
-            sampler=space.sampler(seed), pruner=optuna.pruners.MedianPruner(RANDOM_TRIALS, 3),
-        )  # fmt: skip
-    except (ImportError, ValueError, RuntimeError, OSError) as error:
-        raise SweepError(f"cannot open the study storage {storage or out / JOURNAL}: "
-                         f"{str(error).splitlines()[0]}") from None  # fmt: skip
-    except Exception as error:  # SQLAlchemy's OperationalError: an unreachable server
-        raise SweepError(f"cannot reach the study storage {storage}: "
-                         f"{str(error).splitlines()[0]}") from None  # fmt: skip
+        except (ImportError, ValueError, RuntimeError, OSError) as error:
+            raise SweepError(f"cannot open the study storage {storage or out / JOURNAL}: "
+                             f"{str(error).splitlines()[0]}") from None  # fmt: skip
+        except Exception as error:  # SQLAlchemy's OperationalError: an unreachable server
+            raise SweepError(f"cannot reach the study storage {storage}: "
+                             f"{str(error).splitlines()[0]}") from None  # fmt: skip
     stored = study.user_attrs.get("definition")
     if stored is None:
         study.set_user_attr("definition", definition)

@@ -10,6 +10,7 @@ way so that every fit is configured, checked and evaluated by the same code.
 
 from __future__ import annotations
 
+import logging
 import sys
 import warnings
 from collections.abc import Iterator, Sequence
@@ -157,13 +158,13 @@ class LitAttentionCLI(LightningCLI):
             raise UsageError(str(error)) from None
 
     def after_fit(self) -> None:
+        folder = run_folder(self.trainer)  # before any rank returns: a collective call
         best = self.best_checkpoint()
         if not self.trainer.is_global_zero or not best:
             return
         if self.rollouts() is None:  # a DSAE, say: its best checkpoint and what it recorded
             print(f"best checkpoint {best}; " + checkpoint_summary(best))
             return
-        folder = run_folder(self.trainer)
         out = Path(folder) / "result.json" if folder else None
         print(result_line(self.test_best(out), best, out))
 
@@ -208,11 +209,39 @@ def checkpoint_summary(path: str) -> str:
     return ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"
 
 
+KNOWN_WARNINGS = (
+    # the policies move their flat dict batches themselves (BasePolicy.transfer_batch_to_device)
+    r"You have overridden `transfer_batch_to_device` in `LightningModule`",
+    # frozen parts (a DSAE encoder, an RL agent) stay in eval mode by design
+    r"Found \d+ module\(s\) in eval mode at the start of training",
+    # the models log epoch means themselves; a small dataset has fewer batches than 50
+    r"The number of training batches \(\d+\) is smaller than the logging interval",
+    # Lightning's own call into torch's pytree, deprecated by this torch
+    r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+)
+"""Lightning's warnings about this project's own choices, silenced for its runs only."""
+
+
+class _DropTips(logging.Filter):
+    def filter(self, record: logging.LogRecord) -> bool:
+        return not record.getMessage().startswith("💡 Tip:")  # advertising another package
+
+
+def quiet_known_warnings() -> None:
+    """Silence :data:`KNOWN_WARNINGS` (as Lightning issues them) and Lightning's tips."""
+    for message in KNOWN_WARNINGS:
+        warnings.filterwarnings("ignore", message=message, module=r"lightning\.")
+    logger = logging.getLogger("lightning.pytorch.utilities.rank_zero")
+    if not any(isinstance(f, _DropTips) for f in logger.filters):
+        logger.addFilter(_DropTips())
+
+
 def cli_main(args: list[str] | None = None, run: bool = True):
     """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``).
 
     Any LightningModule and DataModule of the package can be named by ``class_path``; the
     shared ``configs/base.yaml`` is read before the ``--config`` files."""
+    quiet_known_warnings()
     defaults = [str(BASE_CONFIG)] if BASE_CONFIG.is_file() else []
     # An abbreviated option (--trainer.max_epoch) is refused, not taken for the one it
     # starts: a misspelt key must not silently set another.

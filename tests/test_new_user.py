@@ -80,3 +80,17 @@ def test_importing_the_simulator_prints_no_banner():
     code = "import lit_attention.sim.bullet"
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
     assert done.returncode == 0 and done.stdout == "" and done.stderr == ""
+
+
+def test_a_fit_shows_none_of_the_known_warnings_nor_tips(tiny_dataset, tmp_path, recwarn, caplog):
+    import logging
+    import re
+
+    from lit_attention.training import KNOWN_WARNINGS
+
+    caplog.set_level(logging.INFO)
+    args = tiny_config(COORD, tiny_dataset, tmp_path)
+    assert main(["fit", *args, "--trainer.fast_dev_run", "1"]) == 0
+    shown = [str(w.message) for w in recwarn]
+    assert not [m for m in shown if any(re.search(known, m) for known in KNOWN_WARNINGS)]
+    assert "GPU available" in caplog.text and "Tip:" not in caplog.text

@@ -93,13 +93,15 @@ def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys)
     assert result["threshold_curve"]["0.450"] >= result["threshold_curve"]["0.030"]
 
 
-def test_evaluate_films_the_first_episodes(trained_run, tmp_path):
+def test_evaluate_films_the_first_episodes(trained_run, tmp_path, capsys):
     from PIL import Image
 
     (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
     out = tmp_path / "result.json"
     args = ["evaluate", "--ckpt", str(ckpt), "--trajectories", "2", "--out", str(out)]
     assert main([*args, "--films", "1", "--quiet"]) == 0
+    printed = capsys.readouterr().out.split("wrote 1 films: ")[1].split("\n")[0]
+    assert printed == f"{tmp_path / 'result_film_00.gif'}, {tmp_path / 'result_film_00.png'}"
     assert sorted(p.name for p in tmp_path.iterdir()) == [
         "result.json", "result_film_00.gif", "result_film_00.png",
     ]  # fmt: skip
