@@ -49,7 +49,10 @@ def test_a_walk_keeps_the_window_inside_and_ends_with_the_validation_loss(tiny_d
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
-def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, algo):
+def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, algo, monkeypatch):
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)  # everything goes to --out
     out = tmp_path / algo
     args = ["rl-crop", "--algo", algo, "--data", str(tiny_dataset), "--out", str(out),
             "--dsae-checkpoint", str(tiny_dsae), "--timesteps", "160", "--every", "80",
@@ -61,6 +64,7 @@ def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, al
     (events_file,) = (out / "tensorboard").rglob("events.*")
     distances = [e.step for e in logged_events(events_file).Scalars("rl/val_pixel_distance")]
     assert distances[:2] == [80, 160]  # in TensorBoard at its step, SAC's too
+    assert list(cwd.iterdir()) == []
 
 
 @pytest.mark.parametrize(("algo", "steps"), [("ppo", [64, 128, 192, 256]), ("sac", [64, 128, 130])])

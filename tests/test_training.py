@@ -195,7 +195,10 @@ def test_checkpoint_selects_on_validation_rollouts_every_third_epoch(tiny_datase
 
 
 @pytest.mark.slow
-def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsys):
+def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsys, monkeypatch):
+    cwd = tmp_path / "cwd"
+    cwd.mkdir()
+    monkeypatch.chdir(cwd)  # everything goes to --out
     override = tiny_override(tiny_dataset, tmp_path)
     out = tmp_path / "results"
     args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
@@ -230,6 +233,7 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert f"seed 1: resuming from {killed / 'checkpoints' / 'last.ckpt'}" in printed
     assert f"{name} seed 0: training" in printed
     assert sorted(p.name for p in (out / name).iterdir()) == ["seed0", "seed1"]
+    assert list(cwd.iterdir()) == []
 
 
 def test_last_checkpoint_follows_the_last_epoch_not_the_best(tiny_dataset, tmp_path):
