@@ -19,26 +19,29 @@ from pathlib import Path
 
 import numpy as np
 
+from lit_attention.eval.report import mcnemar_p, outcomes, wilson_interval
+
 DAGGER_NAMES = {"attention_coord_32x24": "c32", "attention_coord_64x48": "c64",
                 "full_128x96": "full"}  # fmt: skip
 """The short model names of the dagger run folders (``results/dagger_c32_s0``)."""
 
 
-def _grid_cell(folder: Path, model: str) -> tuple[list[float], int | None]:
-    """Test success (%) of each seed of ``model`` in a ``reproduce`` folder, and the frames
+def _grid_cell(folder: Path, model: str) -> tuple[list[dict], int | None]:
+    """The test results of each seed of ``model`` in a ``reproduce`` folder, and the frames
     of the dataset it trained on."""
     runs = sorted((folder / model).glob("seed[0-9]"))
     results = [json.loads((run / "result.json").read_text()) for run in runs]
     frames = None
     if results:
-        manifest = json.loads((Path(results[0]["data"]) / "manifest.json").read_text())
-        frames = manifest["counts"]["samples"]
-    return [100 * r["success_rate"] for r in results], frames
+        data = Path(results[0]["data"])
+        data = data if data.is_absolute() else folder.parents[1] / data  # the grid's cwd
+        frames = json.loads((data / "manifest.json").read_text())["counts"]["samples"]
+    return results, frames
 
 
-def _dagger_cells(pattern: str, model: str) -> dict[int, tuple[list[float], int]]:
-    """Per round: test success (%) of each seed's round checkpoint, and the expert labels."""
-    cells: dict[int, tuple[list[float], int]] = {}
+def _dagger_cells(pattern: str, model: str) -> dict[int, tuple[list[dict], int]]:
+    """Per round: the test results of each seed's round checkpoint, and the expert labels."""
+    cells: dict[int, tuple[list[dict], int]] = {}
     for seed in range(10):
         folder = Path(pattern.format(model=DAGGER_NAMES.get(model, model), seed=seed))
         if not (folder / "rounds.json").is_file():
@@ -46,17 +49,25 @@ def _dagger_cells(pattern: str, model: str) -> dict[int, tuple[list[float], int]
         for row in json.loads((folder / "rounds.json").read_text())["rounds"]:
             test = folder / f"round_{row['round']}_test.json"
             if test.is_file():
-                rates, _ = cells.get(row["round"], ([], 0))
-                success = 100 * json.loads(test.read_text())["success_rate"]
-                cells[row["round"]] = ([*rates, success], row["expert_labels"])
+                results, _ = cells.get(row["round"], ([], 0))
+                result = json.loads(test.read_text())
+                cells[row["round"]] = ([*results, result], row["expert_labels"])
     return cells
 
 
-def _cell(rates: list[float]) -> str:
-    if not rates:
+def _rates(results: list[dict]) -> list[float]:
+    return [100 * r["success_rate"] for r in results]
+
+
+def _cell(results: list[dict]) -> str:
+    """Mean +/- std over seeds (each seed), and the pooled episodes' Wilson 95% interval."""
+    if not results:
         return "-"
+    rates = _rates(results)
+    wins = outcomes(results)
+    low, high = (100 * v for v in wilson_interval(sum(wins), len(wins)))
     per_seed = ", ".join(f"{r:.0f}" for r in rates)
-    return f"{np.mean(rates):.1f} +/- {np.std(rates):.1f} ({per_seed})"
+    return f"{np.mean(rates):.1f} +/- {np.std(rates):.1f} ({per_seed}) [{low:.0f}, {high:.0f}]"
 
 
 def main() -> None:
@@ -65,25 +76,42 @@ def main() -> None:
     parser.add_argument("--dagger", action="append", default=[], help="LABEL=PATTERN")
     parser.add_argument("--models", nargs="+", required=True)
     parser.add_argument("--out", required=True)
+    parser.add_argument(
+        "--compare", action="append", default=[], metavar="ROW_A|ROW_B",
+        help="two rows to compare with the exact McNemar test (per model)",
+    )  # fmt: skip
     args = parser.parse_args()
-    rows: list[tuple[str, int | None, list[list[float]]]] = []
+    rows: list[tuple[str, int | None, list[list[dict]]]] = []
     for spec in args.grid:
         label, folder = spec.split("=", 1)
         cells = [_grid_cell(Path(folder), model) for model in args.models]
         frames = next((f for _, f in cells if f), None)
-        rows.append((label, frames, [rates for rates, _ in cells]))
+        rows.append((label, frames, [results for results, _ in cells]))
     for spec in args.dagger:
         label, pattern = spec.split("=", 1)
         per_model = [_dagger_cells(pattern, model) for model in args.models]
         for round_ in sorted({r for cells in per_model for r in cells}):
             frames = next(c[round_][1] for c in per_model if round_ in c)
-            rates = [c.get(round_, ([], 0))[0] for c in per_model]
-            rows.append((f"{label} round {round_}", frames, rates))
+            results = [c.get(round_, ([], 0))[0] for c in per_model]
+            rows.append((f"{label} round {round_}", frames, results))
     print("| protocol | expert-labelled frames | " + " | ".join(args.models) + " |")
     print("|---|---|" + "---|" * len(args.models))
-    for label, frames, rates in rows:
-        print(f"| {label} | {frames or '-'} | " + " | ".join(_cell(r) for r in rates) + " |")
-    _plot(rows, args.models, Path(args.out))
+    for label, frames, results in rows:
+        print(f"| {label} | {frames or '-'} | " + " | ".join(_cell(r) for r in results) + " |")
+    for pair in args.compare:
+        _compare(rows, args.models, *pair.split("|", 1))
+    _plot([(label, f, [_rates(r) for r in results]) for label, f, results in rows],
+          args.models, Path(args.out))  # fmt: skip
+
+
+def _compare(rows, models: list[str], first: str, second: str) -> None:
+    """The exact McNemar test of two rows, per model, pairing seed k's trajectory j."""
+    by_label = {label: results for label, _, results in rows}
+    for index, model in enumerate(models):
+        a, b = by_label[first][index], by_label[second][index]
+        if a and b and len(a) == len(b):
+            p = mcnemar_p(outcomes(a), outcomes(b))
+            print(f"{model}: {first} against {second}: McNemar p = {p:.3f}")
 
 
 def _plot(rows, models: list[str], out: Path) -> None:
