@@ -48,16 +48,20 @@ def test_a_walk_keeps_the_window_inside_and_ends_with_the_validation_loss(tiny_d
     assert env.pixel_distance("val", env.walk("val")) == info["val_pixel_distance"]
 
 
+def _rl_crop_args(algo: str, data, dsae, out, timesteps: int, every: int) -> list[str]:
+    """A few hundred steps of rl-crop on the tiny dataset's DSAE keypoints."""
+    return ["rl-crop", "--algo", algo, "--data", str(data), "--out", str(out),
+            "--dsae-checkpoint", str(dsae), "--timesteps", str(timesteps), "--every", str(every),
+            "--inner-epochs", "1", "--buffer-size", "1000"]  # fmt: skip
+
+
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
 def test_rl_crop_trains_and_saves_an_agent(tiny_dataset, tiny_dsae, tmp_path, algo, monkeypatch):
     cwd = tmp_path / "cwd"
     cwd.mkdir()
     monkeypatch.chdir(cwd)  # everything goes to --out
     out = tmp_path / algo
-    args = ["rl-crop", "--algo", algo, "--data", str(tiny_dataset), "--out", str(out),
-            "--dsae-checkpoint", str(tiny_dsae), "--timesteps", "160", "--every", "80",
-            "--inner-epochs", "1", "--buffer-size", "1000"]  # fmt: skip
-    assert main(args) == 0
+    assert main(_rl_crop_args(algo, tiny_dataset, tiny_dsae, out, timesteps=160, every=80)) == 0
     result = json.loads((out / "result.json").read_text())
     assert result["algo"] == algo and [step for step, _ in result["history"]][:2] == [80, 160]
     assert (out / "agent.zip").is_file()
@@ -76,10 +80,7 @@ def test_rl_crop_prints_each_distance_and_ends_its_history_with_the_saved_agent(
     from lit_attention.rl.agent import dsae_features
 
     out = tmp_path / algo
-    args = ["rl-crop", "--algo", algo, "--data", str(tiny_dataset), "--out", str(out),
-            "--dsae-checkpoint", str(tiny_dsae), "--timesteps", "130", "--every", "64",
-            "--inner-epochs", "1", "--buffer-size", "1000"]  # fmt: skip
-    assert main(args) == 0
+    assert main(_rl_crop_args(algo, tiny_dataset, tiny_dsae, out, timesteps=130, every=64)) == 0
     result = json.loads((out / "result.json").read_text())
     assert [step for step, _ in result["history"]] == steps  # PPO ends its 128-step rollout
     assert result["timesteps"] == steps[-1] and result["requested_timesteps"] == 130
