@@ -121,22 +121,24 @@ def _plot(rows, models: list[str], out: Path) -> None:
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(7, 4.2))
+    series = sorted({label.split(" round")[0] for label, _, _ in rows if " round" in label})
     for index, model in enumerate(models):
-        for kind, marker in (("DAgger", "o-"), ("", "s")):
-            points = [
-                (f, np.mean(r[index]), np.std(r[index]), label)
-                for label, f, r in rows
-                if r[index] and f and (kind in label if kind else "DAgger" not in label)
-            ]
-            if not points:
-                continue
+        for number, name in enumerate(series):  # each DAgger run's rounds, one line
+            points = [(f, np.mean(r[index]), np.std(r[index])) for label, f, r in rows
+                      if r[index] and f and label.startswith(f"{name} round")]  # fmt: skip
+            if points:
+                x, y, e = zip(*points, strict=True)
+                axis.errorbar(x, y, e, fmt="o-" if number == 0 else "^--", capsize=3,
+                              color=f"C{index}", label=f"{model} {name} rounds")  # fmt: skip
+        points = [(f, np.mean(r[index]), np.std(r[index]), label) for label, f, r in rows
+                  if r[index] and f and " round" not in label]  # fmt: skip
+        if points:
             x, y, e, labels = zip(*points, strict=True)
-            name = f"{model} {'DAgger rounds' if kind else 'demonstrations'}"
-            axis.errorbar(x, y, e, fmt=marker, capsize=3, color=f"C{index}", label=name)
-            if not kind:  # name each set of demonstrations
-                for xi, yi, text in zip(x, y, labels, strict=True):
-                    axis.annotate(text, (xi, yi), textcoords="offset points", xytext=(4, -10),
-                                  fontsize=6, color=f"C{index}")  # fmt: skip
+            axis.errorbar(x, y, e, fmt="s", capsize=3, color=f"C{index}",
+                          label=f"{model} demonstrations")  # fmt: skip
+            for xi, yi, text in zip(x, y, labels, strict=True):  # name each set
+                axis.annotate(text, (xi, yi), textcoords="offset points", xytext=(4, -10),
+                              fontsize=6, color=f"C{index}")  # fmt: skip
     axis.set_xlabel("expert-labelled frames")
     axis.set_ylabel("test success (%), mean +/- std over seeds")
     axis.grid(alpha=0.3)
