@@ -130,10 +130,25 @@ def test_package_respects_import_boundaries(package):
                 )
 
 
+PYBULLET_MODULES = ("lit_attention/sim/bullet.py", "lit_attention/sim/bullet_arm.py")
+"""The modules allowed to touch PyBullet: the renderer and the arm's physics."""
+
+
+def _uses_pybullet(path: Path) -> bool:
+    """Imports ``pybullet`` or ``pybullet_data``, or takes bullet's quietly imported module."""
+    names = _imports(path, with_names=True)
+    packages = {name.split(".")[0] for name in names}
+    return bool(packages & {"pybullet", "pybullet_data"}) or (
+        "lit_attention.sim.bullet.pybullet" in names
+    )
+
+
 def test_only_bullet_module_imports_pybullet():
+    for module in PYBULLET_MODULES:
+        assert _uses_pybullet(ROOT / module), f"{module} is allowed PyBullet but does not use it"
     for path in sorted((ROOT / "lit_attention").rglob("*.py")):
-        if path.name != "bullet.py":
-            assert "pybullet" not in _imports(path), path
+        if path.relative_to(ROOT).as_posix() not in PYBULLET_MODULES:
+            assert not _uses_pybullet(path), path
 
 
 def test_no_module_reaches_into_another_through_the_trainer():
