@@ -31,8 +31,6 @@ from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.generate import GENERATION_DEFAULTS, generate_dataset
 from lit_attention.data.splits import TRAIN_BLOCK, split_demos
 from lit_attention.preprocess import DataRequest, InputSpec, network_inputs
-from lit_attention.sim.expert import in_slowdown_radius
-from lit_attention.sim.scenes import get_scene
 
 _OPTION_NAMES = {"width": "image_width", "height": "image_height"}
 """DataModule names of generation options (a policy's ``width`` means its input's width)."""
@@ -56,7 +54,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         root: dataset directory.
         batch_size: samples per batch (original code: 32).
         train_fraction: fraction of all demonstrations used for training, 0.05..0.8.
-        scene: the dataset's scene.
+        scene: the dataset's scene (``disc_insertion`` for the disc-insertion task).
         distractors: its distractor mode (``none``, ``scene``, ``random``).
         demos: its number of demonstrations.
         test_trajectories: its number of test trajectories.
@@ -67,6 +65,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         supersample: render oversampling of the images.
         expert_noise: its DART noise (the executed action's noise std as a multiple of the
             label's norm; 0 is the thesis's clean demonstrations).
+        task_kind: its task (``reaching`` or ``disc-insertion``).
         workers: generation worker processes.
         batch_by_demo: batches of consecutive frames in demonstration order, with each
             frame's ``demo_index``, ``target_pixel`` (in the network input's pixels) and the
@@ -96,6 +95,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         image_height: int | None = None,
         supersample: int | None = None,
         expert_noise: float | None = None,
+        task_kind: str | None = None,
         workers: int = 2,
         batch_by_demo: bool = False,
         run_length: int | None = None,
@@ -118,7 +118,7 @@ class DemonstrationDataModule(L.LightningDataModule):
             scene=scene, distractors=distractors, demos=demos,
             test_trajectories=test_trajectories, seed=seed, test_seed=test_seed,
             width=image_width, height=image_height, supersample=supersample,
-            expert_noise=expert_noise,
+            expert_noise=expert_noise, task_kind=task_kind,
         )  # fmt: skip
         self.required = {k: v for k, v in options.items() if v is not None}
         self.generation = replace(GENERATION_DEFAULTS, **self.required)
@@ -190,9 +190,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         if request.frozen_features is not None:
             tensors[keys.INPUT] = self._features(tensors.pop(keys.INPUT), request)
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
-        target_point = get_scene(self.open().scene).target_point
-        positions = arrays[keys.CAMERA_POSE][:, :3]
-        tensors[keys.NEAR_TARGET] = torch.from_numpy(in_slowdown_radius(positions, target_point))
+        near = self.open().task.near_target(arrays[keys.CAMERA_POSE])
+        tensors[keys.NEAR_TARGET] = torch.from_numpy(near)
         if self.batch_by_demo:
             tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))
         if self.batch_by_demo or self.carries_target_pixel:

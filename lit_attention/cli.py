@@ -21,6 +21,7 @@ from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
+from lit_attention.sim.task import TASK_KINDS
 
 
 class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
@@ -40,9 +41,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     gen = subcommands.add_parser("generate", help="record expert demonstrations into a dataset")
     d = GENERATION_DEFAULTS
-    gen.add_argument("--scene", default=d.scene, help=f"one of {', '.join(SCENES)}")
     gen.add_argument(
-        "--distractors", default=d.distractors, help=f"one of {', '.join(DISTRACTOR_MODES)}"
+        "--task", default=d.task_kind,
+        help=f"one of {', '.join(TASK_KINDS)} (disc insertion: a Panda's wrist camera)",
+    )  # fmt: skip
+    gen.add_argument("--scene", default=d.scene, help=f"one of {', '.join(SCENES)} (reaching)")
+    gen.add_argument(
+        "--distractors",
+        help=f"one of {', '.join(DISTRACTOR_MODES)} (disc insertion: none or random; default: "
+        "scene for reaching, none for disc insertion)",
     )
     gen.add_argument("--demos", type=int, default=d.demos, help="number of demonstrations")
     gen.add_argument(

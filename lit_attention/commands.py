@@ -8,7 +8,7 @@ from pathlib import Path
 
 from lit_attention.config_errors import UsageError
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.generate import GenerationConfig, default_distractors, generate_dataset
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.rollout import RolloutError
 
@@ -17,8 +17,9 @@ def generate(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     config = GenerationConfig(
+        task_kind=args.task,
         scene=args.scene,
-        distractors=args.distractors,
+        distractors=args.distractors or default_distractors(args.task),
         demos=args.demos,
         test_trajectories=args.test_trajectories,
         seed=args.seed,
@@ -28,7 +29,9 @@ def generate(args: argparse.Namespace) -> int:
         supersample=args.supersample,
         expert_noise=args.expert_noise,
     )
-    bar = tqdm(total=args.demos, unit="demo", desc=f"generate {args.scene}", disable=args.quiet)
+    config.validate()  # before the bar: a bad value ends in one line
+    name = config.task.scene
+    bar = tqdm(total=args.demos, unit="demo", desc=f"generate {name}", disable=args.quiet)
 
     def progress(done: int, total: int) -> None:
         bar.n = done

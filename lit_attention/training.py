@@ -218,6 +218,8 @@ KNOWN_WARNINGS = (
     r"The number of training batches \(\d+\) is smaller than the logging interval",
     # Lightning's own call into torch's pytree, deprecated by this torch
     r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+    # Lightning's own calls into jsonargparse, deprecated by this jsonargparse
+    r"(``instantiate_classes``|skip_none parameter) was deprecated in v4",
 )
 """Lightning's warnings about this project's own choices, silenced for its runs only."""
 

@@ -47,7 +47,7 @@ ARRAY_FILES: dict[str, str] = {
 
 AGGREGATION = "aggregation"
 """The manifest section of a dataset version with added training demonstrations."""
-NEWER_GENERATOR_OPTIONS = {"expert_noise": 0.0}
+NEWER_GENERATOR_OPTIONS = {"expert_noise": 0.0, "task_kind": "reaching"}
 """Generator options added after the format was fixed, with the value every older cache of
 the format has (it was generated before the option existed)."""
 

@@ -34,17 +34,20 @@ from lit_attention.data.cache import (
     write_arrays,
 )
 from lit_attention.data.writing import atomic_save_npz, atomic_write_json
+from lit_attention.sim import disc_insertion
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
-from lit_attention.sim.expert import MAX_NOISE, demonstrate
-from lit_attention.sim.scenes import (
-    DISTRACTOR_MODES,
-    EpisodeSpec,
-    episode_rng,
-    get_scene,
-    sample_episode,
+from lit_attention.sim.expert import MAX_NOISE
+from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, episode_rng, get_scene
+from lit_attention.sim.task import (
+    DISC_DISTRACTOR_MODES,
+    DISC_INSERTION,
+    MAX_SUPERSAMPLE,
+    REACHING,
+    TASK_KINDS,
+    Task,
+    make_env,
 )
-from lit_attention.sim.task import MAX_SUPERSAMPLE, Task, make_env
 
 PARAMS = "params.json"
 SHARDS = "shards"
@@ -54,7 +57,8 @@ NOISE_STREAM = 1  # the spawn-key stream of a demonstration's DART noise
 
 @dataclass(frozen=True)
 class GenerationConfig:
-    """Everything that determines a dataset's content."""
+    """Everything that determines a dataset's content (``task_kind``: reaching over
+    ``scene``, or disc insertion, whose scene is its own)."""
 
     scene: str = "scene1"
     distractors: str = "scene"
@@ -67,14 +71,29 @@ class GenerationConfig:
     fov_deg: float = 60.0
     supersample: int = 1
     expert_noise: float = 0.0
+    task_kind: str = REACHING
+
+    def __post_init__(self) -> None:
+        if self.task_kind == DISC_INSERTION:  # its scene is its own, whatever --scene says
+            object.__setattr__(self, "scene", disc_insertion.DISC_SCENE.name)
 
     def validate(self) -> None:
         """Raise ``ValueError`` with a one-line message for the first bad value."""
-        get_scene(self.scene)
+        if self.task_kind not in TASK_KINDS:
+            raise ValueError(
+                f"unknown task {self.task_kind!r}; choose one of {', '.join(TASK_KINDS)}"
+            )
+        if self.task_kind == REACHING:
+            get_scene(self.scene)
         if self.distractors not in DISTRACTOR_MODES:
             raise ValueError(
                 f"unknown distractor mode {self.distractors!r}; choose one of "
                 f"{', '.join(DISTRACTOR_MODES)}"
+            )
+        if self.task_kind == DISC_INSERTION and self.distractors not in DISC_DISTRACTOR_MODES:
+            raise ValueError(
+                f"distractors {self.distractors!r} are not offered by the disc-insertion task; "
+                f"choose one of {', '.join(DISC_DISTRACTOR_MODES)}"
             )
         if self.demos < 1:
             raise ValueError(f"--demos must be at least 1, got {self.demos}")
@@ -103,8 +122,14 @@ class GenerationConfig:
 
     @property
     def task(self) -> Task:
-        """The task the dataset's frames are rendered for (episode rules at their defaults)."""
-        return Task(self.scene, self.intrinsics, self.supersample)
+        """The task the dataset's frames are rendered for (episode rules: the kind's)."""
+        return Task.of_kind(self.task_kind, self.scene, self.intrinsics, self.supersample)
+
+
+def default_distractors(task_kind: str) -> str:
+    """The distractor mode a task's datasets have unless asked otherwise: the reaching scenes'
+    own distractors; none for disc insertion (the thesis's first disc dataset)."""
+    return "none" if task_kind == DISC_INSERTION else GenerationConfig.distractors
 
 
 GENERATION_DEFAULTS = GenerationConfig()
@@ -115,15 +140,15 @@ def demo_spec(config: GenerationConfig, index: int) -> tuple[EpisodeSpec, np.ran
     """Episode spec of demonstration ``index`` (the first has no start offset) and the rest of
     its random stream (used for the backtrack push)."""
     rng = episode_rng(config.seed, index)
-    spec = sample_episode(get_scene(config.scene), config.distractors, rng, zero_offset=index == 0)
+    spec = config.task.sample_episode(config.distractors, rng, zero_offset=index == 0)
     return spec, rng
 
 
 def test_trajectories(config: GenerationConfig) -> list[EpisodeSpec]:
     """The dataset's held-out test episodes, drawn from ``test_seed``."""
-    scene = get_scene(config.scene)
+    task = config.task
     return [
-        sample_episode(scene, config.distractors, episode_rng(config.test_seed, j))
+        task.sample_episode(config.distractors, episode_rng(config.test_seed, j))
         for j in range(config.test_trajectories)
     ]
 
@@ -146,7 +171,7 @@ def _generate_demo(index: int) -> tuple[int, int]:
     config: GenerationConfig = _WORKER["config"]
     spec, rng = demo_spec(config, index)
     noise_rng = episode_rng(config.seed, index, NOISE_STREAM)
-    demo = demonstrate(_WORKER["env"], spec, rng, config.expert_noise, noise_rng)
+    demo = config.task.demonstrate(_WORKER["env"], spec, rng, config.expert_noise, noise_rng)
     arrays = demo.arrays()
     arrays["steps_to_arrival"] = np.int32(demo.steps_to_arrival)
     atomic_save_npz(_shard_path(_WORKER["shard_dir"], index), arrays)

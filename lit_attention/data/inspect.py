@@ -8,7 +8,6 @@ import numpy as np
 from lit_attention import keys
 from lit_attention.data.cache import Dataset
 from lit_attention.preprocess import BASE_SIZE, centred_boxes, resize_images
-from lit_attention.sim.scenes import get_scene
 
 BLANK_STD = 5.0
 """A window is blank when the standard deviation of its grey levels (of 255) is below this."""
@@ -101,7 +100,7 @@ def lateral_deviation(dataset: Dataset) -> dict[str, float]:
     demonstrations move straight (a few millimetres); DART noise makes them wander."""
     positions = np.asarray(dataset.arrays[keys.CAMERA_POSE], dtype=np.float64)[:, :3]
     backtrack = np.asarray(dataset.arrays[keys.IS_BACKTRACK])
-    target = get_scene(dataset.scene).target_point
+    target = dataset.task.target_point
     largest = []
     for demo in dataset.demo_slices():
         path = positions[demo][~backtrack[demo]]

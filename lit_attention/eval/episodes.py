@@ -9,14 +9,13 @@ from lit_attention.sim.scenes import (
     EpisodeSpec,
     add_random_distractors,
     episode_rng,
-    get_scene,
     sample_distractors,
-    sample_episode,
 )
 
-TEST_DISTRACTORS = ("dataset", "scene", "random")
-"""``dataset``: the episodes' own distractors; ``scene``: the scene's fixed distractors placed
-afresh; ``random``: the episodes' distractors plus three random ones each."""
+TEST_DISTRACTORS = ("dataset", "none", "scene", "random")
+"""``dataset``: the episodes' own distractors; ``none``: no distractors (the same start
+offsets); ``scene``: the scene's fixed distractors placed afresh; ``random``: the episodes'
+distractors plus three random ones each."""
 
 
 _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
@@ -58,8 +57,8 @@ def check_seed_apart(dataset: Dataset, seed: int, role: str, others=tuple(_SEED_
 def draw_episodes(dataset: Dataset, count: int, seed: int, first: int = 0) -> list[EpisodeSpec]:
     """``count`` fresh episodes from ``seed`` with the dataset's scene and distractor mode,
     episodes ``first`` .. ``first + count - 1`` of that seed's sequence."""
-    scene, mode = get_scene(dataset.scene), dataset.manifest["generator"]["distractors"]
-    return [sample_episode(scene, mode, episode_rng(seed, j)) for j in range(first, first + count)]
+    task, mode = dataset.task, dataset.manifest["generator"]["distractors"]
+    return [task.sample_episode(mode, episode_rng(seed, j)) for j in range(first, first + count)]
 
 
 def validation_episodes(dataset: Dataset, count: int, seed: int) -> list[EpisodeSpec]:
@@ -88,7 +87,7 @@ def test_episodes(
             f"unknown test distractors {test_distractors!r}; "
             f"choose one of {', '.join(TEST_DISTRACTORS)}"
         )
-    scene = get_scene(dataset.scene)
+    scene = dataset.task.scene_spec
     stored = dataset.test_trajectories
     count = len(stored) if trajectories is None else trajectories
     if count < 1:
@@ -104,6 +103,8 @@ def test_episodes(
         check_seed_apart(dataset, test_seed, "test", ("seed",))
         specs, seed = draw_episodes(dataset, count, test_seed), test_seed
     rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
+    if test_distractors == "none":
+        return [EpisodeSpec(s.start_offset) for s in specs]
     if test_distractors == "scene":
         return [
             EpisodeSpec(s.start_offset, sample_distractors(scene, "scene", rng))

@@ -19,7 +19,7 @@ from lit_attention import keys
 from lit_attention.eval.rollout import run_episode
 from lit_attention.policy import Policy
 from lit_attention.sim.expert import Demonstration, ExpertPolicy
-from lit_attention.sim.scenes import EpisodeSpec, episode_rng, get_scene
+from lit_attention.sim.scenes import EpisodeSpec, episode_rng
 from lit_attention.sim.task import Task, make_env
 
 DAGGER_SEED = 11
@@ -77,7 +77,7 @@ def collect(
     draws its mixture from ``episode_rng(seed, first_index + j, MIXTURE_STREAM)``."""
     if not 0.0 <= beta <= 1.0:
         raise ValueError(f"beta must be in 0..1, got {beta}")
-    expert = ExpertPolicy(get_scene(task.scene).target_point)
+    expert = task.expert()
     demos, summaries = [], []
     env = make_env(task)
     try:

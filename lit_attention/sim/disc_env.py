@@ -31,6 +31,7 @@ from lit_attention.sim.camera_robot import (
     matrix_to_euler,
     wrap_angle,
 )
+from lit_attention.sim.expert import MAX_NOISE, MAX_STEPS, Demonstration, perturbed
 from lit_attention.sim.scenes import (
     FLOOR_Z,
     TABLE_SIZE,
@@ -215,3 +216,31 @@ class DiscInsertionEnv:
 
     def __exit__(self, *exc) -> None:
         self.close()
+
+
+def demonstrate_insertion(
+    env: DiscInsertionEnv,
+    spec: EpisodeSpec,
+    noise: float = 0.0,
+    noise_rng: np.random.Generator | None = None,
+) -> Demonstration:
+    """The expert's demonstration of ``spec``: every frame labelled with
+    :func:`~task.expert_action` at the disc's pose, the arm executing the label perturbed by
+    the DART ``noise``, until the expert is done (the disc seated at the end point), then the
+    arrival frame with a zero label. No backtrack: 39 demonstrations made about 1,280 frames
+    in the original, about its 33 evaluation steps each."""
+    if not 0.0 <= noise <= MAX_NOISE:
+        raise ValueError(f"expert noise must be in 0..{MAX_NOISE:g}, got {noise}")
+    demo = Demonstration()
+    obs = env.reset(spec)
+    for _ in range(MAX_STEPS):
+        label = task.expert_action(env.disc_pose()[:3])
+        if not label.any():  # arrived
+            break
+        demo.samples.append({**obs, keys.ACTION: label, keys.IS_BACKTRACK: False})
+        obs, _ = env.step(perturbed(label, noise, noise_rng))
+    else:
+        raise RuntimeError(f"the disc expert did not arrive within {MAX_STEPS} steps")
+    demo.steps_to_arrival = len(demo.samples)
+    demo.samples.append({**obs, keys.ACTION: np.zeros(6), keys.IS_BACKTRACK: False})
+    return demo

@@ -197,6 +197,14 @@ def disc_position_from_camera(camera_pose: np.ndarray) -> np.ndarray:
     return pose[:3] - euler_to_matrix(pose[3:]) @ (camera_in_disc().T @ CAMERA_MOUNT)
 
 
+def in_descent(camera_poses: np.ndarray) -> np.ndarray:
+    """Which frames (wrist camera poses ``(N, 6)``) the expert labels as the insertion: the
+    disc over the peg, below the reach point (the final approach of this task)."""
+    discs = np.array([disc_position_from_camera(pose) for pose in np.asarray(camera_poses)])
+    offsets = np.linalg.norm(discs[:, :2] - REACH_POINT[:2], axis=1).reshape(-1)
+    return (offsets <= INSERT_REGION) & (discs[:, 2] <= REACH_POINT[2] + INSERT_REGION)
+
+
 class DiscExpertPolicy:
     """The expert as a policy: the label at the disc pose implied by the observed camera."""
 

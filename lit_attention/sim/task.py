@@ -3,33 +3,51 @@
 A :class:`Task` is written into every dataset's manifest and read back by everything that
 builds an environment (generation, rollouts, ``evaluate``, the benchmarks), always through
 :func:`make_env`, so a policy is evaluated on frames rendered exactly like its training frames
-and judged by the same rule everywhere.
+and judged by the same rule everywhere. Its ``kind`` chooses the task: ``reaching`` (the camera
+robot over one of Scenes 1-5, thesis chapters 4-8) or ``disc-insertion`` (a Panda inserting a
+disc onto a peg seen from its wrist, thesis section 9.3); whatever differs between the two
+(episodes, the expert, the demonstrator, the target point) is asked of the task here.
 """
 
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field, replace
+from typing import Any
 
+import numpy as np
+
+from lit_attention.sim import disc_insertion
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import EPISODE_STEPS, SUCCESS_DISTANCE, ReachingEnv
-from lit_attention.sim.scenes import get_scene
+from lit_attention.sim.expert import Demonstration, ExpertPolicy, demonstrate, in_slowdown_radius
+from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, SceneSpec, get_scene
+from lit_attention.sim.scenes import sample_episode as sample_reaching_episode
 
 MAX_SUPERSAMPLE = 5
 """The thesis rendered 640x480 and stored 128x96 (section 4): 5x oversampling, the most allowed."""
+REACHING = "reaching"
+DISC_INSERTION = "disc-insertion"
+TASK_KINDS = (REACHING, DISC_INSERTION)
+DISC_DISTRACTOR_MODES = ("none", "random")  # the thesis's disc datasets: none or four random
 
 
 @dataclass(frozen=True)
 class Task:
-    """A reaching task: scene, camera, renderer oversampling, episode length, success rule."""
+    """A task: its kind and scene, camera, renderer oversampling, episode length, success
+    rule (a disc-insertion task's scene is always ``disc_insertion``)."""
 
     scene: str = "scene1"
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
     supersample: int = 1
     episode_steps: int = EPISODE_STEPS
     success_distance: float = SUCCESS_DISTANCE
+    kind: str = REACHING
 
     def __post_init__(self) -> None:
-        get_scene(self.scene)  # raises for an unknown scene
+        if self.kind not in TASK_KINDS:
+            raise ValueError(f"unknown task {self.kind!r}; choose one of {', '.join(TASK_KINDS)}")
+        if self.kind == REACHING:
+            get_scene(self.scene)  # raises for an unknown scene
         if self.episode_steps < 1:
             raise ValueError(f"episode steps must be at least 1, got {self.episode_steps}")
         if self.success_distance <= 0:
@@ -37,10 +55,75 @@ class Task:
         if not 1 <= self.supersample <= MAX_SUPERSAMPLE:
             raise ValueError(f"supersample must be 1..{MAX_SUPERSAMPLE}, got {self.supersample}")
 
+    @classmethod
+    def of_kind(
+        cls, kind: str, scene: str, intrinsics: CameraIntrinsics, supersample: int = 1
+    ) -> Task:
+        """The task of ``kind`` with its own episode rules (disc insertion: 33 steps, 1.5 cm;
+        the original code) and scene."""
+        if kind == DISC_INSERTION:
+            return cls(disc_insertion.DISC_SCENE.name, intrinsics, supersample,
+                       disc_insertion.EPISODE_STEPS, disc_insertion.SUCCESS_XY, kind)  # fmt: skip
+        return cls(scene, intrinsics, supersample, kind=kind)
+
     def with_steps(self, steps: int | None) -> Task:
         """This task with another episode length (``None`` keeps it)."""
         return self if steps is None else replace(self, episode_steps=steps)
 
+    # --- what differs between the kinds ---------------------------------------------------
+    @property
+    def scene_spec(self) -> SceneSpec:
+        """The scene: its target object and fixed distractors."""
+        return disc_insertion.DISC_SCENE if self.kind == DISC_INSERTION else get_scene(self.scene)
+
+    @property
+    def distractor_modes(self) -> tuple[str, ...]:
+        return DISC_DISTRACTOR_MODES if self.kind == DISC_INSERTION else DISTRACTOR_MODES
+
+    @property
+    def target_point(self) -> np.ndarray:
+        """Where the expert goes: 5 cm above the reaching target, 2 cm above the peg base."""
+        if self.kind == DISC_INSERTION:
+            return disc_insertion.TARGET_POINT
+        return self.scene_spec.target_point
+
+    def sample_episode(
+        self, mode: str, rng: np.random.Generator, zero_offset: bool = False
+    ) -> EpisodeSpec:
+        """A start offset (none for ``zero_offset``) and the distractors of ``mode``."""
+        if mode not in self.distractor_modes:
+            raise ValueError(
+                f"distractors {mode!r} are not offered by the {self.kind} task; choose one of "
+                f"{', '.join(self.distractor_modes)}"
+            )
+        if self.kind == DISC_INSERTION:
+            return disc_insertion.sample_episode(mode, rng, zero_offset)
+        return sample_reaching_episode(self.scene_spec, mode, rng, zero_offset)
+
+    def demonstrate(
+        self, env: Any, spec: EpisodeSpec, rng: np.random.Generator, noise: float, noise_rng
+    ) -> Demonstration:
+        """The expert's demonstration of ``spec`` in ``env`` (:func:`make_env` of this task)."""
+        if self.kind == DISC_INSERTION:
+            from lit_attention.sim.disc_env import demonstrate_insertion
+
+            return demonstrate_insertion(env, spec, noise, noise_rng)
+        return demonstrate(env, spec, rng, noise, noise_rng)
+
+    def expert(self) -> Any:
+        """The analytic expert as a policy (it reads the privileged camera pose)."""
+        if self.kind == DISC_INSERTION:
+            return disc_insertion.DiscExpertPolicy()
+        return ExpertPolicy(self.target_point)
+
+    def near_target(self, camera_poses: np.ndarray) -> np.ndarray:
+        """Which frames (their camera poses ``(N, 6)``) are in the final approach: the
+        reaching expert's slow-down radius, or the disc's descent onto the peg."""
+        if self.kind == DISC_INSERTION:
+            return disc_insertion.in_descent(camera_poses)
+        return in_slowdown_radius(np.asarray(camera_poses)[:, :3], self.target_point)
+
+    # --- the manifest ---------------------------------------------------------------------
     def to_dict(self) -> dict:
         out = asdict(self)
         out["intrinsics"] = self.intrinsics.to_dict()
@@ -48,11 +131,16 @@ class Task:
 
     @classmethod
     def from_dict(cls, data: dict) -> Task:
+        """A task as :meth:`to_dict` wrote it (a manifest without ``kind``: reaching)."""
         known = {k: v for k, v in data.items() if k in cls.__dataclass_fields__}
         known["intrinsics"] = CameraIntrinsics(**data.get("intrinsics", {}))
         return cls(**known)
 
 
-def make_env(task: Task) -> ReachingEnv:
+def make_env(task: Task) -> Any:
     """The environment of ``task``: the only way the project builds one."""
+    if task.kind == DISC_INSERTION:
+        from lit_attention.sim.disc_env import DiscInsertionEnv  # loads the arm's URDF
+
+        return DiscInsertionEnv(task.intrinsics, task.supersample, task.success_distance)
     return ReachingEnv(task.scene, task.intrinsics, task.supersample, task.success_distance)

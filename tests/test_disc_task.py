@@ -1,0 +1,87 @@
+"""Disc insertion as a task kind: generated, cached, trained and evaluated like reaching."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+
+import pytest
+
+from lit_attention.cli import main
+from lit_attention.data.cache import open_dataset
+from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.eval import episodes
+from lit_attention.eval.rollout import evaluate_policy
+from lit_attention.sim.task import DISC_INSERTION, REACHING, Task
+from tests.tiny import ROOT, tiny_config
+
+TINY_DISC = GenerationConfig(
+    task_kind=DISC_INSERTION, distractors="random", demos=8, test_trajectories=3,
+    width=64, height=48,
+)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def tiny_disc(tmp_path_factory):
+    """An 8-demonstration, 64x48 disc-insertion dataset with random distractors."""
+    return generate_dataset(TINY_DISC, tmp_path_factory.mktemp("disc") / "tiny", workers=2)
+
+
+def test_a_disc_dataset_records_its_task_and_is_the_same_whatever_the_workers(tiny_disc, tmp_path):
+    manifest = open_dataset(tiny_disc).manifest
+    assert manifest["generator"]["task_kind"] == DISC_INSERTION
+    assert manifest["task"]["kind"] == DISC_INSERTION and manifest["task"]["episode_steps"] == 33
+    assert manifest["generator"]["scene"] == "disc_insertion"  # its own, whatever --scene said
+    assert manifest["counts"]["backtrack_samples"] == 0
+    assert 28 <= manifest["counts"]["samples"] / 8 <= 38  # about 33 frames each (original)
+    inline = generate_dataset(replace(TINY_DISC, test_trajectories=0), tmp_path / "inline")
+    stored = json.loads((inline / "manifest.json").read_text())["arrays"]
+    assert {k: v["sha256"] for k, v in stored.items()} == {
+        k: v["sha256"] for k, v in manifest["arrays"].items()
+    }
+    test = json.loads((tiny_disc / "test_trajectories.json").read_text())
+    assert all(len(spec["distractors"]) == 4 for spec in test)  # stored, replayed exactly
+
+
+def test_the_expert_inserts_the_disc_on_every_test_trajectory(tiny_disc):
+    dataset = open_dataset(tiny_disc)
+    task = dataset.task
+    results = evaluate_policy(task.expert(), task, episodes.test_episodes(dataset))
+    assert [r.success for r in results] == [True] * 3
+    without = evaluate_policy(
+        task.expert(), task, episodes.test_episodes(dataset, test_distractors="none")
+    )
+    assert all(r.success for r in without)
+
+
+def test_a_crop_policy_trains_and_rolls_out_on_disc_insertion(tiny_disc, tmp_path, capsys):
+    args = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_disc, tmp_path)
+    override = ["--config", str(ROOT / "configs/disc_insertion/random.yaml")]
+    assert main(["fit", *args[:2], *override, *args[2:], "--data.root", str(tiny_disc),
+                 "--trainer.max_epochs", "1"]) == 0  # fmt: skip
+    assert "final success rate" in capsys.readouterr().out
+    (result,) = (tmp_path / "runs").glob("*/*/result.json")
+    summary = json.loads(result.read_text())
+    assert summary["task"]["kind"] == DISC_INSERTION and summary["steps"] == 33
+
+
+def test_a_reaching_task_without_a_kind_reads_as_reaching():
+    data = Task().to_dict()
+    assert data["kind"] == REACHING
+    del data["kind"]  # a manifest written before task kinds
+    assert Task.from_dict(data) == Task()
+
+
+@pytest.mark.parametrize(
+    ("option", "message"),
+    [
+        (["--task", "pick"], "error: unknown task 'pick'; choose one of reaching, disc-insertion"),
+        (["--task", "disc-insertion", "--distractors", "scene"],
+         "error: distractors 'scene' are not offered by the disc-insertion task; choose one of "
+         "none, random"),
+    ],
+)  # fmt: skip
+def test_bad_task_options_are_one_line_errors(option, message, tmp_path, capsys):
+    assert main(["generate", *option, "--out", str(tmp_path / "x")]) == 2
+    assert capsys.readouterr().err.strip() == message
+    assert not (tmp_path / "x").exists()
