@@ -8,10 +8,12 @@ when one is missed.
 
     python bench/generate.py [--demos 150] [--scene scene1] [--distractors scene]
                              [--width 128 --height 96] [--expert-noise 0.4]
-                             [--supersample K]
+                             [--supersample K] [--task disc-insertion]
 
 With ``--expert-noise`` the generator draws and executes the DART noise; the bare loop renders
-the same (noisy) camera poses, so the ratio prices the noise's own cost.
+the same (noisy) camera poses, so the ratio prices the noise's own cost. With ``--task
+disc-insertion`` (``--distractors none`` or ``random``) the bare loop renders the wrist camera's
+recorded poses over the arm at rest, so the ratio also prices the arm's physics and IK.
 """
 
 from __future__ import annotations
@@ -27,7 +29,7 @@ from budgets import GENERATE_ONE_WORKER, GENERATE_TWO_WORKERS, check, exit_code
 
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.generate import GenerationConfig, default_distractors, generate_dataset
 from lit_attention.sim.task import make_env
 
 
@@ -57,16 +59,19 @@ def generate_rate(config: GenerationConfig, root: Path, workers: int) -> float:
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="reaching")
     parser.add_argument("--scene", default="scene1")
-    parser.add_argument("--distractors", default="scene")
+    parser.add_argument("--distractors", default=None)
     parser.add_argument("--demos", type=int, default=150)
     parser.add_argument("--width", type=int, default=128)
     parser.add_argument("--height", type=int, default=96)
     parser.add_argument("--expert-noise", type=float, default=0.0)
     parser.add_argument("--supersample", type=int, default=1)
     args = parser.parse_args()
+    distractors = args.distractors or default_distractors(args.task)
     config = GenerationConfig(
-        scene=args.scene, distractors=args.distractors, demos=args.demos, test_trajectories=100,
+        task_kind=args.task, scene=args.scene, distractors=distractors, demos=args.demos,
+        test_trajectories=100,
         width=args.width, height=args.height, expert_noise=args.expert_noise,
         supersample=args.supersample,
     )  # fmt: skip
