@@ -63,6 +63,10 @@ def test_a_crop_policy_trains_and_rolls_out_on_disc_insertion(tiny_disc, tmp_pat
     (result,) = (tmp_path / "runs").glob("*/*/result.json")
     summary = json.loads(result.read_text())
     assert summary["task"]["kind"] == DISC_INSERTION and summary["steps"] == 33
+    reasons = {"missed the peg", "stuck on the rim", "timed out high"}
+    failed = [e for e in summary["episodes"] if not e["success"]]
+    assert all(e["failure"] in reasons for e in failed)  # each failure says why
+    assert sum(summary["failures_by_reason"].values()) == len(failed)
 
 
 def test_a_reaching_task_without_a_kind_reads_as_reaching():

@@ -3,6 +3,7 @@ steps, final and minimum distance, and success over a range of thresholds."""
 
 from __future__ import annotations
 
+from collections import Counter
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -27,6 +28,7 @@ class EpisodeResult:
     steps: int
     start_yaw: float = 0.0  # the start pose's yaw offset (rad)
     distances: tuple[float, ...] = ()  # to the target point, at the start and after each step
+    failure: str | None = None  # the environment's reason, where it gives one (disc insertion)
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -34,12 +36,14 @@ class EpisodeResult:
         return out
 
 
-def episode_result(distances: list[float], success: bool, start_yaw: float = 0.0) -> EpisodeResult:
+def episode_result(
+    distances: list[float], success: bool, start_yaw: float = 0.0, failure: str | None = None
+) -> EpisodeResult:
     """Summarise one episode: the distances to the target point at the start and after every
-    step, and the environment's verdict on its last step."""
+    step, and the environment's verdict (and reason of a failure) on its last step."""
     return EpisodeResult(
         float(distances[-1]), float(min(distances)), bool(success), len(distances) - 1,
-        float(start_yaw), tuple(float(d) for d in distances),
+        float(start_yaw), tuple(float(d) for d in distances), None if success else failure,
     )  # fmt: skip
 
 
@@ -104,5 +108,6 @@ def summarise(results: list[EpisodeResult], success_distance: float = SUCCESS_DI
         "threshold_curve": threshold_curve(final),
         "success_by_start_yaw": success_by_start_yaw(results),
         "failures_by_phase": failure_phases(results, success_distance),
+        "failures_by_reason": dict(Counter(r.failure for r in results if r.failure)),
         "episodes": [r.to_dict() for r in results],
     }

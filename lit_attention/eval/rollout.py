@@ -57,16 +57,17 @@ def run_episode(
     Success is the environment's verdict after the last step."""
     obs = env.reset(spec)
     policy.reset()
-    distances, success = [env.distance()], False
+    distances, info = [env.distance()], {"success": False}
     for _ in range(steps):
         if on_frame is not None:
             on_frame(obs)
         obs, info = env.step(policy.act(obs))
         distances.append(info["distance"])
-        success = info["success"]
     if on_frame is not None:
         on_frame(obs)
-    return episode_result(distances, success, start_yaw=spec.start_offset[5])
+    return episode_result(
+        distances, info["success"], start_yaw=spec.start_offset[5], failure=info.get("failure")
+    )
 
 
 _WORKER: dict = {}
