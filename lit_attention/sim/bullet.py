@@ -61,6 +61,19 @@ class Mesh:
     normals: np.ndarray  # (V, 3)
 
 
+def mesh_visual(client: int, mesh: Mesh, rgba=(1, 1, 1, 1)) -> int:
+    """A visual shape of ``mesh`` in ``client`` (textured by the body it is given to)."""
+    return pybullet.createVisualShape(
+        pybullet.GEOM_MESH,
+        vertices=mesh.vertices.tolist(),
+        indices=mesh.indices.tolist(),
+        uvs=mesh.uvs.tolist(),
+        normals=mesh.normals.tolist(),
+        rgbaColor=list(rgba),
+        physicsClientId=client,
+    )
+
+
 def prism_mesh(segments: int, size: tuple[float, float, float], top_scale: float = 1.0) -> Mesh:
     """A prism or cone with an elliptical base, centred on its bounding box.
 
@@ -216,16 +229,7 @@ class BulletWorld:
         return self._add_body(shape, position, yaw, texture)
 
     def add_mesh(self, mesh: Mesh, position, yaw=0.0, rgba=(1, 1, 1, 1), texture=None) -> int:
-        shape = pybullet.createVisualShape(
-            pybullet.GEOM_MESH,
-            vertices=mesh.vertices.tolist(),
-            indices=mesh.indices.tolist(),
-            uvs=mesh.uvs.tolist(),
-            normals=mesh.normals.tolist(),
-            rgbaColor=list(rgba),
-            physicsClientId=self.client,
-        )
-        return self._add_body(shape, position, yaw, texture)
+        return self._add_body(mesh_visual(self.client, mesh, rgba), position, yaw, texture)
 
     def _add_body(self, shape: int, position, yaw: float, texture: int | None) -> int:
         if shape < 0:

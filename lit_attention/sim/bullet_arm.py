@@ -19,7 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 import pybullet_data
 
-from lit_attention.sim.bullet import BulletWorld, Mesh, prism_mesh, pybullet
+from lit_attention.sim.bullet import BulletWorld, Mesh, mesh_visual, prism_mesh, pybullet
 from lit_attention.sim.camera_robot import matrix_to_euler
 
 PANDA_DIRECTORY = "franka_panda"
@@ -97,18 +97,6 @@ def _matrix(quaternion) -> np.ndarray:
     return np.asarray(pybullet.getMatrixFromQuaternion(quaternion)).reshape(3, 3)
 
 
-def _mesh_visual(client: int, mesh: Mesh, rgba) -> int:
-    return pybullet.createVisualShape(
-        pybullet.GEOM_MESH,
-        vertices=mesh.vertices.tolist(),
-        indices=mesh.indices.tolist(),
-        uvs=mesh.uvs.tolist(),
-        normals=mesh.normals.tolist(),
-        rgbaColor=list(rgba),
-        physicsClientId=client,
-    )
-
-
 def _static_body(world: BulletWorld, collision: int, visual: int, position, texture) -> int:
     """One body that is seen *and* collides: a collision-only body would still be drawn
     (faintly) by TinyRenderer, and the BulletWorld's own bodies are visual only."""
@@ -139,7 +127,7 @@ def add_static_cylinder(
     collision = pybullet.createCollisionShape(
         pybullet.GEOM_CYLINDER, radius=radius, height=height, physicsClientId=world.client
     )
-    visual = _mesh_visual(world.client, mesh, rgba)
+    visual = mesh_visual(world.client, mesh, rgba)
     return _static_body(world, collision, visual, position, texture)
 
 
@@ -158,7 +146,7 @@ def _ring_body(world: BulletWorld, ring: Ring, rgba) -> int:
         collisionFrameOrientations=[pybullet.getQuaternionFromEuler([0, 0, a]) for a in angles],
         physicsClientId=client,
     )
-    visual = _mesh_visual(client, ring_mesh(ring), rgba)
+    visual = mesh_visual(client, ring_mesh(ring), rgba)
     body = pybullet.createMultiBody(DISC_MASS, collision, visual, physicsClientId=client)
     pybullet.changeDynamics(body, -1, lateralFriction=FRICTION, physicsClientId=client)
     return body
