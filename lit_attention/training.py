@@ -218,8 +218,10 @@ KNOWN_WARNINGS = (
     r"The number of training batches \(\d+\) is smaller than the logging interval",
     # Lightning's own call into torch's pytree, deprecated by this torch
     r"`isinstance\(treespec, LeafSpec\)` is deprecated",
+    # the project's commands (reproduce, sweep, dagger, main([...])) pass their own arguments
+    r"LightningCLI's args parameter is intended to run from within Python",
     # Lightning's own calls into jsonargparse, deprecated by this jsonargparse
-    r"(``instantiate_classes``|skip_none parameter) was deprecated in v4",
+    r"\s*(``instantiate_classes``|skip_none parameter) was deprecated in v4",
 )
 """Lightning's warnings about this project's own choices, silenced for its runs only."""
 
@@ -278,6 +280,4 @@ def run_folder_args(save_dir: str | Path, name: str, version: str) -> list[str]:
 def build_fit(args: Sequence[str]) -> LitAttentionCLI:
     """The configured model, DataModule and trainer of a fit (``args`` without the
     subcommand), not yet run: the caller fits, as a sweep trial or a DAgger round does."""
-    with warnings.catch_warnings():  # the caller's own argv is not LightningCLI's business
-        warnings.filterwarnings("ignore", message="LightningCLI's args parameter")
-        return cli_main(list(args), run=False)
+    return cli_main(list(args), run=False)
