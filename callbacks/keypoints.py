@@ -38,8 +38,10 @@ class KeypointTracks(L.Callback):
         self.demo = demo
         self.data_root = data_root
         self.frames: np.ndarray | None = None
+        self.folder: str | None = None
 
     def setup(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
+        self.folder = run_folder(trainer)  # a collective call under DDP: every rank asks
         if self.data_root is None:
             raise ValueError("KeypointTracks needs data_root, the dataset to draw from")
         dataset = open_dataset(self.data_root, verify=False)
@@ -69,7 +71,6 @@ class KeypointTracks(L.Callback):
         experiment = getattr(trainer.logger, "experiment", None)
         if hasattr(experiment, "add_image"):
             experiment.add_image(TAG, figure, trainer.current_epoch, dataformats="HWC")
-        folder = run_folder(trainer)
-        if folder:
-            path = Path(folder) / "keypoints" / f"epoch_{trainer.current_epoch:04d}.png"
+        if self.folder:
+            path = Path(self.folder) / "keypoints" / f"epoch_{trainer.current_epoch:04d}.png"
             write_png(path, figure)

@@ -180,8 +180,11 @@ def one_line(error: BaseException) -> str:
 def user_errors() -> tuple[type[BaseException], ...]:
     """What every command reports as one ``error:`` line (exit 2) instead of a traceback:
     bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
-    (``OSError``: a full disk, an unwritable directory), and failed rollouts."""
-    return UsageError, ValueError, OSError, RolloutError
+    (``OSError``: a full disk, an unwritable directory), failed rollouts and failed runs of
+    a grid."""
+    from lit_attention.grid import ExperimentError
+
+    return UsageError, ValueError, OSError, RolloutError, ExperimentError
 
 
 def lightning_errors() -> tuple[type[BaseException], ...]:

@@ -311,3 +311,6 @@ def test_a_checkpoint_naming_the_heuristic_crops_former_module_still_loads(tiny_
     for loader in (BasePolicy, HeuristicCropPolicy):
         loaded = loader.load_policy(path)
         assert type(loaded) is HeuristicCropPolicy and loaded.feature_index == 2
+    from lit_attention.policy import import_class
+
+    assert import_class(former) is HeuristicCropPolicy  # what LightningCLI's _class_path names

@@ -162,19 +162,20 @@ def _regenerate_hint(root: Path) -> str:
     return f"regenerate it with `lit-attention generate ... --out {root} --overwrite`"
 
 
-_GENERATE_OPTIONS = (
-    "scene", "distractors", "demos", "test_trajectories", "seed", "test_seed", "width",
-    "height", "supersample", "expert_noise",
-)  # fmt: skip
+_GENERATE_OPTIONS = {  # manifest generator key: generate option
+    "task_kind": "task", "scene": "scene", "distractors": "distractors", "demos": "demos",
+    "test_trajectories": "test-trajectories", "seed": "seed", "test_seed": "test-seed",
+    "width": "width", "height": "height", "supersample": "supersample",
+    "expert_noise": "expert-noise",
+}  # fmt: skip
 
 
 def generate_command(generator: dict, root: Path) -> str:
     """The ``lit-attention generate`` command that rebuilds a dataset from its manifest."""
     options = [
-        f"--{name.replace('_', '-')} {generator[name]}"
-        for name in _GENERATE_OPTIONS
-        if name in generator
-    ]
+        f"--{option} {generator[key]}" for key, option in _GENERATE_OPTIONS.items()
+        if key in generator
+    ]  # fmt: skip
     return " ".join(["lit-attention generate", *options, f"--out {root} --overwrite"])
 
 

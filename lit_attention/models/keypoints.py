@@ -82,3 +82,8 @@ class KeypointPolicy(BasePolicy):
         if self.weight_decay > 0:
             return torch.optim.AdamW(parameters, lr=self.lr, weight_decay=self.weight_decay)
         return torch.optim.Adam(parameters, lr=self.lr)
+
+
+# Checkpoints and run configs written before the move name this module's path for it
+# (Lightning's ckpt_path reads its ``_class_path``): it still imports from here.
+from lit_attention.models.heuristic_crop import HeuristicCropPolicy  # noqa: E402, F401

@@ -213,10 +213,15 @@ class MetaSTNPolicy(BasePolicy):
     def on_validation_epoch_end(self) -> None:
         super().on_validation_epoch_end()
         # Manual optimisation steps its schedulers itself, on this epoch's val/loss (the
-        # mean over samples, as logged); the validation runs before on_train_epoch_end.
-        if self._val_count and not self.trainer.sanity_checking and not self.guiding():
-            for scheduler in self.lr_schedulers():
-                scheduler.step(self._val_sum / self._val_count)
+        # mean over samples and ranks, as logged; the validation runs before
+        # on_train_epoch_end), during fit only (a later `validate` has no schedulers).
+        fitting = self.trainer.state.fn == "fit" and not self.trainer.sanity_checking
+        if not fitting or self.guiding():  # the same on every rank: all of them gather
+            return
+        local = torch.tensor([float(self._val_sum), float(self._val_count)], device=self.device)
+        total, count = self.all_gather(local).reshape(-1, 2).sum(dim=0)
+        for scheduler in self.lr_schedulers() if count > 0 else []:
+            scheduler.step(total / count)
 
     def validation_step(self, batch: dict[str, torch.Tensor], batch_idx: int) -> torch.Tensor:
         loss = super().validation_step(batch, batch_idx)  # runs the net: last_centres
