@@ -149,8 +149,8 @@ class RolloutEvaluation(L.Callback):
 
     def _log_media(self, trainer: L.Trainer, pl_module: L.LightningModule, summary: dict) -> None:
         step = trainer.current_epoch
-        _, observations = self.runner.record(pl_module, self.specs[0])
-        frames = policy_frames(pl_module, observations)
+        result, observations = self.runner.record(pl_module, self.specs[0])
+        frames = policy_frames(pl_module, observations, result.distances)
         experiment = getattr(trainer.logger, "experiment", None)
         if hasattr(experiment, "add_figure"):  # a TensorBoard SummaryWriter
             import matplotlib.pyplot as plt  # after threshold_figure chose the Agg backend

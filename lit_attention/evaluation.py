@@ -77,8 +77,8 @@ def write_films(policy, task, episodes: Sequence, out: Path) -> None:
     and the policy's window or attention drawn."""
     with RolloutRunner(task) as runner:
         for index, spec in enumerate(episodes):
-            _, observations = runner.record(policy, spec)
-            frames = policy_frames(policy, observations)
+            result, observations = runner.record(policy, spec)
+            frames = policy_frames(policy, observations, result.distances)
             stem = out.with_name(f"{out.stem}_film_{index:02d}")
             atomic_write_bytes(stem.with_suffix(".gif"), gif_bytes(frames))
             write_png(stem.with_suffix(".png"), filmstrip(frames))

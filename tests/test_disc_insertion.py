@@ -182,9 +182,8 @@ def test_start_offsets_follow_the_original_ranges():
     assert task.sample_episode("none", rng, zero_offset=True).start_offset == (0.0,) * 6
 
 
-@pytest.mark.parametrize("mode", ["scene", "random"])
-def test_four_distractors_on_the_table_clear_of_the_peg_and_the_arm(env, mode):
-    spec = task.sample_episode(mode, episode_rng(5, 0))
+def test_four_distractors_on_the_table_clear_of_the_peg_and_the_arm(env):
+    spec = task.sample_episode("random", episode_rng(5, 0))
     assert len(spec.distractors) == task.DISTRACTORS
     for d in spec.distractors:
         clearance = max(d.size)

@@ -52,6 +52,11 @@ def test_the_expert_inserts_the_disc_on_every_test_trajectory(tiny_disc):
         task.expert(), task, episodes.test_episodes(dataset, test_distractors="none")
     )
     assert all(r.success for r in without)
+    fresh = episodes.test_episodes(dataset, test_distractors="random")
+    assert [len(s.distractors) for s in fresh] == [4, 4, 4]  # four new ones, not seven
+    assert [s.start_offset for s in fresh] == [s.start_offset for s in dataset.test_trajectories]
+    with pytest.raises(ValueError, match="test distractors 'scene' are not offered by the disc"):
+        episodes.test_episodes(dataset, test_distractors="scene")
 
 
 def test_a_crop_policy_trains_and_rolls_out_on_disc_insertion(tiny_disc, tmp_path, capsys):

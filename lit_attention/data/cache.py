@@ -174,7 +174,7 @@ def generate_command(generator: dict, root: Path) -> str:
     """The ``lit-attention generate`` command that rebuilds a dataset from its manifest."""
     options = [
         f"--{option} {generator[key]}" for key, option in _GENERATE_OPTIONS.items()
-        if key in generator
+        if key in generator and (key, generator[key]) != ("task_kind", "reaching")  # default
     ]  # fmt: skip
     return " ".join(["lit-attention generate", *options, f"--out {root} --overwrite"])
 

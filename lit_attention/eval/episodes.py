@@ -7,9 +7,7 @@ from __future__ import annotations
 from lit_attention.data.cache import Dataset
 from lit_attention.sim.scenes import (
     EpisodeSpec,
-    add_random_distractors,
     episode_rng,
-    sample_distractors,
 )
 
 TEST_DISTRACTORS = ("dataset", "none", "scene", "random")
@@ -87,7 +85,6 @@ def test_episodes(
             f"unknown test distractors {test_distractors!r}; "
             f"choose one of {', '.join(TEST_DISTRACTORS)}"
         )
-    scene = dataset.task.scene_spec
     stored = dataset.test_trajectories
     count = len(stored) if trajectories is None else trajectories
     if count < 1:
@@ -102,14 +99,13 @@ def test_episodes(
     else:
         check_seed_apart(dataset, test_seed, "test", ("seed",))
         specs, seed = draw_episodes(dataset, count, test_seed), test_seed
-    rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
+    if test_distractors == "dataset":
+        return specs
     if test_distractors == "none":
         return [EpisodeSpec(s.start_offset) for s in specs]
-    if test_distractors == "scene":
-        return [
-            EpisodeSpec(s.start_offset, sample_distractors(scene, "scene", rng))
-            for s, rng in zip(specs, rngs, strict=True)
-        ]
-    if test_distractors == "random":
-        return [add_random_distractors(s, scene, rng) for s, rng in zip(specs, rngs, strict=True)]
-    return specs
+    task = dataset.task
+    rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
+    return [
+        task.with_test_distractors(s, test_distractors, rng)
+        for s, rng in zip(specs, rngs, strict=True)
+    ]

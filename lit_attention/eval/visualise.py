@@ -51,28 +51,34 @@ def target_distance(observation: dict) -> float | None:
     return float(np.linalg.norm(rotation @ relative + np.array([0.0, 0.0, TARGET_POINT_HEIGHT])))
 
 
-def frame_label(step: int, observation: dict) -> str:
-    """``step 12  4.3 cm``: the step and the distance to the target, where it is known."""
-    distance = target_distance(observation)
+def frame_label(step: int, observation: dict, distance: float | None = None) -> str:
+    """``step 12  4.3 cm``: the step and the distance to the target, where it is known
+    (``distance``: the episode's own, else the reaching camera's from the observation)."""
+    distance = target_distance(observation) if distance is None else distance
     return f"step {step}" if distance is None else f"step {step}  {100 * distance:.1f} cm"
 
 
 def annotate_frames(
-    observations: Sequence[dict], gazes: Sequence[Gaze | None] | None = None, labels: bool = True
+    observations: Sequence[dict],
+    gazes: Sequence[Gaze | None] | None = None,
+    labels: bool = True,
+    distances: Sequence[float] | None = None,
 ) -> list[np.ndarray]:
     """Upscaled frames with the target pixel marked and, where ``gazes[t]`` says, the window
     the policy read drawn or the attention map it weighted frame ``t`` with overlaid. With
     ``labels`` frame ``t`` is labelled with its step (``observations[t]`` comes after ``t``
-    actions) and its distance to the target."""
+    actions) and its distance to the target: ``distances[t]`` where the episode recorded
+    them (the environment's own distance: the disc's, for disc insertion)."""
     frames = []
     for step, obs in enumerate(observations):
+        distance = distances[step] if distances is not None and step < len(distances) else None
         image = np.asarray(obs[keys.IMAGE])
         frame = cv2.resize(image, None, fx=SCALE, fy=SCALE, interpolation=cv2.INTER_NEAREST)
         gaze = gazes[step] if gazes is not None and step < len(gazes) else None
         if gaze is not None and gaze.attention is not None:
             frame = overlay_attention(frame, gaze.attention, gaze.threshold)
         if labels:  # before the marks, which stay on top of it
-            draw_label(frame, frame_label(step, obs))
+            draw_label(frame, frame_label(step, obs, distance))
         draw_marker(frame, np.asarray(obs[keys.TARGET_PIXEL], dtype=np.float64), scale=SCALE)
         if gaze is not None and gaze.box is not None:
             x0, y0, x1, y1 = (np.asarray(gaze.box, dtype=np.float64) * SCALE).astype(int)
@@ -81,11 +87,14 @@ def annotate_frames(
     return frames
 
 
-def policy_frames(policy, observations: Sequence[dict]) -> list[np.ndarray]:
+def policy_frames(
+    policy, observations: Sequence[dict], distances: Sequence[float] | None = None
+) -> list[np.ndarray]:
     """:func:`annotate_frames` of the episode ``policy`` just ran, with where it looked at
-    each step when it can say so (:class:`~lit_attention.policy.ShowsGaze`)."""
+    each step when it can say so (:class:`~lit_attention.policy.ShowsGaze`) and the
+    episode's distances (its :class:`~lit_attention.eval.metrics.EpisodeResult`'s)."""
     gazes = policy.gazes(observations) if isinstance(policy, ShowsGaze) else None
-    return annotate_frames(observations, gazes)
+    return annotate_frames(observations, gazes, distances=distances)
 
 
 def filmstrip(frames: list[np.ndarray], count: int = 8) -> np.ndarray:

@@ -153,8 +153,12 @@ class DiscInsertionEnv:
         rotation = euler_to_matrix(self._command[3:])
         self.arm.move_towards(self._command[:3], rotation, self.camera.dt)
         self.steps += 1
-        if self._failure is None and not self.success():
-            self._failure = task.early_failure(self.arm.disc_pose()[0], self._on_peg_top())
+        if not self.success():
+            on_top = self._on_peg_top()
+            if self._failure is None:
+                self._failure = task.early_failure(self.arm.disc_pose()[0], on_top)
+            elif self._failure == task.MISSED_PEG and on_top:  # came to rest on the peg's top
+                self._failure = task.STUCK_ON_RIM
         info = {
             "distance": self.distance(),
             "step": self.steps,

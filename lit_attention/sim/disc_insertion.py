@@ -19,8 +19,8 @@ import numpy as np
 from lit_attention import keys
 from lit_attention.sim.camera_robot import STEP_SECONDS, CameraIntrinsics, euler_to_matrix
 from lit_attention.sim.scenes import (
-    Distractor,
     EpisodeSpec,
+    PlacedDistractor,
     SceneSpec,
     place_distractors,
     sample_random_distractor,
@@ -103,14 +103,9 @@ DISC_SCENE = SceneSpec(
     ((25, 165, 40), (240, 240, 240), (20, 20, 20)),
     (150, 110, 70),
     "wood",
-    (
-        Distractor("cuboid", (0.06, 0.05, 0.08), (0.2, 0.3, 0.8)),
-        Distractor("sphere", (0.06, 0.06, 0.06), (0.8, 0.2, 0.2)),
-        Distractor("cylinder", (0.05, 0.05, 0.1), (0.9, 0.5, 0.1)),
-        Distractor("cone", (0.07, 0.07, 0.09), (0.6, 0.3, 0.7)),
-    ),
+    (),  # the disc task's distractors are random (original code section 2)
 )
-"""The table, the peg (as the "target") and the four fixed distractors. Its reaching-task
+"""The table and the peg (as the "target"); no fixed distractors. Its reaching-task
 properties (``target_point``, ``base_pose``) do not apply; see :data:`TARGET_POINT`."""
 TARGET_POINT = np.array([0.0, 0.0, TARGET_HEIGHT])
 REACH_POINT = TARGET_POINT + np.array([0.0, 0.0, REACH_HEIGHT])
@@ -128,19 +123,18 @@ def sample_start_offset(rng: np.random.Generator) -> tuple[float, ...]:
 
 
 def sample_episode(mode: str, rng: np.random.Generator, zero_offset: bool = False) -> EpisodeSpec:
-    """A start offset and, for ``mode`` ``scene`` or ``random``, four distractors (the fixed
-    ones of :data:`DISC_SCENE`, or four drawn like the reaching task's random ones), placed
-    clear of the peg and of the arm's base."""
+    """A start offset and, for ``mode`` ``random``, four random distractors (drawn like the
+    reaching task's random ones), placed clear of the peg and of the arm's base."""
     offset = (0.0,) * 6 if zero_offset else sample_start_offset(rng)
     if mode == "none":
         return EpisodeSpec(offset)
-    if mode == "scene":
-        chosen = list(DISC_SCENE.distractors)
-    elif mode == "random":
-        chosen = [sample_random_distractor(rng) for _ in range(DISTRACTORS)]
-    else:
-        raise ValueError(f"unknown distractor mode {mode!r}; choose none, scene or random")
-    return EpisodeSpec(offset, place_distractors(chosen, DISC_SCENE, rng, (ARM_BASE[:2],)))
+    return EpisodeSpec(offset, random_distractors(rng))
+
+
+def random_distractors(rng: np.random.Generator) -> tuple[PlacedDistractor, ...]:
+    """Four random distractors on the table, clear of the peg and of the arm's base."""
+    chosen = [sample_random_distractor(rng) for _ in range(DISTRACTORS)]
+    return place_distractors(chosen, DISC_SCENE, rng, (ARM_BASE[:2],))
 
 
 # --- judging --------------------------------------------------------------------------------

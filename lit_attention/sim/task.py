@@ -20,7 +20,14 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import EPISODE_STEPS, SUCCESS_DISTANCE, ReachingEnv
 from lit_attention.sim.expert import Demonstration, ExpertPolicy, demonstrate, in_slowdown_radius
-from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, SceneSpec, get_scene
+from lit_attention.sim.scenes import (
+    DISTRACTOR_MODES,
+    EpisodeSpec,
+    SceneSpec,
+    add_random_distractors,
+    get_scene,
+    sample_distractors,
+)
 from lit_attention.sim.scenes import sample_episode as sample_reaching_episode
 
 MAX_SUPERSAMPLE = 5
@@ -99,6 +106,24 @@ class Task:
         if self.kind == DISC_INSERTION:
             return disc_insertion.sample_episode(mode, rng, zero_offset)
         return sample_reaching_episode(self.scene_spec, mode, rng, zero_offset)
+
+    def with_test_distractors(
+        self, spec: EpisodeSpec, mode: str, rng: np.random.Generator
+    ) -> EpisodeSpec:
+        """``spec`` with other distractors for a test (``evaluate --test-distractors``):
+        ``scene``, the scene's fixed ones placed afresh; ``random``, for reaching three random
+        ones added to the episode's, for disc insertion four random ones instead of its own
+        (the thesis's disc datasets have four)."""
+        if self.kind == DISC_INSERTION:
+            if mode != "random":
+                raise ValueError(
+                    f"test distractors {mode!r} are not offered by the disc-insertion task; "
+                    "choose one of dataset, none, random"
+                )
+            return EpisodeSpec(spec.start_offset, disc_insertion.random_distractors(rng))
+        if mode == "scene":
+            return EpisodeSpec(spec.start_offset, sample_distractors(self.scene_spec, mode, rng))
+        return add_random_distractors(spec, self.scene_spec, rng)
 
     def demonstrate(
         self, env: Any, spec: EpisodeSpec, rng: np.random.Generator, noise: float, noise_rng
