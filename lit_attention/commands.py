@@ -79,10 +79,9 @@ def evaluate(args: argparse.Namespace) -> int:
     )
     if args.films:
         stem = Path(args.out).with_suffix("")
-        films = [
-            f"{stem}_film_{i:02d}{suffix}" for i in range(args.films) for suffix in (".gif", ".png")
-        ]
-        print(f"wrote {args.films} films: {', '.join(films)}")
+        count = min(args.films, summary["episodes_count"])  # one per episode at most
+        films = [f"{stem}_film_{i:02d}{ext}" for i in range(count) for ext in (".gif", ".png")]
+        print(f"wrote {count} films: {', '.join(films)}")
     bands = summary["success_by_start_yaw"]
     phases = summary["failures_by_phase"]
     print(
@@ -92,6 +91,9 @@ def evaluate(args: argparse.Namespace) -> int:
         ) + f"; failures: far {phases['far']}, slow-down {phases['slow_down']}, "
         f"hover {phases['hover']}"
     )  # fmt: skip
+    if summary.get("failures_by_reason"):  # the environment's own reasons (disc insertion)
+        reasons = summary["failures_by_reason"].items()
+        print("failures by reason: " + ", ".join(f"{r} {n}" for r, n in reasons))
     return 0
 
 
