@@ -8,6 +8,7 @@ import numpy as np
 from lit_attention import keys
 from lit_attention.data.cache import Dataset
 from lit_attention.preprocess import BASE_SIZE, centred_boxes, resize_images
+from lit_attention.sim.task import REACHING
 
 BLANK_STD = 5.0
 """A window is blank when the standard deviation of its grey levels (of 255) is below this."""
@@ -42,7 +43,10 @@ def summarise(dataset: Dataset) -> dict:
         "mean_demo_length": float(lengths.mean()),
         "mean_steps_to_arrival": counts["mean_steps_to_arrival"],
         "target_outside_first_frame": first_frames_outside(dataset),
-        "lateral_deviation_m": lateral_deviation(dataset),
+        # the disc expert goes through two waypoints: a straight line says nothing there
+        "lateral_deviation_m": lateral_deviation(dataset)
+        if dataset.task.kind == REACHING
+        else None,
         "blank_windows": crop_informativeness(dataset),
         "actions": {
             name: {
@@ -133,9 +137,14 @@ def format_summary(summary: dict) -> str:
         f"test episodes  {summary['test_trajectories']}",
         f"first frames   {100 * summary['target_outside_first_frame']:.1f}% of demos start with "
         "the target centre outside the image",
-        f"path           lateral deviation from the straight start-to-target line: median "
-        f"{100 * summary['lateral_deviation_m']['median']:.1f} cm, 90th percentile "
-        f"{100 * summary['lateral_deviation_m']['p90']:.1f} cm",
+    ]
+    deviation = summary["lateral_deviation_m"]
+    if deviation is not None:
+        lines.append(
+            f"path           lateral deviation from the straight start-to-target line: median "
+            f"{100 * deviation['median']:.1f} cm, 90th percentile {100 * deviation['p90']:.1f} cm"
+        )
+    lines += [
         "actions        mean     std      min      max",
     ]
     for name, stats in summary["actions"].items():
