@@ -108,7 +108,7 @@ def open_study(
             else:
                 store = optuna.storages.RDBStorage(
                     storage, heartbeat_interval=60, grace_period=180,
-                    failed_trial_callback=optuna.storages.RetryFailedTrialCallback(),
+                    heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(),
                 )  # fmt: skip
             study = optuna.create_study(
                 study_name=name, storage=store, direction="minimize", load_if_exists=True,
