@@ -23,6 +23,7 @@ import socket
 import subprocess
 import sys
 import time
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -306,7 +307,9 @@ def _plots(study: optuna.Study, space: Space, out: Path) -> None:
         figures["contour.png"] = lambda: contour_figure(study)
     for filename, draw in figures.items():
         try:
-            figure = draw()
+            with warnings.catch_warnings():  # Optuna's matplotlib plots are "experimental"
+                warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+                figure = draw()
         except (ValueError, TypeError, RuntimeError):
             continue  # too few completed trials for this plot
         figure.savefig(out / filename, dpi=100, bbox_inches="tight")
