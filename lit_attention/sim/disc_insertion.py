@@ -22,9 +22,11 @@ from lit_attention.sim.scenes import (
     EpisodeSpec,
     PlacedDistractor,
     SceneSpec,
+    StartRanges,
     place_distractors,
     sample_random_distractor,
 )
+from lit_attention.sim.scenes import sample_start_offset as scene_start_offset
 
 # --- geometry (this project's choice) -----------------------------------------------------
 PEG_RADIUS = 0.015
@@ -113,13 +115,12 @@ NOMINAL_START = np.concatenate([REACH_POINT + [0.0, 0.0, START_HEIGHT], np.zeros
 """Disc pose ``[x, y, z, roll, pitch, yaw]`` before the start offset: level, over the peg."""
 
 
+START = StartRanges(START_XY_RANGE, START_Z_RANGE, START_TILT_RANGE, START_YAW_STD)
+
+
 def sample_start_offset(rng: np.random.Generator) -> tuple[float, ...]:
     """Start offset ``[dx, dy, dz, droll, dpitch, dyaw]`` of the disc from its nominal pose."""
-    xy = rng.uniform(-START_XY_RANGE, START_XY_RANGE, 2)
-    z = rng.uniform(-START_Z_RANGE, START_Z_RANGE)
-    tilt = rng.uniform(-START_TILT_RANGE, START_TILT_RANGE, 2)
-    yaw = rng.normal(0.0, START_YAW_STD)
-    return tuple(float(v) for v in (*xy, z, *tilt, yaw))
+    return scene_start_offset(rng, START)
 
 
 def sample_episode(mode: str, rng: np.random.Generator, zero_offset: bool = False) -> EpisodeSpec:

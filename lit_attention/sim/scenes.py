@@ -232,12 +232,26 @@ def episode_rng(seed: int, index: int, stream: int = 0) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=key))
 
 
-def sample_start_offset(rng: np.random.Generator) -> tuple[float, ...]:
-    """Start offset ``[dx, dy, dz, droll, dpitch, dyaw]`` from the original code's ranges."""
-    xy = rng.uniform(-START_XY_RANGE, START_XY_RANGE, 2)
-    z = rng.uniform(-START_Z_RANGE, START_Z_RANGE)
-    tilt = rng.uniform(-START_TILT_RANGE, START_TILT_RANGE, 2)
-    yaw = rng.normal(0.0, START_YAW_STD)
+@dataclass(frozen=True)
+class StartRanges:
+    """Start offsets: x, y ~ U(-xy, xy), z ~ U(-z, z), roll, pitch ~ U(-tilt, tilt) and yaw ~
+    N(0, yaw_std), the original code's form for both tasks (m, rad)."""
+
+    xy: float = START_XY_RANGE
+    z: float = START_Z_RANGE
+    tilt: float = START_TILT_RANGE
+    yaw_std: float = START_YAW_STD
+
+
+def sample_start_offset(
+    rng: np.random.Generator, ranges: StartRanges = StartRanges()
+) -> tuple[float, ...]:
+    """Start offset ``[dx, dy, dz, droll, dpitch, dyaw]`` (the reaching scenes' ranges by
+    default)."""
+    xy = rng.uniform(-ranges.xy, ranges.xy, 2)
+    z = rng.uniform(-ranges.z, ranges.z)
+    tilt = rng.uniform(-ranges.tilt, ranges.tilt, 2)
+    yaw = rng.normal(0.0, ranges.yaw_std)
     return tuple(float(v) for v in (*xy, z, *tilt, yaw))
 
 
