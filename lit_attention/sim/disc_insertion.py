@@ -174,8 +174,7 @@ def expert_action(disc_position: np.ndarray) -> np.ndarray:
     cylinder over the peg. The rotation label is zero (original): the start tilt stays.
     """
     position = np.asarray(disc_position, dtype=np.float64)
-    offset = float(np.linalg.norm(position[:2] - REACH_POINT[:2]))
-    inserting = offset <= INSERT_REGION and position[2] <= REACH_POINT[2] + INSERT_REGION
+    inserting = bool(is_inserting(position))
     goal = TARGET_POINT if inserting else REACH_POINT
     cruise = CRUISE_SPEED * SPEED_SCALE / REDUCE_FACTORS[int(inserting)]
     delta = goal - position
@@ -196,8 +195,14 @@ def in_descent(camera_poses: np.ndarray) -> np.ndarray:
     """Which frames (wrist camera poses ``(N, 6)``) the expert labels as the insertion: the
     disc over the peg, below the reach point (the final approach of this task)."""
     discs = np.array([disc_position_from_camera(pose) for pose in np.asarray(camera_poses)])
-    offsets = np.linalg.norm(discs[:, :2] - REACH_POINT[:2], axis=1).reshape(-1)
-    return (offsets <= INSERT_REGION) & (discs[:, 2] <= REACH_POINT[2] + INSERT_REGION)
+    return is_inserting(discs.reshape(-1, 3))
+
+
+def is_inserting(disc_positions: np.ndarray) -> np.ndarray:
+    """The expert's insertion phase for disc centres ``(..., 3)``: the thin cylinder over the
+    peg below the reach point."""
+    offsets = np.linalg.norm(disc_positions[..., :2] - REACH_POINT[:2], axis=-1)
+    return (offsets <= INSERT_REGION) & (disc_positions[..., 2] <= REACH_POINT[2] + INSERT_REGION)
 
 
 class DiscExpertPolicy:
