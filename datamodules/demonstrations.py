@@ -66,6 +66,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         expert_noise: its DART noise (the executed action's noise std as a multiple of the
             label's norm; 0 is the thesis's clean demonstrations).
         task_kind: its task (``reaching`` or ``disc-insertion``).
+        target_placement: where its target stands (``fixed``, the table's centre, or
+            ``random``, placed anew in each episode; reaching only).
         workers: generation worker processes.
         batch_by_demo: batches of consecutive frames in demonstration order, with each
             frame's ``demo_index``, ``target_pixel`` (in the network input's pixels) and the
@@ -96,6 +98,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         supersample: int | None = None,
         expert_noise: float | None = None,
         task_kind: str | None = None,
+        target_placement: str | None = None,
         workers: int = 2,
         batch_by_demo: bool = False,
         run_length: int | None = None,
@@ -118,7 +121,7 @@ class DemonstrationDataModule(L.LightningDataModule):
             scene=scene, distractors=distractors, demos=demos,
             test_trajectories=test_trajectories, seed=seed, test_seed=test_seed,
             width=image_width, height=image_height, supersample=supersample,
-            expert_noise=expert_noise, task_kind=task_kind,
+            expert_noise=expert_noise, task_kind=task_kind, target_placement=target_placement,
         )  # fmt: skip
         self.required = {k: v for k, v in options.items() if v is not None}
         self.generation = replace(GENERATION_DEFAULTS, **self.required)
@@ -190,7 +193,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         if request.frozen_features is not None:
             tensors[keys.INPUT] = self._features(tensors.pop(keys.INPUT), request)
         tensors[keys.ACTION] = torch.from_numpy(arrays[keys.ACTION].astype(np.float32))
-        near = self.open().task.near_target(arrays[keys.CAMERA_POSE])
+        dataset = self.open()
+        near = dataset.task.near_target(arrays[keys.CAMERA_POSE], dataset.target_points())
         tensors[keys.NEAR_TARGET] = torch.from_numpy(near)
         if self.batch_by_demo:
             tensors[keys.DEMO_INDEX] = torch.from_numpy(arrays[keys.DEMO_INDEX].astype(np.int64))

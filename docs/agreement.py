@@ -39,7 +39,7 @@ def main() -> None:
     episodes = validation_episodes(dataset, args.episodes, args.seed)
     demos, rollouts = collect(policy, dataset.task, episodes, beta=0.0, seed=args.seed)
     predicted, expert, distance = [], [], []
-    target = get_scene(dataset.scene).target_point
+    target = get_scene(dataset.scene).target_point()
     for demo in demos:
         policy.reset()
         for t in range(len(demo[keys.ACTION]) - 1):  # the frames the policy acted on

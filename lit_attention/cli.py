@@ -20,7 +20,7 @@ from lit_attention.data.generate import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
 from lit_attention.sim.expert import MAX_NOISE
-from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES
+from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
 from lit_attention.sim.task import TASK_KINDS
 
 
@@ -51,6 +51,12 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"one of {', '.join(DISTRACTOR_MODES)} (disc insertion: none or random; default: "
         "scene for reaching, none for disc insertion)",
     )
+    gen.add_argument(
+        "--target-placement", default=d.target_placement,
+        help=f"one of {', '.join(TARGET_PLACEMENTS)}: the target at the table's centre (the "
+        "thesis) or, for reaching, placed anew in each episode (x, y ~ U(-0.25, 0.25) m, yaw ~ "
+        "U(0, 2 pi); the start offset is relative to it)",
+    )  # fmt: skip
     gen.add_argument("--demos", type=int, default=d.demos, help="number of demonstrations")
     gen.add_argument(
         "--test-trajectories", type=int, default=d.test_trajectories, help="held-out test episodes"

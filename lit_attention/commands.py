@@ -28,6 +28,7 @@ def generate(args: argparse.Namespace) -> int:
         height=args.height,
         supersample=args.supersample,
         expert_noise=args.expert_noise,
+        target_placement=args.target_placement,
     )
     config.validate()  # before the bar: a bad value ends in one line
     name = config.task.scene

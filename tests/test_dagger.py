@@ -39,7 +39,7 @@ def test_collected_frames_are_labelled_by_the_expert(tiny_dataset):
     dataset = open_dataset(tiny_dataset)
     specs = draw_episodes(dataset, 2, seed=11)
     demos, rollouts = collect(Still(), dataset.task.with_steps(5), specs, beta=0.0, seed=11)
-    target = get_scene(dataset.scene).target_point
+    target = get_scene(dataset.scene).target_point()
     for demo in demos:
         poses = demo[keys.CAMERA_POSE].astype(np.float64)
         assert len(poses) == 6 and np.allclose(poses, poses[0])  # it stood still, 5 steps
@@ -54,9 +54,12 @@ def test_collected_frames_are_labelled_by_the_expert(tiny_dataset):
 
 
 def test_the_mixture_draws_per_episode():
-    expert, rng = ExpertPolicy(np.zeros(3)), np.random.default_rng(0)
+    expert, rng = ExpertPolicy(), np.random.default_rng(0)
     mixture = ExpertMixture(Still(), expert, 0.5, rng)
-    obs = {keys.CAMERA_POSE: np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0], np.float32)}
+    obs = {
+        keys.CAMERA_POSE: np.array([0.3, 0.0, 0.0, 0.0, 0.0, 0.0], np.float32),
+        keys.TARGET_POINT: np.zeros(3, np.float32),
+    }
     moves = [bool(np.any(mixture.act(obs))) for _ in range(200)]
     assert 60 < sum(moves) < 140  # about half the steps are the expert's
 

@@ -50,7 +50,7 @@ def test_labels_are_the_expert_at_the_visited_poses(noisy_dataset):
     assert dataset.manifest["generator"]["expert_noise"] == 0.4
     poses = np.asarray(dataset.arrays[keys.CAMERA_POSE], dtype=np.float64)
     actions = np.asarray(dataset.arrays[keys.ACTION])
-    target = get_scene(dataset.scene).target_point
+    target = get_scene(dataset.scene).target_point()
     expected = np.stack([expert_action(p[:3], p[3:], target) for p in poses])
     np.testing.assert_allclose(actions, expected, atol=2e-4)
     # ...and the camera did not execute them: consecutive poses differ from pose + dt * label

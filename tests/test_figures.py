@@ -117,7 +117,7 @@ def _observations(dataset, demo: int = 0) -> list[dict]:
 
 def test_the_distance_on_a_frame_is_the_cameras_to_the_target_point(tiny_dataset):
     dataset = open_dataset(tiny_dataset)
-    target = get_scene(dataset.scene).target_point
+    target = get_scene(dataset.scene).target_point()
     observations = _observations(dataset, 3)
     expected = [np.linalg.norm(o[keys.CAMERA_POSE][:3] - target) for o in observations]
     read = [target_distance(o) for o in observations]

@@ -92,7 +92,7 @@ def test_validation_errors_split_at_the_experts_slow_down_radius(sequences, tiny
     datamodule.setup("validate")
     dataset = open_dataset(tiny_dataset)
     camera = torch.tensor(dataset.arrays[keys.CAMERA_POSE][:, :3])
-    near = (camera - torch.as_tensor(get_scene(dataset.scene).target_point)).norm(dim=1)
+    near = (camera - torch.as_tensor(get_scene(dataset.scene).target_point())).norm(dim=1)
     near = near <= SLOWDOWN_RADIUS
     rows = frames_of(datamodule, "val")
     assert torch.equal(datamodule.split("val").tensors[keys.NEAR_TARGET], near[rows])

@@ -47,7 +47,11 @@ ARRAY_FILES: dict[str, str] = {
 
 AGGREGATION = "aggregation"
 """The manifest section of a dataset version with added training demonstrations."""
-NEWER_GENERATOR_OPTIONS = {"expert_noise": 0.0, "task_kind": "reaching"}
+NEWER_GENERATOR_OPTIONS = {
+    "expert_noise": 0.0,
+    "task_kind": "reaching",
+    "target_placement": "fixed",
+}
 """Generator options added after the format was fixed, with the value every older cache of
 the format has (it was generated before the option existed)."""
 
@@ -149,6 +153,11 @@ class Dataset:
             return Task.from_dict(self.manifest["task"])
         return Task(self.scene, CameraIntrinsics(**self.manifest["camera"]), self.supersample)
 
+    def target_points(self) -> np.ndarray:
+        """The expert's goal for each sample, float64 ``(N, 3)`` (it moves between
+        demonstrations only with random target placement)."""
+        return self.task.target_points(self.demos, self.arrays[keys.DEMO_INDEX])
+
     def demo_slices(self) -> list[slice]:
         """Sample ranges of each demonstration (samples are stored demo by demo)."""
         demo_index = np.asarray(self.arrays[keys.DEMO_INDEX])
@@ -166,7 +175,7 @@ _GENERATE_OPTIONS = {  # manifest generator key: generate option
     "task_kind": "task", "scene": "scene", "distractors": "distractors", "demos": "demos",
     "test_trajectories": "test-trajectories", "seed": "seed", "test_seed": "test-seed",
     "width": "width", "height": "height", "supersample": "supersample",
-    "expert_noise": "expert-noise",
+    "expert_noise": "expert-noise", "target_placement": "target-placement",
 }  # fmt: skip
 
 
@@ -174,7 +183,7 @@ def generate_command(generator: dict, root: Path) -> str:
     """The ``lit-attention generate`` command that rebuilds a dataset from its manifest."""
     options = [
         f"--{option} {generator[key]}" for key, option in _GENERATE_OPTIONS.items()
-        if key in generator and (key, generator[key]) != ("task_kind", "reaching")  # default
+        if key in generator and NEWER_GENERATOR_OPTIONS.get(key) != generator[key]  # defaults
     ]  # fmt: skip
     return " ".join(["lit-attention generate", *options, f"--out {root} --overwrite"])
 

@@ -38,7 +38,13 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.expert import MAX_NOISE
-from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, episode_rng, get_scene
+from lit_attention.sim.scenes import (
+    DISTRACTOR_MODES,
+    TARGET_PLACEMENTS,
+    EpisodeSpec,
+    episode_rng,
+    get_scene,
+)
 from lit_attention.sim.task import (
     DISC_DISTRACTOR_MODES,
     DISC_INSERTION,
@@ -58,7 +64,8 @@ NOISE_STREAM = 1  # the spawn-key stream of a demonstration's DART noise
 @dataclass(frozen=True)
 class GenerationConfig:
     """Everything that determines a dataset's content (``task_kind``: reaching over
-    ``scene``, or disc insertion, whose scene is its own)."""
+    ``scene``, or disc insertion, whose scene is its own; ``target_placement``: the reaching
+    target at the table's centre, ``fixed``, or placed anew in every episode, ``random``)."""
 
     scene: str = "scene1"
     distractors: str = "scene"
@@ -72,6 +79,7 @@ class GenerationConfig:
     supersample: int = 1
     expert_noise: float = 0.0
     task_kind: str = REACHING
+    target_placement: str = "fixed"
 
     def __post_init__(self) -> None:
         if self.task_kind == DISC_INSERTION:  # its scene is its own, whatever --scene says
@@ -94,6 +102,16 @@ class GenerationConfig:
             raise ValueError(
                 f"distractors {self.distractors!r} are not offered by the disc-insertion task; "
                 f"choose one of {', '.join(DISC_DISTRACTOR_MODES)}"
+            )
+        if self.target_placement not in TARGET_PLACEMENTS:
+            raise ValueError(
+                f"unknown target placement {self.target_placement!r}; choose one of "
+                f"{', '.join(TARGET_PLACEMENTS)}"
+            )
+        if self.task_kind == DISC_INSERTION and self.target_placement != "fixed":
+            raise ValueError(
+                f"target placement {self.target_placement!r} is not offered by the "
+                "disc-insertion task (its peg is fixed); choose fixed"
             )
         if self.demos < 1:
             raise ValueError(f"--demos must be at least 1, got {self.demos}")
@@ -123,7 +141,9 @@ class GenerationConfig:
     @property
     def task(self) -> Task:
         """The task the dataset's frames are rendered for (episode rules: the kind's)."""
-        return Task.of_kind(self.task_kind, self.scene, self.intrinsics, self.supersample)
+        return Task.of_kind(
+            self.task_kind, self.scene, self.intrinsics, self.supersample, self.target_placement
+        )
 
 
 def default_distractors(task_kind: str) -> str:

@@ -8,6 +8,7 @@ import numpy as np
 from lit_attention import keys
 from lit_attention.data.cache import Dataset
 from lit_attention.preprocess import BASE_SIZE, centred_boxes, resize_images
+from lit_attention.sim.scenes import TargetPlacement
 from lit_attention.sim.task import REACHING
 
 BLANK_STD = 5.0
@@ -35,6 +36,7 @@ def summarise(dataset: Dataset) -> dict:
         "scene": dataset.scene,
         "distractors": dataset.manifest["generator"]["distractors"],
         "expert_noise": dataset.manifest["generator"]["expert_noise"],
+        "target_placement": dataset.manifest["generator"]["target_placement"],
         "image_size": list(dataset.image_size),
         "demos": dataset.num_demos,
         "samples": len(dataset),
@@ -104,11 +106,11 @@ def lateral_deviation(dataset: Dataset) -> dict[str, float]:
     demonstrations move straight (a few millimetres); DART noise makes them wander."""
     positions = np.asarray(dataset.arrays[keys.CAMERA_POSE], dtype=np.float64)[:, :3]
     backtrack = np.asarray(dataset.arrays[keys.IS_BACKTRACK])
-    target = dataset.task.target_point
+    targets = dataset.target_points()
     largest = []
     for demo in dataset.demo_slices():
         path = positions[demo][~backtrack[demo]]
-        line = target - path[0]
+        line = targets[demo.start] - path[0]
         direction = line / max(np.linalg.norm(line), 1e-12)
         offsets = path - path[0]
         along = offsets @ direction
@@ -128,8 +130,8 @@ def first_frames_outside(dataset: Dataset) -> float:
 def format_summary(summary: dict) -> str:
     lines = [
         f"dataset        {summary['root']}",
-        f"scene          {summary['scene']} (distractors: {summary['distractors']}, expert "
-        f"noise {summary['expert_noise']:g})",
+        f"scene          {summary['scene']} (distractors: {summary['distractors']}, target "
+        f"placement: {summary['target_placement']}, expert noise {summary['expert_noise']:g})",
         f"images         {summary['samples']} at {summary['image_size'][0]}x"
         f"{summary['image_size'][1]} ({summary['backtrack_samples']} backtrack)",
         f"demos          {summary['demos']}, mean length {summary['mean_demo_length']:.1f} "
@@ -184,10 +186,18 @@ def draw_marker(
 
 
 def draw_label(image: np.ndarray, text: str) -> None:
-    """Write ``text`` small in the top-left corner in place: white on a black outline, legible
-    over any scene (and never in the marker's colour)."""
-    _, height = cv2.getTextSize(text, LABEL_FONT, LABEL_SCALE, 1)[0]
-    x, y = 3, 3 + height
+    """Write ``text`` (one line per ``\\n``) small in the top-left corner in place: white on a
+    black outline, legible over any scene (and never in the marker's colour)."""
+    y = 3
+    for line in text.split("\n"):
+        _, height = cv2.getTextSize(line, LABEL_FONT, LABEL_SCALE, 1)[0]
+        y += height
+        _outlined_text(image, line, (3, y))
+        y += 4
+
+
+def _outlined_text(image: np.ndarray, text: str, origin: tuple[int, int]) -> None:
+    x, y = origin
     # the outline is the text shifted by a pixel each way: a thicker stroke would also space
     # the letters wider, off the white ones
     for dx, dy in ((-1, -1), (-1, 1), (1, -1), (1, 1), (-1, 0), (1, 0), (0, -1), (0, 1)):
@@ -196,16 +206,25 @@ def draw_label(image: np.ndarray, text: str) -> None:
     cv2.putText(image, text, (x, y), LABEL_FONT, LABEL_SCALE, (255, 255, 255), 1, cv2.LINE_AA)
 
 
+def _placement_label(target: TargetPlacement | None) -> str:
+    """A second label line for a randomly placed target: its place (cm) and yaw (degrees)."""
+    if target is None:
+        return ""
+    place = f"{100 * target.x:+.0f},{100 * target.y:+.0f} cm"
+    return f"\ntarget {place} {np.degrees(target.yaw):.0f} deg"
+
+
 def preview_montage(dataset: Dataset, demos: int = 8, columns: int = 4, scale: int = 2):
     """First frames of up to ``demos`` demonstrations, each labelled with its demonstration and
-    step index, with the target pixel marked."""
+    step index (and a randomly placed target's place), with the target pixel marked."""
     arrays = dataset.arrays
     tiles = []
     for demo in dataset.demo_slices()[:demos]:
         image = np.asarray(arrays[keys.IMAGE][demo.start])
         tile = cv2.resize(image, None, fx=scale, fy=scale, interpolation=cv2.INTER_NEAREST)
-        draw_label(tile, f"demo {arrays[keys.DEMO_INDEX][demo.start]}  "
-                         f"step {arrays[keys.STEP_INDEX][demo.start]}")  # fmt: skip
+        index = int(arrays[keys.DEMO_INDEX][demo.start])
+        draw_label(tile, f"demo {index}  step {arrays[keys.STEP_INDEX][demo.start]}"
+                         + _placement_label(dataset.demos[index].target))  # fmt: skip
         draw_marker(tile, np.asarray(arrays[keys.TARGET_PIXEL][demo.start]), scale=scale)
         tiles.append(tile)
     while len(tiles) % columns:

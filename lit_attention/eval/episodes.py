@@ -4,6 +4,8 @@ keep those seeds apart from the dataset's and a policy on frames rendered like i
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 from lit_attention.data.cache import Dataset
 from lit_attention.sim.scenes import (
     EpisodeSpec,
@@ -102,7 +104,7 @@ def test_episodes(
     if test_distractors == "dataset":
         return specs
     if test_distractors == "none":
-        return [EpisodeSpec(s.start_offset) for s in specs]
+        return [replace(s, distractors=()) for s in specs]
     task = dataset.task
     rngs = [episode_rng(seed + _INJECTION_SEED_OFFSET, j) for j in range(count)]
     return [

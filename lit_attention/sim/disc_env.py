@@ -193,6 +193,7 @@ class DiscInsertionEnv:
             keys.TARGET_PIXEL: self.target_pixel().astype(np.float32),
             keys.RELATIVE_POSE: relative.astype(np.float32),
             keys.CAMERA_POSE: self.camera.pose.astype(np.float32),
+            keys.TARGET_POINT: self.target_point.astype(np.float32),
         }
         if render:
             obs[keys.IMAGE] = self._crop(self.world.render(self.camera))

@@ -108,7 +108,7 @@ DISC_SCENE = SceneSpec(
     (),  # the disc task's distractors are random (original code section 2)
 )
 """The table and the peg (as the "target"); no fixed distractors. Its reaching-task
-properties (``target_point``, ``base_pose``) do not apply; see :data:`TARGET_POINT`."""
+methods (``target_point``, ``base_pose``) do not apply; see :data:`TARGET_POINT`."""
 TARGET_POINT = np.array([0.0, 0.0, TARGET_HEIGHT])
 REACH_POINT = TARGET_POINT + np.array([0.0, 0.0, REACH_HEIGHT])
 NOMINAL_START = np.concatenate([REACH_POINT + [0.0, 0.0, START_HEIGHT], np.zeros(3)])

@@ -22,6 +22,7 @@ from lit_attention.sim.scenes import (
     EpisodeSpec,
     PlacedDistractor,
     SceneSpec,
+    TargetPlacement,
     get_scene,
 )
 from lit_attention.sim.textures import floor_texture, table_texture, target_texture
@@ -48,9 +49,10 @@ class ReachingEnv:
         self.scene = get_scene(scene) if isinstance(scene, str) else scene
         self.intrinsics = intrinsics or CameraIntrinsics()
         self.world = BulletWorld(self.intrinsics, supersample=supersample)
-        base = self.scene.base_pose
+        base = self.scene.base_pose()
         self.camera = CameraRobot(base[:3], base[3:])
         self.target_body = self._build_static_scene()
+        self.target: TargetPlacement | None = None  # the episode's placement (None: fixed)
         self._distractor_bodies: list[int] = []
         self.steps = 0
 
@@ -65,7 +67,7 @@ class ReachingEnv:
         return self._add_shape(
             self.scene.target_shape,
             self.scene.target_size,
-            self.scene.target_centre,
+            self.scene.target_centre(),
             0.0,
             texture=texture,
         )
@@ -93,17 +95,28 @@ class ReachingEnv:
 
     # --- episode API --------------------------------------------------------------------
     @property
+    def target_centre(self) -> np.ndarray:
+        """The target object's centre in this episode."""
+        return self.scene.target_centre(self.target)
+
+    @property
     def target_point(self) -> np.ndarray:
-        return self.scene.target_point
+        """The expert's goal in this episode: 5 cm above the target's centre."""
+        return self.scene.target_point(self.target)
 
     def distance(self) -> float:
         """Distance from the camera to the target point (m)."""
         return float(np.linalg.norm(self.target_point - self.camera.position))
 
     def reset(self, spec: EpisodeSpec, render: bool = True) -> dict[str, Any]:
-        """Start an episode: place its distractors and the camera at base pose + offset."""
+        """Start an episode: place its target and distractors, and the camera at the target's
+        base pose + offset."""
+        if spec.target != self.target:
+            yaw = 0.0 if spec.target is None else spec.target.yaw
+            self.world.move(self.target_body, self.scene.target_centre(spec.target), yaw)
+            self.target = spec.target
         self._place_distractors(spec.distractors)
-        start = self.scene.base_pose + np.asarray(spec.start_offset, dtype=np.float64)
+        start = self.scene.base_pose(spec.target) + np.asarray(spec.start_offset, dtype=np.float64)
         self.camera.teleport(start[:3], start[3:])
         self.steps = 0
         return self.observe(render)
@@ -121,10 +134,11 @@ class ReachingEnv:
         """The current observation; ``render=False`` skips the image (labels only)."""
         obs: dict[str, Any] = {
             keys.TARGET_PIXEL: self.target_pixel().astype(np.float32),
-            keys.RELATIVE_POSE: self.camera.relative_pose(
-                self.scene.target_centre, TARGET_EULER
-            ).astype(np.float32),
+            keys.RELATIVE_POSE: self.camera.relative_pose(self.target_centre, TARGET_EULER).astype(
+                np.float32
+            ),
             keys.CAMERA_POSE: self.camera.pose.astype(np.float32),
+            keys.TARGET_POINT: self.target_point.astype(np.float32),
         }
         if render:
             obs[keys.IMAGE] = self.world.render(self.camera)
@@ -132,7 +146,7 @@ class ReachingEnv:
 
     def target_pixel(self) -> np.ndarray:
         """Projection of the target object's centre into the current image, ``(x, y)``."""
-        return self.intrinsics.project(self.camera.to_camera_frame(self.scene.target_centre))
+        return self.intrinsics.project(self.camera.to_camera_frame(self.target_centre))
 
     def render_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
         """Image and body-id mask of the current view (for checks and visualisations)."""

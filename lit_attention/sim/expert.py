@@ -69,21 +69,20 @@ def perturbed(label: np.ndarray, noise: float, rng: np.random.Generator | None) 
 
 
 class ExpertPolicy:
-    """The expert as a policy (anything that acts): the label at the observed camera pose.
+    """The expert as a policy (anything that acts): the label at the observed camera pose for
+    the observed target point.
 
-    It reads the privileged camera pose, so it serves as the analytic labeller of DAgger and
-    as a reference in rollouts, never as a learnt controller.
+    It reads the privileged camera pose and target point, so it serves as the analytic
+    labeller of DAgger and as a reference in rollouts, never as a learnt controller.
     """
-
-    def __init__(self, target_point: np.ndarray):
-        self.target_point = np.asarray(target_point, dtype=np.float64)
 
     def reset(self) -> None:
         pass
 
     def act(self, observation: dict) -> np.ndarray:
         pose = np.asarray(observation[keys.CAMERA_POSE], dtype=np.float64)
-        return expert_action(pose[:3], pose[3:], self.target_point)
+        target = np.asarray(observation[keys.TARGET_POINT], dtype=np.float64)
+        return expert_action(pose[:3], pose[3:], target)
 
 
 @dataclass

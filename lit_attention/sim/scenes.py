@@ -9,7 +9,7 @@ exactly lives in an :class:`EpisodeSpec`, which is JSON-serialisable.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
@@ -17,6 +17,9 @@ import numpy as np
 Shape = Literal["cuboid", "sphere", "cylinder", "cone"]
 DISTRACTOR_SHAPES: tuple[str, ...] = ("cuboid", "sphere", "cylinder", "cone")
 DISTRACTOR_MODES: tuple[str, ...] = ("none", "scene", "random")
+TARGET_PLACEMENTS: tuple[str, ...] = ("fixed", "random")
+"""``fixed``: the target at the table's centre in every episode (the thesis); ``random``: each
+episode draws the target's place and yaw (beyond the thesis: the target must be found)."""
 
 TABLE_SIZE = (1.2, 1.0, 0.04)
 """Table top extent (m); the target sits at its centre, the top surface at z = 0."""
@@ -34,6 +37,10 @@ START_XY_RANGE = 0.4  # x, y ~ U(-0.4, 0.4) m (original code)
 START_Z_RANGE = 0.3  # z ~ U(-0.3, 0.3) m (original code)
 START_TILT_RANGE = np.pi / 15  # roll, pitch ~ U(-pi/15, pi/15) (original code)
 START_YAW_STD = np.pi / 5  # yaw ~ N(0, pi/5) (original code)
+
+RANDOM_TARGET_XY = 0.25
+"""Random placement (ours): the target's centre x, y ~ U(-0.25, 0.25) m on the 1.2 x 1.0 m
+table, so its place, not the table's edges, tells where to go; its yaw ~ U(0, 2 pi)."""
 
 RANDOM_DISTRACTORS = 3  # random distractors added per episode (original code)
 RANDOM_SIZE_RANGE = (0.02, 0.2)  # size per axis, m (original code)
@@ -82,23 +89,50 @@ class PlacedDistractor:
 
 
 @dataclass(frozen=True)
+class TargetPlacement:
+    """Where a randomly placed target stands: its centre's x, y on the table (m), its yaw."""
+
+    x: float
+    y: float
+    yaw: float
+
+    @property
+    def xy(self) -> np.ndarray:
+        return np.array([self.x, self.y])
+
+    def to_dict(self) -> dict:
+        return {"x": self.x, "y": self.y, "yaw": self.yaw}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> TargetPlacement:
+        return cls(float(data["x"]), float(data["y"]), float(data["yaw"]))
+
+
+@dataclass(frozen=True)
 class EpisodeSpec:
-    """One episode: the start offset from the base pose and every distractor placement."""
+    """One episode: the start offset from the base pose, every distractor placement and, with
+    random target placement, the target's (``None``: the scene's fixed place)."""
 
     start_offset: tuple[float, float, float, float, float, float]
     distractors: tuple[PlacedDistractor, ...] = field(default_factory=tuple)
+    target: TargetPlacement | None = None
 
     def to_dict(self) -> dict:
-        return {
+        out = {
             "start_offset": list(self.start_offset),
             "distractors": [d.to_dict() for d in self.distractors],
         }
+        if self.target is not None:  # a fixed target writes what it always wrote
+            out["target"] = self.target.to_dict()
+        return out
 
     @classmethod
     def from_dict(cls, data: dict) -> EpisodeSpec:
+        target = data.get("target")
         return cls(
             start_offset=tuple(float(v) for v in data["start_offset"]),
             distractors=tuple(PlacedDistractor.from_dict(d) for d in data["distractors"]),
+            target=None if target is None else TargetPlacement.from_dict(target),
         )
 
 
@@ -114,18 +148,19 @@ class SceneSpec:
     table_pattern: str  # "wood", "checker" or "speckle"
     distractors: tuple[Distractor, ...]
 
-    @property
-    def target_centre(self) -> np.ndarray:
-        return np.array([0.0, 0.0, self.target_size[2] / 2.0])
+    def target_centre(self, placement: TargetPlacement | None = None) -> np.ndarray:
+        """The target object's centre: at the table's centre, or where ``placement`` puts it."""
+        x, y = (0.0, 0.0) if placement is None else (placement.x, placement.y)
+        return np.array([x, y, self.target_size[2] / 2.0])
 
-    @property
-    def target_point(self) -> np.ndarray:
-        return self.target_centre + np.array([0.0, 0.0, TARGET_POINT_HEIGHT])
+    def target_point(self, placement: TargetPlacement | None = None) -> np.ndarray:
+        """Where the expert goes: 5 cm above the target's centre."""
+        return self.target_centre(placement) + np.array([0.0, 0.0, TARGET_POINT_HEIGHT])
 
-    @property
-    def base_pose(self) -> np.ndarray:
+    def base_pose(self, placement: TargetPlacement | None = None) -> np.ndarray:
         """Camera pose above the target looking down, before the start offset."""
-        return np.concatenate([self.target_point + np.array([0, 0, BASE_HEIGHT]), TARGET_EULER])
+        above = self.target_point(placement) + np.array([0, 0, BASE_HEIGHT])
+        return np.concatenate([above, TARGET_EULER])
 
 
 D = Distractor
@@ -265,17 +300,26 @@ def sample_random_distractor(rng: np.random.Generator) -> Distractor:
     return Distractor(shape, tuple(float(v) for v in size), tuple(float(v) for v in colour))
 
 
+def sample_target_placement(rng: np.random.Generator) -> TargetPlacement:
+    """A random target placement: x, y ~ U(-0.25, 0.25) m, yaw ~ U(0, 2 pi)."""
+    x, y = rng.uniform(-RANDOM_TARGET_XY, RANDOM_TARGET_XY, 2)
+    return TargetPlacement(float(x), float(y), float(rng.uniform(0.0, 2.0 * np.pi)))
+
+
 def place_distractors(
     distractors: list[Distractor],
     scene: SceneSpec,
     rng: np.random.Generator,
     occupied_xy: tuple[tuple[float, float], ...] = (),
+    target: TargetPlacement | None = None,
 ) -> tuple[PlacedDistractor, ...]:
     """Rejection-sample xy positions on the table, each at least ``max(size) + 5 cm`` (in xy)
-    from the target, from ``occupied_xy`` and from the distractors placed before it;
-    yaw ~ U(0, 2 pi). Distractors rest on the table. A crowded table is re-sampled as a whole."""
+    from the target (wherever ``target`` puts it), from ``occupied_xy`` and from the
+    distractors placed before it; yaw ~ U(0, 2 pi). Distractors rest on the table. A crowded
+    table is re-sampled as a whole."""
+    occupied = (tuple(scene.target_centre(target)[:2]), *occupied_xy)
     for _ in range(_MAX_LAYOUT_TRIES):
-        placed = _try_layout(distractors, scene, rng, occupied_xy)
+        placed = _try_layout(distractors, rng, occupied)
         if placed is not None:
             return placed
     raise RuntimeError(
@@ -284,8 +328,8 @@ def place_distractors(
     )
 
 
-def _try_layout(distractors, scene, rng, occupied_xy) -> tuple[PlacedDistractor, ...] | None:
-    occupied = [scene.target_centre[:2], *(np.asarray(xy) for xy in occupied_xy)]
+def _try_layout(distractors, rng, occupied_xy) -> tuple[PlacedDistractor, ...] | None:
+    occupied = [np.asarray(xy) for xy in occupied_xy]
     placed = []
     half_x, half_y = TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2
     for distractor in distractors:
@@ -307,9 +351,10 @@ def _try_layout(distractors, scene, rng, occupied_xy) -> tuple[PlacedDistractor,
 
 
 def sample_distractors(
-    scene: SceneSpec, mode: str, rng: np.random.Generator
+    scene: SceneSpec, mode: str, rng: np.random.Generator, target: TargetPlacement | None = None
 ) -> tuple[PlacedDistractor, ...]:
-    """Distractors of one episode for ``mode`` in ``none``, ``scene`` or ``random``."""
+    """Distractors of one episode for ``mode`` in ``none``, ``scene`` or ``random``, around the
+    target (``target``: a random placement, ``None`` the fixed one)."""
     if mode not in DISTRACTOR_MODES:
         raise ValueError(f"unknown distractor mode {mode!r}; choose one of {DISTRACTOR_MODES}")
     if mode == "none":
@@ -317,15 +362,26 @@ def sample_distractors(
     chosen = list(scene.distractors)
     if mode == "random":
         chosen += [sample_random_distractor(rng) for _ in range(RANDOM_DISTRACTORS)]
-    return place_distractors(chosen, scene, rng)
+    return place_distractors(chosen, scene, rng, target=target)
 
 
 def sample_episode(
-    scene: SceneSpec, mode: str, rng: np.random.Generator, zero_offset: bool = False
+    scene: SceneSpec,
+    mode: str,
+    rng: np.random.Generator,
+    zero_offset: bool = False,
+    placement: str = "fixed",
 ) -> EpisodeSpec:
-    """A start offset (zero for the first demonstration, as in the original) + distractors."""
+    """A start offset (zero for the first demonstration, as in the original), with ``random``
+    ``placement`` the target's place, then the distractors around it (a fixed target draws
+    exactly what it always drew)."""
+    if placement not in TARGET_PLACEMENTS:
+        raise ValueError(
+            f"unknown target placement {placement!r}; choose one of {', '.join(TARGET_PLACEMENTS)}"
+        )
     offset = (0.0,) * 6 if zero_offset else sample_start_offset(rng)
-    return EpisodeSpec(offset, sample_distractors(scene, mode, rng))
+    target = sample_target_placement(rng) if placement == "random" else None
+    return EpisodeSpec(offset, sample_distractors(scene, mode, rng, target), target)
 
 
 def add_random_distractors(
@@ -335,5 +391,5 @@ def add_random_distractors(
     (test-time robustness, thesis section 9.1.2)."""
     extra = [sample_random_distractor(rng) for _ in range(RANDOM_DISTRACTORS)]
     existing = tuple(d.position[:2] for d in spec.distractors)
-    placed = place_distractors(extra, scene, rng, occupied_xy=existing)
-    return EpisodeSpec(spec.start_offset, spec.distractors + placed)
+    placed = place_distractors(extra, scene, rng, occupied_xy=existing, target=spec.target)
+    return replace(spec, distractors=spec.distractors + placed)

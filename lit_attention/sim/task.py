@@ -22,6 +22,7 @@ from lit_attention.sim.env import EPISODE_STEPS, SUCCESS_DISTANCE, ReachingEnv
 from lit_attention.sim.expert import Demonstration, ExpertPolicy, demonstrate, in_slowdown_radius
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
+    TARGET_PLACEMENTS,
     EpisodeSpec,
     SceneSpec,
     add_random_distractors,
@@ -41,7 +42,8 @@ DISC_DISTRACTOR_MODES = ("none", "random")  # the thesis's disc datasets: none o
 @dataclass(frozen=True)
 class Task:
     """A task: its kind and scene, camera, renderer oversampling, episode length, success
-    rule (a disc-insertion task's scene is always ``disc_insertion``)."""
+    rule and where its target stands (a disc-insertion task's scene is always
+    ``disc_insertion``, its peg fixed)."""
 
     scene: str = "scene1"
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
@@ -49,10 +51,16 @@ class Task:
     episode_steps: int = EPISODE_STEPS
     success_distance: float = SUCCESS_DISTANCE
     kind: str = REACHING
+    target_placement: str = "fixed"
 
     def __post_init__(self) -> None:
         if self.kind not in TASK_KINDS:
             raise ValueError(f"unknown task {self.kind!r}; choose one of {', '.join(TASK_KINDS)}")
+        if self.target_placement not in self.target_placements:
+            raise ValueError(
+                f"target placement {self.target_placement!r} is not offered by the {self.kind} "
+                f"task; choose one of {', '.join(self.target_placements)}"
+            )
         if self.kind == REACHING:
             get_scene(self.scene)  # raises for an unknown scene
         if self.episode_steps < 1:
@@ -64,14 +72,20 @@ class Task:
 
     @classmethod
     def of_kind(
-        cls, kind: str, scene: str, intrinsics: CameraIntrinsics, supersample: int = 1
+        cls,
+        kind: str,
+        scene: str,
+        intrinsics: CameraIntrinsics,
+        supersample: int = 1,
+        target_placement: str = "fixed",
     ) -> Task:
         """The task of ``kind`` with its own episode rules (disc insertion: 33 steps, 1.5 cm;
         the original code) and scene."""
         if kind == DISC_INSERTION:
             return cls(disc_insertion.DISC_SCENE.name, intrinsics, supersample,
-                       disc_insertion.EPISODE_STEPS, disc_insertion.SUCCESS_XY, kind)  # fmt: skip
-        return cls(scene, intrinsics, supersample, kind=kind)
+                       disc_insertion.EPISODE_STEPS, disc_insertion.SUCCESS_XY, kind,
+                       target_placement)  # fmt: skip
+        return cls(scene, intrinsics, supersample, kind=kind, target_placement=target_placement)
 
     def with_steps(self, steps: int | None) -> Task:
         """This task with another episode length (``None`` keeps it)."""
@@ -88,11 +102,21 @@ class Task:
         return DISC_DISTRACTOR_MODES if self.kind == DISC_INSERTION else DISTRACTOR_MODES
 
     @property
-    def target_point(self) -> np.ndarray:
-        """Where the expert goes: 5 cm above the reaching target, 2 cm above the peg base."""
+    def target_placements(self) -> tuple[str, ...]:
+        """Where the target may stand: the peg is fixed; a reaching target fixed or random."""
+        return ("fixed",) if self.kind == DISC_INSERTION else TARGET_PLACEMENTS
+
+    def target_point(self, spec: EpisodeSpec | None = None) -> np.ndarray:
+        """Where the expert goes in episode ``spec`` (``None``: the fixed placement): 5 cm
+        above the reaching target, 2 cm above the peg base."""
         if self.kind == DISC_INSERTION:
             return disc_insertion.TARGET_POINT
-        return self.scene_spec.target_point
+        return self.scene_spec.target_point(None if spec is None else spec.target)
+
+    def target_points(self, specs: list[EpisodeSpec], demo_index: np.ndarray) -> np.ndarray:
+        """The target point of each frame ``(N, 3)``, from its demonstration's spec."""
+        points = np.stack([self.target_point(spec) for spec in specs])
+        return points[np.asarray(demo_index)]
 
     def sample_episode(
         self, mode: str, rng: np.random.Generator, zero_offset: bool = False
@@ -105,7 +129,9 @@ class Task:
             )
         if self.kind == DISC_INSERTION:
             return disc_insertion.sample_episode(mode, rng, zero_offset)
-        return sample_reaching_episode(self.scene_spec, mode, rng, zero_offset)
+        return sample_reaching_episode(
+            self.scene_spec, mode, rng, zero_offset, self.target_placement
+        )
 
     def with_test_distractors(
         self, spec: EpisodeSpec, mode: str, rng: np.random.Generator
@@ -122,7 +148,8 @@ class Task:
                 )
             return EpisodeSpec(spec.start_offset, disc_insertion.random_distractors(rng))
         if mode == "scene":
-            return EpisodeSpec(spec.start_offset, sample_distractors(self.scene_spec, mode, rng))
+            distractors = sample_distractors(self.scene_spec, mode, rng, spec.target)
+            return replace(spec, distractors=distractors)
         return add_random_distractors(spec, self.scene_spec, rng)
 
     def demonstrate(
@@ -136,17 +163,18 @@ class Task:
         return demonstrate(env, spec, rng, noise, noise_rng)
 
     def expert(self) -> Any:
-        """The analytic expert as a policy (it reads the privileged camera pose)."""
+        """The analytic expert as a policy (it reads the privileged camera pose and target)."""
         if self.kind == DISC_INSERTION:
             return disc_insertion.DiscExpertPolicy()
-        return ExpertPolicy(self.target_point)
+        return ExpertPolicy()
 
-    def near_target(self, camera_poses: np.ndarray) -> np.ndarray:
-        """Which frames (their camera poses ``(N, 6)``) are in the final approach: the
-        reaching expert's slow-down radius, or the disc's descent onto the peg."""
+    def near_target(self, camera_poses: np.ndarray, target_points: np.ndarray) -> np.ndarray:
+        """Which frames (their camera poses ``(N, 6)`` and target points ``(N, 3)``, see
+        :meth:`target_points`) are in the final approach: the reaching expert's slow-down
+        radius, or the disc's descent onto the peg."""
         if self.kind == DISC_INSERTION:
             return disc_insertion.in_descent(camera_poses)
-        return in_slowdown_radius(np.asarray(camera_poses)[:, :3], self.target_point)
+        return in_slowdown_radius(np.asarray(camera_poses)[:, :3], target_points)
 
     # --- the manifest ---------------------------------------------------------------------
     def to_dict(self) -> dict:
