@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import subprocess
 import sys
 from dataclasses import replace
@@ -158,3 +159,13 @@ def test_bad_placement_is_one_error_line(tmp_path, args, fragments):
 def test_generation_config_names_the_bad_placement():
     with pytest.raises(ValueError, match="unknown target placement 'left'"):
         GenerationConfig(target_placement="left").validate()
+
+
+def test_the_pose_probe_scores_inputs_against_the_mean_action(tiny_dataset):
+    result = subprocess.run(
+        [sys.executable, "docs/pose_probe.py", "--data", str(tiny_dataset), "--inputs",
+         "camera_pose", "--epochs", "20", "--json"],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    scores = json.loads(result.stdout.splitlines()[-1])["val_mse"]
+    assert 0 < scores["camera_pose"] < scores["mean action"]
