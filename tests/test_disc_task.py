@@ -74,6 +74,35 @@ def test_a_crop_policy_trains_and_rolls_out_on_disc_insertion(tiny_disc, tmp_pat
     assert sum(summary["failures_by_reason"].values()) == len(failed)
 
 
+TABLE_9_5_FAMILIES = {  # thesis table 9.5's other rows: config files and what they need
+    "full_128x96": (["full_128x96.yaml"], []),
+    "soft_context": (["soft_context.yaml"], ["--model.hidden", "16"]),
+    "keypoint_controller": (["keypoint_controller.yaml"], ["--model.dsae_checkpoint", "DSAE"]),
+    "meta_stn_dsae_guided": (
+        ["meta_stn.yaml", "meta/dsae_guided.yaml"],
+        ["--model.dsae_checkpoint", "DSAE", "--model.guide_epochs", "1"],
+    ),
+}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("family", sorted(TABLE_9_5_FAMILIES))
+def test_every_table_9_5_family_trains_and_inserts_on_the_disc_task(
+    family, tiny_disc, tiny_dsae, tmp_path, capsys
+):
+    configs, extra = TABLE_9_5_FAMILIES[family]
+    args = tiny_config(ROOT / "configs" / configs[0], tiny_disc, tmp_path, every_n_epochs=1000)
+    later = [arg for name in configs[1:] for arg in ("--config", str(ROOT / "configs" / name))]
+    disc = ["--config", str(ROOT / "configs/disc_insertion/random.yaml")]
+    extra = [str(tiny_dsae) if arg == "DSAE" else arg for arg in extra]
+    assert main(["fit", *args[:2], *later, *disc, *args[2:], "--data.root", str(tiny_disc),
+                 "--trainer.max_epochs", "1", *extra]) == 0  # fmt: skip
+    assert "final success rate" in capsys.readouterr().out
+    (result,) = (tmp_path / "runs").glob("*/*/result.json")
+    summary = json.loads(result.read_text())
+    assert summary["task"]["kind"] == DISC_INSERTION and summary["episodes_count"] == 3
+
+
 def test_a_reaching_task_without_a_kind_reads_as_reaching():
     data = Task().to_dict()
     assert data["kind"] == REACHING
