@@ -74,7 +74,7 @@ def main() -> None:
     dataset = open_dataset(args.data)
     train_demos, val_demos, _ = split_demos(dataset.num_demos, TRAIN_BLOCK)
     train, val = frames_of(dataset, train_demos), frames_of(dataset, val_demos)
-    actions = np.asarray(dataset.arrays[keys.ACTION], dtype=np.float32)
+    actions = np.array(dataset.arrays[keys.ACTION], dtype=np.float32)  # writable, for torch
     scores = {"mean action": float(((actions[val] - actions[train].mean(0)) ** 2).sum(1).mean())}
     for name in args.inputs:
         scores[name] = probe(probe_input(dataset, name), actions, train, val, args.epochs)
