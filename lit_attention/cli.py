@@ -11,6 +11,7 @@ untouched.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Sequence
 
@@ -253,6 +254,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         args.extra = extra
     try:
         return args.func(args)
+    except BrokenPipeError:  # the reader left (`inspect DATA | head`): nothing more to say
+        _silence_stdout()
+        return 0
     except commands.user_errors() as error:
         print(f"error: {commands.one_line(error)}", file=sys.stderr)
         return 2
@@ -260,6 +264,14 @@ def main(argv: Sequence[str] | None = None) -> int:
         again = "--resume" if args.command == "generate" else "the same command"
         print(f"error: interrupted; rerun with {again} to continue", file=sys.stderr)
         return 130
+
+
+def _silence_stdout() -> None:
+    """Point stdout at the null device, so the interpreter's final flush of the closed pipe
+    does not print a second error."""
+    null = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(null, sys.stdout.fileno())
+    os.close(null)
 
 
 if __name__ == "__main__":

@@ -94,3 +94,11 @@ def test_a_fit_shows_none_of_the_known_warnings_nor_tips(tiny_dataset, tmp_path,
     shown = [str(w.message) for w in recwarn]
     assert not [m for m in shown if any(re.search(known, m) for known in KNOWN_WARNINGS)]
     assert "GPU available" in caplog.text and "Tip:" not in caplog.text
+
+
+def test_a_reader_that_stops_early_gets_no_error(tiny_dataset):
+    # `true` reads nothing and is gone long before inspect writes: its write meets a closed pipe
+    command = f"{sys.executable} -m lit_attention inspect {tiny_dataset} | true"
+    result = subprocess.run(["bash", "-o", "pipefail", "-c", command], capture_output=True,
+                            text=True, cwd=ROOT)  # fmt: skip
+    assert result.stderr == "" and result.returncode == 0
