@@ -132,11 +132,10 @@ class ReachingEnv:
 
     def observe(self, render: bool = True) -> dict[str, Any]:
         """The current observation; ``render=False`` skips the image (labels only)."""
+        relative = self.camera.relative_pose(self.target_centre, TARGET_EULER)
         obs: dict[str, Any] = {
             keys.TARGET_PIXEL: self.target_pixel().astype(np.float32),
-            keys.RELATIVE_POSE: self.camera.relative_pose(self.target_centre, TARGET_EULER).astype(
-                np.float32
-            ),
+            keys.RELATIVE_POSE: relative.astype(np.float32),
             keys.CAMERA_POSE: self.camera.pose.astype(np.float32),
             keys.TARGET_POINT: self.target_point.astype(np.float32),
         }
