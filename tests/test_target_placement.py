@@ -157,7 +157,7 @@ def test_bad_placement_is_one_error_line(tmp_path, args, fragments):
 
 
 def test_generation_config_names_the_bad_placement():
-    with pytest.raises(ValueError, match="unknown target placement 'left'"):
+    with pytest.raises(ValueError, match="target placement 'left' is not offered.*fixed, random"):
         GenerationConfig(target_placement="left").validate()
 
 

@@ -38,13 +38,7 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.expert import MAX_NOISE
-from lit_attention.sim.scenes import (
-    DISTRACTOR_MODES,
-    TARGET_PLACEMENTS,
-    EpisodeSpec,
-    episode_rng,
-    get_scene,
-)
+from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, episode_rng, get_scene
 from lit_attention.sim.task import (
     DISC_DISTRACTOR_MODES,
     DISC_INSERTION,
@@ -103,16 +97,7 @@ class GenerationConfig:
                 f"distractors {self.distractors!r} are not offered by the disc-insertion task; "
                 f"choose one of {', '.join(DISC_DISTRACTOR_MODES)}"
             )
-        if self.target_placement not in TARGET_PLACEMENTS:
-            raise ValueError(
-                f"unknown target placement {self.target_placement!r}; choose one of "
-                f"{', '.join(TARGET_PLACEMENTS)}"
-            )
-        if self.task_kind == DISC_INSERTION and self.target_placement != "fixed":
-            raise ValueError(
-                f"target placement {self.target_placement!r} is not offered by the "
-                "disc-insertion task (its peg is fixed); choose fixed"
-            )
+        self.task  # noqa: B018 - the task checks where its target may stand
         if self.demos < 1:
             raise ValueError(f"--demos must be at least 1, got {self.demos}")
         if self.test_trajectories < 0:
