@@ -14,7 +14,8 @@ from lit_attention.sim import disc_insertion as task
 from lit_attention.sim.camera_robot import CameraIntrinsics, euler_to_matrix
 from lit_attention.sim.disc_env import DiscInsertionEnv
 from lit_attention.sim.env import ReachingEnv
-from lit_attention.sim.scenes import EpisodeSpec, episode_rng
+from lit_attention.sim.layout import episode_rng
+from lit_attention.sim.scenes import EpisodeSpec
 
 EXPERT_STARTS = 12  # random start offsets the expert must succeed from
 STEP_CAP = 60  # far beyond the expert's ~32 steps

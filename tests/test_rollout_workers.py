@@ -22,7 +22,8 @@ from lit_attention import keys
 from lit_attention.eval.rollout import RolloutError, RolloutRunner, evaluate_policy
 from lit_attention.eval.snapshots import snapshot_of
 from lit_attention.sim.camera_robot import CameraIntrinsics
-from lit_attention.sim.scenes import episode_rng, get_scene, sample_episode
+from lit_attention.sim.layout import episode_rng, sample_episode
+from lit_attention.sim.scenes import get_scene
 from lit_attention.sim.task import Task
 
 TASK = Task("scene1", CameraIntrinsics(64, 48)).with_steps(4)

@@ -20,14 +20,8 @@ from lit_attention.sim.expert import (
     demonstrate,
     expert_action,
 )
-from lit_attention.sim.scenes import (
-    DISTRACTOR_MODES,
-    SCENES,
-    EpisodeSpec,
-    add_random_distractors,
-    get_scene,
-    sample_episode,
-)
+from lit_attention.sim.layout import add_random_distractors, sample_episode
+from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, EpisodeSpec, get_scene
 
 SMALL = CameraIntrinsics(width=32, height=24)
 

@@ -19,7 +19,7 @@ from lit_attention.data.inspect import format_summary, preview_montage, summaris
 from lit_attention.eval import episodes
 from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.sim.expert import expert_action
-from lit_attention.sim.scenes import RANDOM_TARGET_XY
+from lit_attention.sim.layout import RANDOM_TARGET_XY
 from lit_attention.sim.task import make_env
 
 from .conftest import TINY

@@ -38,7 +38,8 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.expert import MAX_NOISE
-from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, episode_rng, get_scene
+from lit_attention.sim.layout import episode_rng
+from lit_attention.sim.scenes import DISTRACTOR_MODES, EpisodeSpec, get_scene
 from lit_attention.sim.task import (
     DISC_DISTRACTOR_MODES,
     DISC_INSERTION,

@@ -7,10 +7,8 @@ from __future__ import annotations
 from dataclasses import replace
 
 from lit_attention.data.cache import Dataset
-from lit_attention.sim.scenes import (
-    EpisodeSpec,
-    episode_rng,
-)
+from lit_attention.sim.layout import episode_rng
+from lit_attention.sim.scenes import EpisodeSpec
 
 TEST_DISTRACTORS = ("dataset", "none", "scene", "random")
 """``dataset``: the episodes' own distractors; ``none``: no distractors (the same start

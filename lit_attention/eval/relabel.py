@@ -19,7 +19,8 @@ from lit_attention import keys
 from lit_attention.eval.rollout import run_episode
 from lit_attention.policy import Policy
 from lit_attention.sim.expert import Demonstration, ExpertPolicy
-from lit_attention.sim.scenes import EpisodeSpec, episode_rng
+from lit_attention.sim.layout import episode_rng
+from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task, make_env
 
 DAGGER_SEED = 11

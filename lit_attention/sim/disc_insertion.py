@@ -18,15 +18,9 @@ import numpy as np
 
 from lit_attention import keys
 from lit_attention.sim.camera_robot import STEP_SECONDS, CameraIntrinsics, euler_to_matrix
-from lit_attention.sim.scenes import (
-    EpisodeSpec,
-    PlacedDistractor,
-    SceneSpec,
-    StartRanges,
-    place_distractors,
-    sample_random_distractor,
-)
-from lit_attention.sim.scenes import sample_start_offset as scene_start_offset
+from lit_attention.sim.layout import StartRanges, place_distractors, sample_random_distractor
+from lit_attention.sim.layout import sample_start_offset as scene_start_offset
+from lit_attention.sim.scenes import EpisodeSpec, PlacedDistractor, SceneSpec
 
 # --- geometry (this project's choice) -----------------------------------------------------
 PEG_RADIUS = 0.015

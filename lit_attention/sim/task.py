@@ -20,16 +20,15 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.env import EPISODE_STEPS, SUCCESS_DISTANCE, ReachingEnv
 from lit_attention.sim.expert import Demonstration, ExpertPolicy, demonstrate, in_slowdown_radius
+from lit_attention.sim.layout import add_random_distractors, sample_distractors
+from lit_attention.sim.layout import sample_episode as sample_reaching_episode
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
     TARGET_PLACEMENTS,
     EpisodeSpec,
     SceneSpec,
-    add_random_distractors,
     get_scene,
-    sample_distractors,
 )
-from lit_attention.sim.scenes import sample_episode as sample_reaching_episode
 
 MAX_SUPERSAMPLE = 5
 """The thesis rendered 640x480 and stored 128x96 (section 4): 5x oversampling, the most allowed."""
