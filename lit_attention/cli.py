@@ -3,7 +3,8 @@
 Subcommands: ``generate`` and ``inspect`` (datasets), ``fit``, ``validate`` and ``test``
 (handed to the LightningCLI of :mod:`lit_attention.training`, also reachable as ``lightning
 fit ...``), ``evaluate`` (closed-loop evaluation of a checkpoint), ``reproduce`` (configs x
-seeds, tabulated), ``dagger`` (DAgger rounds), ``sweep`` and ``rl-crop``. Bad input ends with a
+seeds, tabulated), ``report`` (the thesis's tables from results), ``dagger`` (DAgger rounds),
+``sweep`` and ``rl-crop``. Bad input ends with a
 one-line ``error: ...`` on stderr and a non-zero exit status, leaving whatever is on disk
 untouched.
 """
@@ -20,6 +21,7 @@ from lit_attention.config_errors import LIGHTNING_COMMANDS
 from lit_attention.data.generate import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
+from lit_attention.eval.thesis_tables import TABLES as THESIS_TABLES
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
 from lit_attention.sim.task import TASK_KINDS
@@ -129,6 +131,20 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     rep.set_defaults(func=commands.reproduce)
+
+    report = subcommands.add_parser(
+        "report", help="render the thesis's tables from result.json files, with statistics"
+    )
+    report.add_argument("results", nargs="+", help="result.json files or folders holding them")
+    report.add_argument("--out", default="docs/results", help="the tables' Markdown goes here")
+    report.add_argument(
+        "--table", action="append", dest="tables",
+        help=f"a table to render (repeatable; default all: {', '.join(THESIS_TABLES)})",
+    )  # fmt: skip
+    report.add_argument(
+        "--data-root", help="where the results' relative dataset paths start (default: here)"
+    )
+    report.set_defaults(func=commands.report)
 
     dg = subcommands.add_parser(
         "dagger", help="DAgger: retrain on the policy's own rollouts, relabelled by the expert"

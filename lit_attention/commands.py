@@ -114,6 +114,14 @@ def reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def report(args: argparse.Namespace) -> int:
+    from lit_attention.eval.tables import write_report
+
+    data_root = Path(args.data_root) if args.data_root else None
+    write_report([Path(p) for p in args.results], Path(args.out), args.tables, data_root)
+    return 0
+
+
 def dagger(args: argparse.Namespace) -> int:
     from lit_attention.dagger import DaggerConfig, run_dagger
 

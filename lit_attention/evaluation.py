@@ -8,7 +8,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from lit_attention.checkpoints import read_checkpoint
-from lit_attention.data.cache import open_dataset
+from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
 from lit_attention.eval.episodes import check_render_settings, test_episodes
 from lit_attention.eval.metrics import summarise
@@ -64,11 +64,31 @@ def evaluate_checkpoint(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
         policy=stored_policy_class(checkpoint), task=task.to_dict(),
+        training=_training(checkpoint, dataset),
     )  # fmt: skip
     if out is not None:  # None: a fit without a run folder, which writes nothing
         atomic_write_json(Path(out), summary)
         write_films(policy, task, episodes[:films], Path(out))
     return summary
+
+
+def _training(checkpoint: dict, evaluated: Dataset) -> dict | None:
+    """What the policy was trained on, for the reports: its dataset's generator options and
+    training fraction (``None`` when the training dataset is not here to ask)."""
+    hparams = checkpoint.get("datamodule_hyper_parameters", {})
+    root = hparams.get("root")
+    if root is None:
+        return None
+    try:
+        same = Path(root).resolve() == evaluated.root.resolve()
+        dataset = evaluated if same else open_dataset(root, verify=False)
+    except (ValueError, OSError):
+        return None
+    return {
+        "data": str(root),
+        "train_fraction": hparams.get("train_fraction"),
+        "generator": dataset.manifest["generator"],
+    }
 
 
 def write_films(policy, task, episodes: Sequence, out: Path) -> None:

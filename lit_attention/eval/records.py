@@ -1,0 +1,142 @@
+"""What a ``result.json`` measured, read back for the reports: which model, trained on what,
+tested how, with every test trajectory's outcome.
+
+A result says what it tested; what it was trained on comes from its ``training`` section
+(written since the reports exist) or, for older results, from the run's ``config.yaml`` beside
+it and the training dataset's manifest. A DAgger run's ``result.json`` names its configs and
+seed in its ``rounds.json``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import yaml
+
+RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
+RANDOMISED = "random"  # the distractor mode of the thesis's "with distractors" (chapter 9)
+
+
+@dataclass(frozen=True)
+class Record:
+    """One evaluation: its model (the config's name), seed, training and test settings."""
+
+    path: Path
+    model: str
+    seed: int | None
+    scene: str
+    train_distractors: str
+    test_distractors: str
+    train_fraction: float
+    expert_noise: float
+    protocol: str  # "bc" (a fit) or "dagger"
+    trajectories: str  # identifies the test episodes: records with equal ones can be paired
+    outcomes: tuple[bool, ...]
+
+    @property
+    def randomised_training(self) -> bool:
+        return self.train_distractors == RANDOMISED
+
+    @property
+    def randomised_test(self) -> bool:
+        return self.test_distractors == RANDOMISED
+
+    @property
+    def success_rate(self) -> float:
+        return sum(self.outcomes) / len(self.outcomes)
+
+
+def find_results(paths: list[Path]) -> list[Path]:
+    """Every ``result.json`` and ``result_*.json`` file named or below a named folder."""
+    found: set[Path] = set()
+    for path in paths:
+        if path.is_dir():
+            found.update(p for glob in RESULT_GLOBS for p in path.rglob(glob) if p.is_file())
+        elif path.is_file():
+            found.add(path)
+        else:
+            raise ValueError(f"no results at {path}: name result.json files or their folders")
+    return sorted(found)
+
+
+def read_record(path: Path, data_root: Path | None = None) -> Record | None:
+    """The record of one result file, or ``None`` when it is not an evaluation (a sweep's
+    study file, a result without episodes) or its training cannot be told."""
+    result = json.loads(path.read_text())
+    if not isinstance(result, dict) or "episodes" not in result:
+        return None
+    run = _run_description(path, result)
+    training = result.get("training") or _training_from_manifest(result, run, data_root)
+    if run is None or training is None:
+        return None
+    generator = training["generator"]
+    tested = result.get("test_distractors", "dataset")
+    return Record(
+        path=path,
+        model=run["model"],
+        seed=run["seed"],
+        scene=generator["scene"],
+        train_distractors=generator["distractors"],
+        test_distractors=generator["distractors"] if tested == "dataset" else tested,
+        train_fraction=float(training.get("train_fraction", run.get("train_fraction", 0.8))),
+        expert_noise=float(generator.get("expert_noise", 0.0)),
+        protocol=run["protocol"],
+        trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
+        outcomes=tuple(bool(e["success"]) for e in result["episodes"]),
+    )
+
+
+def _run_description(path: Path, result: dict) -> dict | None:
+    """Model, seed and protocol from the run's ``config.yaml`` (a fit or a grid cell) or its
+    ``rounds.json`` (DAgger)."""
+    rounds = path.parent / "rounds.json"
+    if "rounds" in result and rounds.is_file():
+        definition = json.loads(rounds.read_text())["definition"]
+        args = definition["fit_args"]
+        seed = (
+            int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
+        )
+        return {"model": Path(definition["configs"][0]).stem, "seed": seed, "protocol": "dagger"}
+    config_path = path.parent / "config.yaml"
+    if not config_path.is_file():
+        return None
+    config = yaml.safe_load(config_path.read_text())
+    logger = (config.get("trainer") or {}).get("logger") or {}
+    name = (logger.get("init_args") or {}).get("name") if isinstance(logger, dict) else None
+    if not name:
+        return None
+    data = (config.get("data") or {}).get("init_args") or {}
+    return {
+        "model": str(name).split("+")[0],  # a grid cell's name: config+override
+        "seed": config.get("seed_everything"),
+        "protocol": "bc",
+        "train_fraction": data.get("train_fraction", 0.8),
+    }
+
+
+def _training_from_manifest(result: dict, run: dict | None, data_root: Path | None) -> dict | None:
+    """The training dataset's generator options, read from its manifest (older results)."""
+    if run is None:
+        return None
+    root = Path(result["data"])
+    manifest = (
+        data_root / root if data_root and not root.is_absolute() else root
+    ) / "manifest.json"
+    if not manifest.is_file():
+        return None
+    generator = json.loads(manifest.read_text())["generator"]
+    return {"generator": generator, "train_fraction": run.get("train_fraction", 0.8)}
+
+
+def load_records(
+    paths: list[Path], data_root: Path | None = None
+) -> tuple[list[Record], list[Path]]:
+    """The records of every result below ``paths``, and the results that could not be read
+    as one (no run description, or a training dataset that is not there)."""
+    records, skipped = [], []
+    for path in find_results(paths):
+        record = read_record(path, data_root)
+        (records.append(record) if record else skipped.append(path))
+    return records, skipped

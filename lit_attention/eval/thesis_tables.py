@@ -1,0 +1,146 @@
+"""The thesis's result tables as specifications: which runs fill each cell, and the thesis's
+own figure beside it (success rates in %, the means of its three replications).
+
+A row is a model config's name (``configs/<name>.yaml``); a column fixes the scene, whether
+training and test episodes had random distractors (chapter 9's "with distractors"; without
+means the scene's own fixed ones, none for the disc task) and the training fraction.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+SCENES = ("scene1", "scene2", "scene3", "scene4", "scene5")
+DISC_SCENE = "disc_insertion"
+
+
+@dataclass(frozen=True)
+class Column:
+    label: str
+    scene: str
+    randomised_training: bool = False
+    randomised_test: bool = False
+    train_fraction: float = 0.8
+
+
+@dataclass(frozen=True)
+class Row:
+    model: str
+    label: str
+    thesis: tuple[float | None, ...]  # one per column; None where the thesis has none
+
+
+@dataclass(frozen=True)
+class TableSpec:
+    key: str
+    title: str
+    columns: tuple[Column, ...]
+    rows: tuple[Row, ...]
+    reference: str  # the row every other is compared with (paired tests)
+
+
+def _scene_columns(randomised_training: bool, randomised_test: bool) -> tuple[Column, ...]:
+    return tuple(
+        Column(f"Scene {i + 1}", scene, randomised_training, randomised_test)
+        for i, scene in enumerate(SCENES)
+    )
+
+
+def _chapter_9(key: str, title: str, training: bool, test: bool, figures: dict) -> TableSpec:
+    rows = tuple(Row(model, label, figures[model]) for model, label in CHAPTER_9_ROWS)
+    return TableSpec(key, title, _scene_columns(training, test), rows, "full_128x96")
+
+
+CHAPTER_9_ROWS = (
+    ("relative_baseline", "Relative baseline"),
+    ("full_128x96", "Full image 128x96"),
+    ("attention_coord_64x48", "Attention Coord 64x48"),
+    ("attention_coord_32x24", "Attention Coord 32x24"),
+    ("keypoint_controller", "Spatial keypoint controller"),
+)
+# Thesis tables 9.1-9.4, Scenes 1-5, for the rows above.
+TABLE_9_1 = {
+    "relative_baseline": (99.0, 100.0, 100.0, 99.67, 91.33),
+    "full_128x96": (46.33, 61.67, 70.33, 49.67, 72.67),
+    "attention_coord_64x48": (75.0, 80.67, 63.67, 50.0, 75.33),
+    "attention_coord_32x24": (80.67, 86.67, 71.0, 68.0, 69.33),
+    "keypoint_controller": (79.33, 57.0, 83.33, 86.33, 58.33),
+}
+TABLE_9_2 = {
+    "relative_baseline": (99.0, 100.0, 100.0, 99.67, 91.33),
+    "full_128x96": (36.0, 47.67, 21.33, 31.33, 65.67),
+    "attention_coord_64x48": (74.33, 80.67, 62.67, 47.0, 73.67),
+    "attention_coord_32x24": (80.0, 85.33, 72.0, 67.33, 69.33),
+    "keypoint_controller": (63.33, 40.33, 14.0, 77.33, 43.67),
+}
+TABLE_9_3 = {
+    "relative_baseline": (99.0, 99.33, 100.0, 100.0, 99.0),
+    "full_128x96": (29.67, 48.33, 31.33, 29.67, 54.33),
+    "attention_coord_64x48": (74.67, 75.33, 61.67, 42.33, 68.67),
+    "attention_coord_32x24": (83.33, 80.0, 54.33, 58.67, 72.0),
+    "keypoint_controller": (72.67, 81.33, 75.67, 85.67, 56.67),
+}
+TABLE_9_4 = {
+    "relative_baseline": (99.0, 99.33, 100.0, 100.0, 99.0),
+    "full_128x96": (34.33, 51.67, 39.0, 30.33, 57.33),
+    "attention_coord_64x48": (75.67, 74.33, 59.33, 42.33, 72.33),
+    "attention_coord_32x24": (84.33, 81.67, 52.67, 58.0, 70.33),
+    "keypoint_controller": (78.67, 87.67, 79.0, 86.0, 61.33),
+}
+
+FRACTIONS = (0.8, 0.4, 0.2, 0.15, 0.1, 0.05)
+TABLE_5_1 = TableSpec(
+    "5.1",
+    "Table 5.1: success rate (%) on Scene 1 by the fraction of the data trained on",
+    tuple(Column(f"{round(100 * f)}%", "scene1", train_fraction=f) for f in FRACTIONS),
+    (
+        Row("relative_baseline", "Relative baseline", (98.33, 98.67, 65.33, 43.33, 16.33, 2.33)),
+        Row("full_128x96", "Full image 128x96", (37.0, 22.0, 16.33, 7.33, 4.33, 0.33)),
+        Row(
+            "attention_coord_64x48",
+            "Attention Coord 64x48",
+            (81.33, 60.67, 45.0, 25.0, 14.33, 3.67),
+        ),  # fmt: skip
+        Row(
+            "attention_coord_32x24", "Attention Coord 32x24", (89.0, 66.0, 45.0, 20.67, 13.33, 4.0)
+        ),  # fmt: skip
+    ),
+    "full_128x96",
+)
+
+DISC_COLUMNS = (
+    Column("trained w/o, tested w/o", DISC_SCENE, False, False),
+    Column("trained w/o, tested w/", DISC_SCENE, False, True),
+    Column("trained w/, tested w/o", DISC_SCENE, True, False),
+    Column("trained w/, tested w/", DISC_SCENE, True, True),
+)
+TABLE_9_5 = TableSpec(
+    "9.5",
+    "Table 9.5: disc insertion, success rate (%) trained and tested with and without random "
+    "distractors",
+    DISC_COLUMNS,
+    (
+        Row("full_128x96", "Full image 128x96", (73.67, 67.67, 70.0, 64.33)),
+        Row("attention_coord_64x48", "Attention Coord 64x48", (83.67, 83.67, 81.0, 79.67)),
+        Row("attention_coord_32x24", "Attention Coord 32x24", (83.0, 82.33, 94.0, 93.67)),
+        Row("keypoint_controller", "Spatial keypoint controller", (85.67, 53.67, 96.0, 91.33)),
+        Row("soft_context", "Recurrent weighted context vectors", (86.0, 72.33, 88.33, 83.67)),
+    ),
+    "full_128x96",
+)
+
+TABLES: dict[str, TableSpec] = {
+    table.key: table
+    for table in (
+        TABLE_5_1,
+        _chapter_9("9.1", "Table 9.1: trained without distractors, tested without", False,
+                   False, TABLE_9_1),
+        _chapter_9("9.2", "Table 9.2: trained without distractors, tested with random ones",
+                   False, True, TABLE_9_2),
+        _chapter_9("9.3", "Table 9.3: trained with random distractors, tested with them", True,
+                   True, TABLE_9_3),
+        _chapter_9("9.4", "Table 9.4: trained with random distractors, tested without", True,
+                   False, TABLE_9_4),
+        TABLE_9_5,
+    )
+}  # fmt: skip

@@ -1,0 +1,133 @@
+"""``lit-attention report``: the thesis's tables from result files, cells never filled in."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from lit_attention.cli import main
+from lit_attention.eval.records import load_records
+from lit_attention.eval.tables import write_report
+
+
+def _generator(scene: str = "scene1", distractors: str = "scene", noise: float = 0.0) -> dict:
+    return {"scene": scene, "distractors": distractors, "expert_noise": noise}
+
+
+def write_run(
+    folder: Path,
+    model: str,
+    seed: int,
+    wins: list[bool],
+    generator: dict | None = None,
+    test_distractors: str = "dataset",
+    name: str = "result.json",
+    with_training: bool = True,
+) -> Path:
+    """A run folder as a grid cell leaves it: its config.yaml and one result file."""
+    folder.mkdir(parents=True, exist_ok=True)
+    config = {
+        "seed_everything": seed,
+        "trainer": {"logger": {"init_args": {"name": f"{model}+override"}}},
+        "data": {"init_args": {"root": "data/d", "train_fraction": 0.8}},
+    }
+    (folder / "config.yaml").write_text(yaml.safe_dump(config))
+    result = {
+        "data": "data/d",
+        "test_seed": None,
+        "test_distractors": test_distractors,
+        "success_rate": sum(wins) / len(wins),
+        "episodes": [{"success": w} for w in wins],
+    }
+    if with_training:
+        result["training"] = {"train_fraction": 0.8, "generator": generator or _generator()}
+    (folder / name).write_text(json.dumps(result))
+    return folder / name
+
+
+def test_a_cell_holds_its_seeds_with_the_pooled_interval_beside_the_thesis(tmp_path):
+    for seed, wins in enumerate([[True] * 8 + [False] * 2, [True] * 6 + [False] * 4]):
+        write_run(tmp_path / "r" / f"coord/seed{seed}", "attention_coord_32x24", seed, wins)
+    (path,) = [p for p in write_report([tmp_path / "r"], tmp_path / "out", ["9.1"], log=print)
+               if p.name == "table_9_1.md"]  # fmt: skip
+    lines = path.read_text().splitlines()
+    row = next(line for line in lines if line.startswith("| Attention Coord 32x24 |"))
+    cells = [c.strip() for c in row.split("|")[2:-1]]
+    assert cells[0] == "70.0 +/- 10.0 (n 2) 14/20 [48, 85]"  # Scene 1
+    assert cells[1:] == ["-"] * 4  # Scenes 2-5: not run, never filled
+    thesis = lines[lines.index(row) + 1]
+    assert thesis.startswith("| *thesis* | 80.67 | 86.67 | 71 | 68 | 69.33 |")
+    assert "| Full image 128x96 | - | - | - | - | - |" in lines
+
+
+def test_rows_on_the_same_trajectories_get_a_paired_test(tmp_path):
+    crop = [True] * 18 + [False] * 2
+    full = [True] * 8 + [False] * 12
+    for seed in (0, 1):
+        write_run(tmp_path / f"c{seed}", "attention_coord_32x24", seed, crop)
+        write_run(tmp_path / f"f{seed}", "full_128x96", seed, full)
+    text = tmp_path / "out" / "table_9_1.md"
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    paired = [line for line in text.read_text().splitlines() if "McNemar" in line]
+    assert len(paired) == 1
+    assert (
+        "Scene 1: Attention Coord 32x24 minus Full image 128x96: +50.0 points over 40"
+        in (paired[0])
+    )
+    assert "(significant at 0.05)" in paired[0]
+
+
+def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path):
+    random = _generator(distractors="random")
+    write_run(tmp_path / "a", "full_128x96", 0, [True, False], random)  # table 9.3
+    write_run(tmp_path / "a", "full_128x96", 0, [True, True], random, "scene", "result_scene.json")
+    write_run(tmp_path / "b", "full_128x96", 0, [False, False], _generator(noise=0.4))
+    write_run(tmp_path / "c", "full_128x96", 0, [True, True], test_distractors="random")  # 9.2
+    write_report([tmp_path], tmp_path / "out", ["9.2", "9.3", "9.4"])
+    out = tmp_path / "out"
+    assert "| Full image 128x96 | 50.0 +/- 0.0 (n 1) 1/2" in (out / "table_9_3.md").read_text()
+    assert "| Full image 128x96 | 100.0 +/- 0.0 (n 1) 2/2" in (out / "table_9_4.md").read_text()
+    assert "| Full image 128x96 | 100.0 +/- 0.0 (n 1) 2/2" in (out / "table_9_2.md").read_text()
+    table_9_1 = write_report([tmp_path], tmp_path / "o2", ["9.1"])[0].read_text()
+    thesis, dart = table_9_1.split("## Table 9.1")[1:]
+    assert "| Full image 128x96 | - |" in thesis
+    assert "DART demonstrations (noise 0.4)" in dart and "0.0 +/- 0.0 (n 1) 0/2" in dart
+
+
+def test_an_older_result_is_read_through_its_training_datasets_manifest(tmp_path):
+    write_run(tmp_path / "runs/x", "full_128x96", 3, [True], with_training=False)
+    (records, skipped) = load_records([tmp_path / "runs"])
+    assert records == [] and len(skipped) == 1  # its dataset is not here
+    (tmp_path / "data/d").mkdir(parents=True)
+    (tmp_path / "data/d/manifest.json").write_text(json.dumps({"generator": _generator()}))
+    (records, skipped) = load_records([tmp_path / "runs"], data_root=tmp_path)
+    assert [(r.model, r.seed, r.scene) for r in records] == [("full_128x96", 3, "scene1")]
+
+
+def test_bad_report_input_is_one_error_line(tmp_path, capsys):
+    assert main(["report", str(tmp_path / "missing")]) == 2
+    assert "no results at" in capsys.readouterr().err
+    (tmp_path / "empty").mkdir()
+    assert main(["report", str(tmp_path / "empty"), "--out", str(tmp_path / "o")]) == 2
+    assert "no evaluation results below" in capsys.readouterr().err
+    write_run(tmp_path / "r", "full_128x96", 0, [True])
+    out = ["--out", str(tmp_path / "o")]
+    assert main(["report", str(tmp_path / "r"), "--table", "9.9", *out]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "unknown table '9.9'; choose from 5.1, 9.1" in error[0]
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.slow
+def test_a_fit_writes_a_result_the_report_reads(tiny_dataset, tmp_path):
+    from tests.tiny import ROOT, tiny_config
+
+    args = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    assert main(["fit", *args, "--trainer.max_epochs", "1", "--seed_everything", "4"]) == 0
+    (result,) = (tmp_path / "runs").glob("*/*/result.json")
+    assert json.loads(result.read_text())["training"]["generator"]["scene"] == "scene1"
+    (record,), _ = load_records([tmp_path / "runs"])
+    assert (record.model, record.seed, record.train_fraction) == ("attention_coord_32x24", 4, 0.8)
