@@ -57,8 +57,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument(
         "--target-placement", default=d.target_placement,
         help=f"one of {', '.join(TARGET_PLACEMENTS)}: the target at the table's centre (the "
-        "thesis) or, for reaching, placed anew in each episode (x, y ~ U(-0.25, 0.25) m, yaw ~ "
-        "U(0, 2 pi); the start offset is relative to it)",
+        "thesis) or, for reaching, placed anew in each episode at x, y ~ U(-0.25, 0.25) m (the "
+        "start offset relative to it), with random-yaw also turned, yaw ~ U(0, 2 pi)",
     )  # fmt: skip
     gen.add_argument("--demos", type=int, default=d.demos, help="number of demonstrations")
     gen.add_argument(

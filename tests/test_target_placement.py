@@ -24,7 +24,7 @@ from lit_attention.sim.task import make_env
 
 from .conftest import TINY
 
-PLACED = replace(TINY, demos=6, target_placement="random")
+PLACED = replace(TINY, demos=6, target_placement="random-yaw")
 
 # The tiny fixed dataset's episode files before target placement existed (its arrays are
 # pinned in test_dart.CLEAN_SHA256): a fixed target must write exactly what it wrote.
@@ -54,7 +54,7 @@ def test_a_fixed_target_writes_the_episodes_it_always_wrote(tiny_dataset):
 
 def test_every_episode_places_its_target_on_the_table_clear_of_distractors(placed_dataset):
     dataset = open_dataset(placed_dataset)
-    assert dataset.task.target_placement == "random"
+    assert dataset.task.target_placement == "random-yaw"
     specs = dataset.demos + dataset.test_trajectories
     places = np.array([[s.target.x, s.target.y, s.target.yaw] for s in specs])
     assert np.abs(places[:, :2]).max() <= RANDOM_TARGET_XY
@@ -64,6 +64,18 @@ def test_every_episode_places_its_target_on_the_table_clear_of_distractors(place
         for d in spec.distractors:  # the rejection rule holds around the moved target
             gap = np.linalg.norm(np.array(d.position[:2]) - spec.target.xy)
             assert gap >= max(d.size) + 0.05 - 1e-9
+
+
+def test_an_unturned_placement_puts_the_target_at_the_same_places(tmp_path, placed_dataset):
+    unturned = replace(PLACED, demos=3, test_trajectories=2, target_placement="random")
+    dataset = open_dataset(generate_dataset(unturned, tmp_path / "unturned"))
+    turned = open_dataset(placed_dataset)
+    pairs = zip(dataset.demos + dataset.test_trajectories,
+                turned.demos[:3] + turned.test_trajectories[:2], strict=True)  # fmt: skip
+    for spec, same in pairs:
+        assert spec.target.yaw == 0.0 and same.target.yaw != 0.0
+        assert (spec.target.x, spec.target.y) == (same.target.x, same.target.y)
+        assert spec.start_offset == same.start_offset and spec.distractors == same.distractors
 
 
 def test_labels_lead_to_each_demonstrations_own_target(placed_dataset):
@@ -130,13 +142,13 @@ def test_inspect_shows_the_placement(tiny_dataset, placed_dataset):
 def test_the_datamodule_checks_the_placement(tiny_dataset, placed_dataset):
     with pytest.raises(DatasetError, match="target_placement='fixed'.*data.target_placement"):
         DemonstrationDataModule(str(tiny_dataset), target_placement="random").open()
-    assert DemonstrationDataModule(str(placed_dataset), target_placement="random").open()
+    assert DemonstrationDataModule(str(placed_dataset), target_placement="random-yaw").open()
 
 
 @pytest.mark.parametrize(
     ("args", "fragments"),
     [
-        (["--target-placement", "sideways"], ["'sideways'", "fixed, random"]),
+        (["--target-placement", "sideways"], ["'sideways'", "fixed, random, random-yaw"]),
         (
             ["--task", "disc-insertion", "--target-placement", "random"],
             ["not offered by the disc-insertion task", "fixed"],

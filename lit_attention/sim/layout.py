@@ -79,10 +79,12 @@ def sample_random_distractor(rng: np.random.Generator) -> Distractor:
     return Distractor(shape, tuple(float(v) for v in size), tuple(float(v) for v in colour))
 
 
-def sample_target_placement(rng: np.random.Generator) -> TargetPlacement:
-    """A random target placement: x, y ~ U(-0.25, 0.25) m, yaw ~ U(0, 2 pi)."""
+def sample_target_placement(rng: np.random.Generator, turned: bool) -> TargetPlacement:
+    """A random target placement: x, y ~ U(-0.25, 0.25) m and, when ``turned``, yaw ~ U(0,
+    2 pi) (else 0; drawn either way, so both placements put the target at the same places)."""
     x, y = rng.uniform(-RANDOM_TARGET_XY, RANDOM_TARGET_XY, 2)
-    return TargetPlacement(float(x), float(y), float(rng.uniform(0.0, 2.0 * np.pi)))
+    yaw = float(rng.uniform(0.0, 2.0 * np.pi))
+    return TargetPlacement(float(x), float(y), yaw if turned else 0.0)
 
 
 def place_distractors(
@@ -151,7 +153,7 @@ def sample_episode(
     zero_offset: bool = False,
     placement: str = "fixed",
 ) -> EpisodeSpec:
-    """A start offset (zero for the first demonstration, as in the original), with ``random``
+    """A start offset (zero for the first demonstration, as in the original), with a random
     ``placement`` the target's place, then the distractors around it (a fixed target draws
     exactly what it always drew)."""
     if placement not in TARGET_PLACEMENTS:
@@ -159,7 +161,8 @@ def sample_episode(
             f"unknown target placement {placement!r}; choose one of {', '.join(TARGET_PLACEMENTS)}"
         )
     offset = (0.0,) * 6 if zero_offset else sample_start_offset(rng)
-    target = sample_target_placement(rng) if placement == "random" else None
+    turned = placement == "random-yaw"
+    target = None if placement == "fixed" else sample_target_placement(rng, turned)
     return EpisodeSpec(offset, sample_distractors(scene, mode, rng, target), target)
 
 

@@ -17,9 +17,12 @@ import numpy as np
 Shape = Literal["cuboid", "sphere", "cylinder", "cone"]
 DISTRACTOR_SHAPES: tuple[str, ...] = ("cuboid", "sphere", "cylinder", "cone")
 DISTRACTOR_MODES: tuple[str, ...] = ("none", "scene", "random")
-TARGET_PLACEMENTS: tuple[str, ...] = ("fixed", "random")
+TARGET_PLACEMENTS: tuple[str, ...] = ("fixed", "random", "random-yaw")
 """``fixed``: the target at the table's centre in every episode (the thesis); ``random``: each
-episode draws the target's place and yaw (beyond the thesis: the target must be found)."""
+episode draws the target's place (beyond the thesis: the target must be found), its texture
+still aligned with the world, so the target alone tells the camera's yaw, which the world-frame
+action needs; ``random-yaw``: the place and the yaw, so the camera's yaw is told only by the
+surroundings (the table's edges, the floor)."""
 
 TABLE_SIZE = (1.2, 1.0, 0.04)
 """Table top extent (m); the target sits at its centre, the top surface at z = 0."""
