@@ -12,7 +12,7 @@ exits 1 when one is missed.
 
 Beside them, for information: the same ``act`` step with the forward pass under bf16 autocast,
 and how far its action is from fp32's (largest component difference over the largest fp32
-component): the measurement behind keeping rollouts in fp32 (README, Performance).
+component): the measurement behind keeping rollouts in fp32 (docs/performance.md).
 
     python bench/inference.py [--repeats 200] [--models attention_coord_32x24 ...]
 """

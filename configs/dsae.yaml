@@ -3,7 +3,7 @@
 # demonstrations up to 64 frames, up to 300 epochs, early stopping on val/loss with patience
 # 10 (original code section 4). Not a policy: no rollouts; val/keypoint_min_distance_px is
 # the metric of thesis table 6.1. Data and trainer not named here: configs/base.yaml.
-# Deviation (README, "Where we deviate"): the learnt soft-argmax temperature starts at 0.1,
+# Deviation (docs/task.md, "Where we deviate from the thesis"): the learnt soft-argmax temperature starts at 0.1,
 # not 1; from 1 the softmax over the 53x37 maps stays nearly uniform and no keypoint tracks
 # the target on our scenes. Thesis table 6.1 used 16 keypoints: --model.keypoints 16.
 model:

@@ -6,7 +6,7 @@
 # (--data.split [0.6,0.3,0.1] for the thesis's), batch 32, up to 200 epochs,
 # ReduceLROnPlateau x0.5 (patience 5) and early stopping (patience 15) on the held-out
 # val/loss (original code section 4). The other rows of table 8.1 add a file of
-# configs/meta/ after this one (README, "Meta-learned attention"); the retraining stage "R"
+# configs/meta/ after this one (docs/meta_stn.md); the retraining stage "R"
 # is configs/meta_stn_retrained.yaml. Trainer settings not named here: configs/base.yaml.
 model:
   class_path: lit_attention.models.meta_stn.MetaSTNPolicy

@@ -1,4 +1,4 @@
-"""The README's drift-correction table and figure: success against expert-labelled frames.
+"""The drift-correction table and figure (docs/drift_correction.md): success by labels.
 
 Reads the ``result.json`` of ``reproduce`` grids (one folder per protocol, ``NAME/seedN/``) and
 of ``dagger`` runs (``rounds.json``, and each round's test evaluation ``round_K_test.json``,

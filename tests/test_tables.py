@@ -98,13 +98,17 @@ def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path)
 
 
 def test_an_older_result_is_read_through_its_training_datasets_manifest(tmp_path):
-    write_run(tmp_path / "runs/x", "full_128x96", 3, [True], with_training=False)
-    (records, skipped) = load_records([tmp_path / "runs"])
+    write_run(tmp_path / "grid/runs/x", "full_128x96", 3, [True], with_training=False)
+    (records, skipped) = load_records([tmp_path / "grid/runs"])
     assert records == [] and len(skipped) == 1  # its dataset is not here
-    (tmp_path / "data/d").mkdir(parents=True)
-    (tmp_path / "data/d/manifest.json").write_text(json.dumps({"generator": _generator()}))
-    (records, skipped) = load_records([tmp_path / "runs"], data_root=tmp_path)
+    elsewhere = tmp_path / "elsewhere"
+    (elsewhere / "data/d").mkdir(parents=True)
+    (elsewhere / "data/d/manifest.json").write_text(json.dumps({"generator": _generator()}))
+    (records, skipped) = load_records([tmp_path / "grid/runs"], data_root=elsewhere)
     assert [(r.model, r.seed, r.scene) for r in records] == [("full_128x96", 3, "scene1")]
+    (elsewhere / "data").rename(tmp_path / "grid/data")  # beside the folder the grid ran in
+    (records, _) = load_records([tmp_path / "grid/runs"])
+    assert [r.seed for r in records] == [3]
 
 
 def test_bad_report_input_is_one_error_line(tmp_path, capsys):

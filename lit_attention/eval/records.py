@@ -68,7 +68,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
     if not isinstance(result, dict) or "episodes" not in result:
         return None
     run = _run_description(path, result)
-    training = result.get("training") or _training_from_manifest(result, run, data_root)
+    training = result.get("training") or _training_from_manifest(path, result, run, data_root)
     if run is None or training is None:
         return None
     generator = training["generator"]
@@ -116,18 +116,22 @@ def _run_description(path: Path, result: dict) -> dict | None:
     }
 
 
-def _training_from_manifest(result: dict, run: dict | None, data_root: Path | None) -> dict | None:
-    """The training dataset's generator options, read from its manifest (older results)."""
+def _training_from_manifest(
+    path: Path, result: dict, run: dict | None, data_root: Path | None
+) -> dict | None:
+    """The training dataset's generator options, read from its manifest (older results): the
+    dataset path as the result names it, under ``data_root``, under a folder above the result
+    (a grid run from there) or as it stands."""
     if run is None:
         return None
     root = Path(result["data"])
-    manifest = (
-        data_root / root if data_root and not root.is_absolute() else root
-    ) / "manifest.json"
-    if not manifest.is_file():
-        return None
-    generator = json.loads(manifest.read_text())["generator"]
-    return {"generator": generator, "train_fraction": run.get("train_fraction", 0.8)}
+    bases = [data_root] if data_root else []
+    bases += [] if root.is_absolute() else list(path.parents)
+    for candidate in [base / root for base in bases] + [root]:
+        if (candidate / "manifest.json").is_file():
+            generator = json.loads((candidate / "manifest.json").read_text())["generator"]
+            return {"generator": generator, "train_fraction": run.get("train_fraction", 0.8)}
+    return None
 
 
 def load_records(

@@ -264,7 +264,7 @@ class BasePolicy(L.LightningModule):
         """The action for one raw simulator observation (uint8 image, target pixel, pose)."""
         batch = self._observation_batch(observation)
         # Always fp32, even when called inside a bf16 autocast region (a callback during
-        # training): batch-1 bf16 inference is no faster for the crop nets (README).
+        # training): batch-1 bf16 inference is no faster for the crop nets (docs/performance.md).
         with torch.autocast(self.device.type, enabled=False):
             return self(batch)[0].double().cpu().numpy()
 

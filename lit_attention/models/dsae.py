@@ -116,7 +116,7 @@ class DeepSpatialAutoencoder(L.LightningModule):
         lr: Adam learning rate (original code: 1e-3).
         channels_last: keep the encoder in channels-last memory format (faster on the CPU).
         temperature: initial soft-argmax temperature, learnt from there (original code: 1).
-            A lower start sharpens the softmax from the first step (see the README).
+            A lower start sharpens the softmax from the first step (docs/spatial_features.md).
     """
 
     def __init__(

@@ -61,7 +61,7 @@ class ConvEncoder(nn.Module):
             raise ValueError(f"input {width}x{height} is too small for the CNN")
         # torch 2.13's CPU bf16 convolution returns garbage (often NaN) when its output is one
         # column wide (5x5, stride 2, padding 1: windows 19-26 pixels wide reach conv3 so);
-        # such a layer runs in fp32 (README, Performance)
+        # such a layer runs in fp32 (docs/performance.md)
         self.fp32_layers = tuple(width == 1 for width in widths)
         self.conv2_size = (
             conv_output_size(conv_output_size(height, k1), k2),
