@@ -129,6 +129,20 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"evaluate every best checkpoint under each of {', '.join(TEST_DISTRACTORS)}",
     )  # fmt: skip
     rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
+    rep.add_argument(
+        "--storage",
+        help="an Optuna RDB URL (e.g. postgresql://...): share the grid's cells with every "
+        "worker started with the same command (--out on a shared file system)",
+    )
+    rep.add_argument(
+        "--worker", action="store_true",
+        help="with --storage: work on the shared grid's cells, leave the table to the others",
+    )  # fmt: skip
+    rep.add_argument(
+        "--heartbeat", type=int, metavar="SECONDS",
+        help="with --storage: how often a worker reports alive (default: once a minute); a cell "
+        "whose worker is silent three times as long is queued again",
+    )  # fmt: skip
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     rep.set_defaults(func=commands.reproduce)
 

@@ -99,17 +99,22 @@ def evaluate(args: argparse.Namespace) -> int:
 
 
 def reproduce(args: argparse.Namespace) -> int:
-    from lit_attention.grid import run_grid
+    from lit_attention.grid import HEARTBEAT_SECONDS, run_grid
 
     for setting in args.test_distractors:
         if setting not in TEST_DISTRACTORS:
             raise UsageError(
                 f"unknown test distractors {setting!r}; choose one of {', '.join(TEST_DISTRACTORS)}"
             )
+    if (args.worker or args.heartbeat is not None) and not args.storage:
+        raise UsageError("--worker and --heartbeat share a grid through --storage URL; pass one")
+    heartbeat = HEARTBEAT_SECONDS if args.heartbeat is None else args.heartbeat
+    if heartbeat < 1:
+        raise UsageError(f"--heartbeat must be at least 1 second, got {heartbeat}")
     run_grid(
         args.config, args.seeds, args.out, overrides=args.override or [None],
         settings=["dataset", *[s for s in args.test_distractors if s != "dataset"]],
-        extra=args.extra,
+        extra=args.extra, storage=args.storage, worker_only=args.worker, heartbeat=heartbeat,
     )  # fmt: skip
     return 0
 

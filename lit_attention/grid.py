@@ -8,14 +8,25 @@ exists, so a folder without ``.partial`` is always complete. Rerunning the same 
 finished runs, resumes a killed one from its ``last.ckpt`` and restarts one killed before its
 first epoch from scratch. Runs are fitted in this process, through :mod:`lit_attention.training`
 like every other fit.
+
+With ``storage`` (an Optuna RDB URL, as the sweeps use) the grid's cells (config x override x
+seed) are the trials of a study that any number of workers on any number of machines share,
+each writing into the same ``OUT`` (a shared file system): every cell is queued once, a worker
+takes the next waiting one, and a worker that stops sending heartbeats (killed, its machine
+gone) has its cell queued again, to be resumed from its ``last.ckpt`` by another.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
-from collections.abc import Callable, Sequence
+import threading
+import time
+import warnings
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -44,6 +55,9 @@ class Experiment:
         return args + (["--config", str(self.override)] if self.override else [])
 
 
+HEARTBEAT_SECONDS = 60  # a shared grid's workers report alive this often; dead after 3x
+
+
 def run_grid(
     configs: Sequence[str | Path],
     seeds: Sequence[int],
@@ -52,33 +66,155 @@ def run_grid(
     settings: Sequence[str] = (DEFAULT_SETTING,),
     extra: Sequence[str] = (),
     log: Callable[[str], None] = print,
+    storage: str | None = None,
+    worker_only: bool = False,
+    heartbeat: int = HEARTBEAT_SECONDS,
 ) -> list[dict]:
     """Train configs x overrides x seeds (skipping finished runs), evaluate each best
-    checkpoint under every test-distractor setting, and tabulate; returns the table rows."""
+    checkpoint under every test-distractor setting, and tabulate; returns the table rows.
+    With ``storage`` the cells are shared with other workers of the same grid (``worker_only``:
+    work, and leave the table to the others)."""
     out = Path(out)
     experiments = [Experiment(Path(c), Path(o) if o else None) for c in configs for o in overrides]
     for path in [e.config for e in experiments] + [e.override for e in experiments]:
         if path is not None and not path.is_file():
             raise ValueError(f"config {path} does not exist")
-    rows, total = [], len(experiments) * len(seeds)
-    for index, experiment in enumerate(experiments):
-        run_dirs = [
-            _train(
-                experiment, seed, out, extra, f"run {k}/{total} {experiment.name} seed {seed}", log
-            )
-            for k, seed in enumerate(seeds, start=index * len(seeds) + 1)
-        ]
+    cells = [(experiment, seed) for experiment in experiments for seed in seeds]
+
+    def run_cell(index: int) -> Path:
+        experiment, seed = cells[index]
+        label = f"run {index + 1}/{len(cells)} {experiment.name} seed {seed}"
+        run_dir = _train(experiment, seed, out, extra, label, log)
         for setting in settings:
-            filename = RESULT if setting == DEFAULT_SETTING else f"result_{setting}.json"
-            for run_dir in run_dirs:
-                _evaluate_setting(run_dir, setting, filename)
+            _evaluate_setting(run_dir, setting, _result_name(setting))
+        return run_dir
+
+    if storage is None:
+        for index in range(len(cells)):
+            run_cell(index)
+    else:
+        names = [f"{experiment.name} seed {seed}" for experiment, seed in cells]
+        definition = {"cells": names, "settings": list(settings), "extra": list(extra),
+                      "out": str(out)}  # fmt: skip
+        _work_shared(definition, run_cell, storage, heartbeat, log)
+        if worker_only:
+            return []
+    return _tabulate(experiments, seeds, settings, out, log)
+
+
+def _result_name(setting: str) -> str:
+    return RESULT if setting == DEFAULT_SETTING else f"result_{setting}.json"
+
+
+def _tabulate(experiments, seeds, settings, out: Path, log) -> list[dict]:
+    rows = []
+    for experiment in experiments:
+        run_dirs = [out / experiment.name / f"seed{seed}" for seed in seeds]
+        for setting in settings:
             name = experiment.name + ("" if setting == DEFAULT_SETTING else f" [{setting}]")
-            rows.append(aggregate(name, load_results(run_dirs, filename)))
+            rows.append(aggregate(name, load_results(run_dirs, _result_name(setting))))
     table = markdown_table(rows)
     atomic_write_bytes(out / "results.md", table.encode())
     atomic_write_json(out / "results.json", rows)
     log(table + f"wrote the table: {out / 'results.md'} (and {out / 'results.json'})")
     return rows
+
+
+# --- a grid shared by workers through an Optuna RDB storage ---------------------------------
+def _work_shared(definition: dict, run_cell, storage_url: str, heartbeat: int, log) -> None:
+    """Take waiting cells until none waits and none runs; a cell's trial is told the run's
+    success rate."""
+    import optuna
+    from optuna.trial import TrialState
+
+    storage, study = _grid_study(definition, storage_url, heartbeat)
+    while True:
+        with warnings.catch_warnings():  # Optuna's heartbeat API is "experimental"
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            optuna.storages.fail_stale_trials(study)  # cells of dead workers wait again
+        if not study.get_trials(deepcopy=False, states=(TrialState.WAITING,)):
+            if not study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
+                return
+            time.sleep(min(heartbeat, 5))  # a running cell may yet be queued again
+            continue
+        with warnings.catch_warnings():  # our own thread beats the heart, not optimize()
+            warnings.filterwarnings("ignore", "Heartbeat of storage", UserWarning)
+            trial = study.ask()
+        cell = trial.user_attrs.get("cell")  # set when the cell was queued (and requeued)
+        if cell is None or _held_before(study, trial.number, cell):
+            trial.set_user_attr("skipped", "another worker took the last cell")
+            study.tell(trial, state=TrialState.FAIL)  # never retried: it held no cell
+            continue
+        trial.suggest_int("cell", 0, len(definition["cells"]) - 1)  # the queued value
+        trial.set_user_attr("host", os.uname().nodename)
+        trial.set_user_attr("pid", os.getpid())
+        with _beating(storage, trial._trial_id, heartbeat):
+            try:
+                run_dir = run_cell(cell)
+            except Exception:
+                study.tell(trial, state=TrialState.FAIL)
+                raise
+        study.tell(trial, json.loads((run_dir / RESULT).read_text())["success_rate"])
+
+
+def _grid_study(definition: dict, url: str, heartbeat: int):
+    """The grid's study (named after its definition, so the same command joins it), with
+    every cell queued once."""
+    import optuna
+
+    from lit_attention.study import SweepError
+
+    digest = hashlib.sha256(json.dumps(definition, sort_keys=True).encode()).hexdigest()[:12]
+    try:
+        with warnings.catch_warnings():  # Optuna's heartbeat API is "experimental"
+            warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+            retry = optuna.storages.RetryHeartbeatStaleTrialCallback()
+        storage = optuna.storages.RDBStorage(
+            url, heartbeat_interval=heartbeat, grace_period=3 * heartbeat,
+            heartbeat_stale_trial_callback=retry,
+        )  # fmt: skip
+        study = optuna.create_study(
+            study_name=f"grid-{digest}", storage=storage, direction="maximize",
+            load_if_exists=True,
+        )  # fmt: skip
+    except Exception as error:  # SQLAlchemy's errors: an unreachable or refused server
+        raise SweepError(f"cannot reach the grid storage {url}: "
+                         f"{str(error).splitlines()[0]}") from None  # fmt: skip
+    held = {t.user_attrs.get("cell") for t in study.get_trials(deepcopy=False)}
+    for cell, run in enumerate(definition["cells"]):
+        if cell not in held:
+            study.enqueue_trial({"cell": cell}, user_attrs={"cell": cell, "run": run})
+    return storage, study
+
+
+def _held_before(study, number: int, cell: int) -> bool:
+    """Whether an earlier trial runs or ran this cell (two workers queued it at once)."""
+    from optuna.trial import TrialState
+
+    states = (TrialState.RUNNING, TrialState.COMPLETE)
+    return any(
+        t.number < number and t.user_attrs.get("cell") == cell
+        for t in study.get_trials(deepcopy=False, states=states)
+    )
+
+
+@contextmanager
+def _beating(storage, trial_id: int, seconds: int) -> Iterator[None]:
+    """Record the trial's heartbeat every ``seconds`` while the block runs."""
+    stop = threading.Event()
+
+    def beat() -> None:
+        while not stop.is_set():
+            storage.record_heartbeat(trial_id)
+            stop.wait(seconds)
+
+    thread = threading.Thread(target=beat, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        stop.set()
+        thread.join()
 
 
 def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log) -> Path:
