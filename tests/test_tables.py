@@ -91,10 +91,12 @@ def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path)
     assert "| Full image 128x96 | 50.0 +/- 0.0 (n 1) 1/2" in (out / "table_9_3.md").read_text()
     assert "| Full image 128x96 | 100.0 +/- 0.0 (n 1) 2/2" in (out / "table_9_4.md").read_text()
     assert "| Full image 128x96 | 100.0 +/- 0.0 (n 1) 2/2" in (out / "table_9_2.md").read_text()
-    table_9_1 = write_report([tmp_path], tmp_path / "o2", ["9.1"])[0].read_text()
+    write_report([tmp_path], tmp_path / "o2", ["9.1"])
+    table_9_1 = (tmp_path / "o2" / "table_9_1.md").read_text()
     thesis, dart = table_9_1.split("## Table 9.1")[1:]
     assert "| Full image 128x96 | - |" in thesis
-    assert "DART demonstrations (noise 0.4)" in dart and "0.0 +/- 0.0 (n 1) 0/2" in dart
+    assert "behavioural cloning on DART 0.4 demonstrations" in dart
+    assert "0.0 +/- 0.0 (n 1) 0/2" in dart
 
 
 def test_an_older_result_is_read_through_its_training_datasets_manifest(tmp_path):
@@ -135,3 +137,33 @@ def test_a_fit_writes_a_result_the_report_reads(tiny_dataset, tmp_path):
     assert json.loads(result.read_text())["training"]["generator"]["scene"] == "scene1"
     (record,), _ = load_records([tmp_path / "runs"])
     assert (record.model, record.seed, record.train_fraction) == ("attention_coord_32x24", 4, 0.8)
+
+
+def test_a_dagger_run_is_a_table_of_its_own(tmp_path):
+    run = tmp_path / "dagger_s2"
+    run.mkdir()
+    definition = {"configs": ["configs/attention_coord_32x24.yaml", "configs/overrides/x.yaml"],
+                  "fit_args": ["--data.root", "data/d", "--seed_everything", "2"]}  # fmt: skip
+    (run / "rounds.json").write_text(json.dumps({"definition": definition, "rounds": []}))
+    result = {"data": "data/d", "test_seed": None, "test_distractors": "dataset", "rounds": [],
+              "episodes": [{"success": True}] * 3 + [{"success": False}],
+              "training": {"train_fraction": 0.8, "generator": _generator(noise=0.4)}}  # fmt: skip
+    (run / "result.json").write_text(json.dumps(result))
+    (record,), _ = load_records([tmp_path])
+    assert (record.model, record.seed, record.protocol) == ("attention_coord_32x24", 2, "dagger")
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    text = (tmp_path / "out" / "table_9_1.md").read_text()
+    dagger = text.split("## Table 9.1")[-1]
+    assert dagger.startswith(": trained without distractors, tested without (DAgger from DART 0.4")
+    assert "| Attention Coord 32x24 | 75.0 +/- 0.0 (n 1) 3/4" in dagger
+
+
+def test_figures_are_drawn_for_the_filled_columns_and_linked(tmp_path):
+    write_run(tmp_path / "r/a", "full_128x96", 0, [True, False])
+    written = write_report([tmp_path / "r"], tmp_path / "out", ["5.1", "9.2"])
+    names = {path.name for path in written}
+    assert {"table_5_1_0_thresholds.png", "table_5_1_0_data.png"} <= names
+    assert not any(name.startswith("table_9_2_") for name in names)  # nothing ran: no figure
+    text = (tmp_path / "out" / "table_5_1.md").read_text()
+    assert "(table_5_1_0_data.png)" in text
+    assert (tmp_path / "out" / "table_5_1_0_data.png").read_bytes()[:4] == b"\x89PNG"

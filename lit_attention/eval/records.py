@@ -31,9 +31,10 @@ class Record:
     test_distractors: str
     train_fraction: float
     expert_noise: float
-    protocol: str  # "bc" (a fit) or "dagger"
+    protocol: str  # "bc" (a fit) or "dagger" (with its variant: "dagger, warm start, beta 0.5")
     trajectories: str  # identifies the test episodes: records with equal ones can be paired
     outcomes: tuple[bool, ...]
+    final_distances: tuple[float, ...] = ()  # m, per episode (for threshold curves)
 
     @property
     def randomised_training(self) -> bool:
@@ -85,6 +86,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         protocol=run["protocol"],
         trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
         outcomes=tuple(bool(e["success"]) for e in result["episodes"]),
+        final_distances=tuple(float(e.get("final_distance", "nan")) for e in result["episodes"]),
     )
 
 
@@ -98,7 +100,10 @@ def _run_description(path: Path, result: dict) -> dict | None:
         seed = (
             int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
         )
-        return {"model": Path(definition["configs"][0]).stem, "seed": seed, "protocol": "dagger"}
+        variant = ["dagger"] + (["warm start"] if definition.get("warm_start") else [])
+        variant += [f"beta {definition['beta']:g}"] if definition.get("beta") else []
+        model = Path(definition["configs"][0]).stem
+        return {"model": model, "seed": seed, "protocol": ", ".join(variant)}
     config_path = path.parent / "config.yaml"
     if not config_path.is_file():
         return None

@@ -6,8 +6,9 @@ the number of seeds, and all their test episodes pooled with the Wilson 95% inte
 thesis's figure stands on the row below. A cell no run fills is shown as missing (``-``),
 never filled. Where a row and the table's reference row (the full image) were evaluated on
 the same test trajectories with the same seeds, an exact McNemar test on the paired episodes
-says whether their difference is larger than chance. Runs trained on drift-corrected data
-(``--expert-noise``) get their own copy of each table, one per noise level.
+says whether their difference is larger than chance. Runs trained under drift correction (on
+``--expert-noise`` demonstrations, or by ``dagger``: its run's final test) get their own copy of
+each table, one per protocol.
 """
 
 from __future__ import annotations
@@ -25,7 +26,12 @@ from lit_attention.eval.thesis_tables import TABLES, Column, Row, TableSpec
 MISSING = "-"
 
 
-def cell_records(records: list[Record], row: Row, column: Column, noise: float) -> list[Record]:
+Protocol = tuple[str, float]  # how the training data came: ("bc" or a DAgger variant, DART noise)
+
+
+def cell_records(
+    records: list[Record], row: Row, column: Column, protocol: Protocol
+) -> list[Record]:
     """The runs of one cell, one per seed (the first file of a seed: ``result.json`` before
     ``result_none.json`` when both tested the same way)."""
     chosen: dict[int | None, Record] = {}
@@ -36,8 +42,7 @@ def cell_records(records: list[Record], row: Row, column: Column, noise: float) 
             and record.randomised_training == column.randomised_training
             and record.randomised_test == column.randomised_test
             and abs(record.train_fraction - column.train_fraction) < 1e-9
-            and record.expert_noise == noise
-            and record.protocol == "bc"
+            and (record.protocol, record.expert_noise) == protocol
         ):
             chosen.setdefault(record.seed, record)
     return [chosen[seed] for seed in sorted(chosen, key=lambda s: (s is None, s))]
@@ -59,18 +64,18 @@ def _thesis_cell(value: float | None) -> str:
     return MISSING if value is None else f"{value:g}"
 
 
-def paired_lines(spec: TableSpec, records: list[Record], noise: float) -> list[str]:
+def paired_lines(spec: TableSpec, records: list[Record], protocol: Protocol) -> list[str]:
     """One line per row and column evaluated on the reference row's trajectories and seeds."""
     reference = next(row for row in spec.rows if row.model == spec.reference)
     lines = []
     for column in spec.columns:
-        baseline = {r.seed: r for r in cell_records(records, reference, column, noise)}
+        baseline = {r.seed: r for r in cell_records(records, reference, column, protocol)}
         for row in spec.rows:
             if row is reference:
                 continue
             pairs = [
                 (run, baseline[run.seed])
-                for run in cell_records(records, row, column, noise)
+                for run in cell_records(records, row, column, protocol)
                 if run.seed in baseline
                 and run.trajectories == baseline[run.seed].trajectories
                 and len(run.outcomes) == len(baseline[run.seed].outcomes)
@@ -91,11 +96,18 @@ def _paired_line(row: Row, reference: Row, column: Column, pairs) -> str:
             + (" (significant at 0.05)" if p < 0.05 else ""))  # fmt: skip
 
 
-def render_table(spec: TableSpec, records: list[Record], noise: float = 0.0) -> str:
-    """The Markdown of one table for the runs on data of DART noise ``noise``."""
-    protocol = "the thesis protocol" if noise == 0 else f"DART demonstrations (noise {noise:g})"
+def protocol_name(protocol: Protocol) -> str:
+    kind, noise = protocol
+    data = "the thesis's demonstrations" if noise == 0 else f"DART {noise:g} demonstrations"
+    if kind == "bc":
+        return f"behavioural cloning on {data}"
+    return kind.replace("dagger", "DAgger", 1) + f" from {data}"
+
+
+def render_table(spec: TableSpec, records: list[Record], protocol: Protocol = ("bc", 0.0)) -> str:
+    """The Markdown of one table for the runs trained under ``protocol``."""
     lines = [
-        f"## {spec.title}, {protocol}",
+        f"## {spec.title} ({protocol_name(protocol)})",
         "",
         "Each cell: mean +/- std of the success rate over seeds (n seeds), then all their test "
         "episodes pooled with the Wilson 95% interval; the thesis's figure on the row below. "
@@ -105,17 +117,18 @@ def render_table(spec: TableSpec, records: list[Record], noise: float = 0.0) -> 
         "|---|" + "---|" * len(spec.columns),
     ]
     for row in spec.rows:
-        cells = [format_cell(cell_records(records, row, c, noise)) for c in spec.columns]
+        cells = [format_cell(cell_records(records, row, c, protocol)) for c in spec.columns]
         lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("| *thesis* | " + " | ".join(_thesis_cell(v) for v in row.thesis) + " |")
-    paired = paired_lines(spec, records, noise)
+    paired = paired_lines(spec, records, protocol)
     if paired:
         lines += ["", "Paired against the same test trajectories and seeds:", "", *paired]
     return "\n".join(lines) + "\n"
 
 
-def noise_levels(records: list[Record]) -> list[float]:
-    return sorted({r.expert_noise for r in records} | {0.0})
+def protocols(records: list[Record]) -> list[Protocol]:
+    """The thesis protocol first, then every other one the records were trained under."""
+    return sorted({(r.protocol, r.expert_noise) for r in records} | {("bc", 0.0)})
 
 
 def write_report(
@@ -140,9 +153,15 @@ def write_report(
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for key in keys:
-        text = "\n".join(render_table(TABLES[key], records, n) for n in noise_levels(records))
-        path = out / f"table_{key.replace('.', '_')}.md"
-        atomic_write_bytes(path, text.encode())
+        stem = f"table_{key.replace('.', '_')}"
+        sections = []
+        for index, protocol in enumerate(protocols(records)):
+            text = render_table(TABLES[key], records, protocol)
+            figures = _figures(TABLES[key], records, protocol, out / f"{stem}_{index}")
+            sections.append(text + "".join(f"\n![{p.stem}]({p.name})\n" for p in figures))
+            written += figures
+        path = out / f"{stem}.md"
+        atomic_write_bytes(path, "\n".join(sections).encode())
         written.append(path)
     index = _index(keys, records, skipped)
     atomic_write_bytes(out / "index.md", index.encode())
@@ -150,6 +169,20 @@ def write_report(
     log(f"read {len(records)} results ({len(skipped)} skipped); wrote {len(written)} files "
         f"to {out}")  # fmt: skip
     return written
+
+
+def _figures(spec: TableSpec, records: list[Record], protocol: Protocol, stem: Path) -> list[Path]:
+    """The threshold curves of every filled column and, over training fractions, the success
+    curve (table 5.1), as PNG files beside the table."""
+    from lit_attention.eval.table_figures import fraction_figure, threshold_figure
+
+    cells = {(row.model, column.label): cell_records(records, row, column, protocol)
+             for row in spec.rows for column in spec.columns}  # fmt: skip
+    title = f"{spec.title.split(':')[0]} ({protocol_name(protocol)})"
+    drawn = [threshold_figure(spec, cells, title, stem.with_name(stem.name + "_thresholds.png"))]
+    if len({c.train_fraction for c in spec.columns}) > 1:
+        drawn.append(fraction_figure(spec, cells, title, stem.with_name(stem.name + "_data.png")))
+    return [path for path in drawn if path is not None]
 
 
 def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:
