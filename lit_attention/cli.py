@@ -22,6 +22,7 @@ from lit_attention.data.generate import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
 from lit_attention.eval.thesis_tables import TABLES as THESIS_TABLES
+from lit_attention.sim import disc_insertion
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
 from lit_attention.sim.task import TASK_KINDS
@@ -60,7 +61,11 @@ def build_parser() -> argparse.ArgumentParser:
         "thesis) or, for reaching, placed anew in each episode at x, y ~ U(-0.25, 0.25) m (the "
         "start offset relative to it), with random-yaw also turned, yaw ~ U(0, 2 pi)",
     )  # fmt: skip
-    gen.add_argument("--demos", type=int, default=d.demos, help="number of demonstrations")
+    gen.add_argument(
+        "--demos", type=int,
+        help=f"number of demonstrations (default: {d.demos} for reaching, "
+        f"{disc_insertion.DEMONSTRATIONS} for disc insertion)",
+    )  # fmt: skip
     gen.add_argument(
         "--test-trajectories", type=int, default=d.test_trajectories, help="held-out test episodes"
     )

@@ -8,7 +8,12 @@ from pathlib import Path
 
 from lit_attention.config_errors import UsageError
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GenerationConfig, default_distractors, generate_dataset
+from lit_attention.data.generate import (
+    GenerationConfig,
+    default_demos,
+    default_distractors,
+    generate_dataset,
+)
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.rollout import RolloutError
 
@@ -20,7 +25,7 @@ def generate(args: argparse.Namespace) -> int:
         task_kind=args.task,
         scene=args.scene,
         distractors=args.distractors or default_distractors(args.task),
-        demos=args.demos,
+        demos=default_demos(args.task) if args.demos is None else args.demos,
         test_trajectories=args.test_trajectories,
         seed=args.seed,
         test_seed=args.test_seed,
@@ -32,7 +37,7 @@ def generate(args: argparse.Namespace) -> int:
     )
     config.validate()  # before the bar: a bad value ends in one line
     name = config.task.scene
-    bar = tqdm(total=args.demos, unit="demo", desc=f"generate {name}", disable=args.quiet)
+    bar = tqdm(total=config.demos, unit="demo", desc=f"generate {name}", disable=args.quiet)
 
     def progress(done: int, total: int) -> None:
         bar.n = done

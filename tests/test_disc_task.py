@@ -123,3 +123,21 @@ def test_bad_task_options_are_one_line_errors(option, message, tmp_path, capsys)
     assert main(["generate", *option, "--out", str(tmp_path / "x")]) == 2
     assert capsys.readouterr().err.strip() == message
     assert not (tmp_path / "x").exists()
+
+
+def test_a_disc_dataset_has_the_originals_39_demonstrations_unless_asked(tmp_path, monkeypatch):
+    from lit_attention import commands
+
+    asked = {}
+
+    class Written(list):  # what the command reports of the dataset it wrote
+        num_demos = 0
+
+    monkeypatch.setattr(commands, "generate_dataset", lambda config, *a, **k: asked.update(
+        demos=config.demos) or tmp_path)  # fmt: skip
+    monkeypatch.setattr(commands, "open_dataset", lambda root, verify: Written())
+    assert main(["generate", "--task", "disc-insertion", "--out", str(tmp_path / "d"),
+                 "--quiet"]) == 0  # fmt: skip
+    assert asked["demos"] == 39
+    assert main(["generate", "--out", str(tmp_path / "r"), "--quiet"]) == 0
+    assert asked["demos"] == 150

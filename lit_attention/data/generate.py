@@ -138,6 +138,12 @@ def default_distractors(task_kind: str) -> str:
     return "none" if task_kind == DISC_INSERTION else GenerationConfig.distractors
 
 
+def default_demos(task_kind: str) -> int:
+    """How many demonstrations a task's datasets have unless asked otherwise: 150 for a
+    reaching scene (the thesis), 39 for disc insertion (original code section 2)."""
+    return disc_insertion.DEMONSTRATIONS if task_kind == DISC_INSERTION else GenerationConfig.demos
+
+
 GENERATION_DEFAULTS = GenerationConfig()
 """The defaults of ``generate``, of the DataModule's generation options and of the benchmarks."""
 
