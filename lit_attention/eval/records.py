@@ -81,7 +81,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         scene=generator["scene"],
         train_distractors=generator["distractors"],
         test_distractors=generator["distractors"] if tested == "dataset" else tested,
-        train_fraction=float(training.get("train_fraction", run.get("train_fraction", 0.8))),
+        train_fraction=float(training.get("train_fraction") or run.get("train_fraction") or 0.8),
         expert_noise=float(generator.get("expert_noise", 0.0)),
         protocol=run["protocol"],
         trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
