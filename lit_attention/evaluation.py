@@ -4,9 +4,15 @@ trajectories (or fresh ones) and the result is written atomically as ``result.js
 
 from __future__ import annotations
 
+import time
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
+from callbacks.clock import STATE_KEY as CLOCK_KEY
+from callbacks.clock import FitClock
+from lit_attention import keys
 from lit_attention.checkpoints import read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
@@ -18,6 +24,8 @@ from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
 from lit_attention.models.base import policy_from_checkpoint, stored_policy_class
 
 RESULT = "result.json"
+INFERENCE_CALLS = 20  # timed act() calls behind result.json's inference_ms
+OBSERVED = (keys.IMAGE, keys.TARGET_PIXEL, keys.RELATIVE_POSE, keys.CAMERA_POSE)
 DEFAULT_SETTING = "dataset"
 
 
@@ -64,7 +72,8 @@ def evaluate_checkpoint(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
         policy=stored_policy_class(checkpoint), task=task.to_dict(),
-        training=_training(checkpoint, dataset),
+        training=_training(checkpoint, dataset), parameters=_parameters(policy),
+        inference_ms=_inference_ms(policy, dataset), training_seconds=_training_seconds(ckpt),
     )  # fmt: skip
     if out is not None:  # None: a fit without a run folder, which writes nothing
         atomic_write_json(Path(out), summary)
@@ -89,6 +98,37 @@ def _training(checkpoint: dict, evaluated: Dataset) -> dict | None:
         "train_fraction": hparams.get("train_fraction"),
         "generator": dataset.manifest["generator"],
     }
+
+
+def _parameters(policy) -> int:
+    """Every parameter the policy holds, frozen parts (a DSAE, an agent) included."""
+    return int(sum(p.numel() for p in policy.parameters()))
+
+
+def _inference_ms(policy, dataset: Dataset, calls: int = INFERENCE_CALLS) -> float:
+    """The median milliseconds of one ``act`` on a stored frame, in this process (the network
+    and its preprocessing, no rendering)."""
+    observation = {key: np.asarray(dataset.arrays[key][0]) for key in OBSERVED}
+    policy.reset()
+    for _ in range(3):  # warm-up: first calls allocate
+        policy.act(observation)
+    times = []
+    for _ in range(calls):
+        start = time.perf_counter()
+        policy.act(observation)
+        times.append(time.perf_counter() - start)
+    policy.reset()
+    return 1000 * float(np.median(times))
+
+
+def _training_seconds(ckpt: str | Path) -> float | None:
+    """How long the run trained: the fit clock of its ``last.ckpt`` (the whole fit), else of
+    the checkpoint itself; ``None`` for a checkpoint written without one."""
+    ckpt = Path(ckpt)
+    last = ckpt.with_name("last.ckpt")
+    state = read_checkpoint(last if last.is_file() else ckpt).get("callbacks", {})
+    clock = next((v for k, v in state.items() if k.split("{")[0] == FitClock.__qualname__), None)
+    return None if clock is None else float(clock[CLOCK_KEY])
 
 
 def write_films(policy, task, episodes: Sequence, out: Path) -> None:

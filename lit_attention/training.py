@@ -19,6 +19,7 @@ from pathlib import Path
 import lightning as L
 from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
 
+from callbacks.clock import FitClock
 from callbacks.folders import run_folder
 from callbacks.guard import NonFiniteError, NonFiniteGuard
 from callbacks.rollout import TAG as ROLLOUT_TAG
@@ -261,7 +262,7 @@ def cli_main(args: list[str] | None = None, run: bool = True):
         seed_everything_default=0,
         save_config_callback=RunConfig,
         save_config_kwargs={"overwrite": True},
-        trainer_defaults={"callbacks": [NonFiniteGuard()]},
+        trainer_defaults={"callbacks": [NonFiniteGuard(), FitClock()]},
         parser_kwargs=parser,
         args=args,
         run=run,

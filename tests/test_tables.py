@@ -134,7 +134,10 @@ def test_a_fit_writes_a_result_the_report_reads(tiny_dataset, tmp_path):
     args = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
     assert main(["fit", *args, "--trainer.max_epochs", "1", "--seed_everything", "4"]) == 0
     (result,) = (tmp_path / "runs").glob("*/*/result.json")
-    assert json.loads(result.read_text())["training"]["generator"]["scene"] == "scene1"
+    written = json.loads(result.read_text())
+    assert written["training"]["generator"]["scene"] == "scene1"
+    assert written["parameters"] > 100_000 and 0 < written["inference_ms"] < 1000
+    assert 0 < written["training_seconds"] < 600  # the fit clock of its last.ckpt
     (record,), _ = load_records([tmp_path / "runs"])
     assert (record.model, record.seed, record.train_fraction) == ("attention_coord_32x24", 4, 0.8)
 
@@ -167,3 +170,15 @@ def test_figures_are_drawn_for_the_filled_columns_and_linked(tmp_path):
     text = (tmp_path / "out" / "table_5_1.md").read_text()
     assert "(table_5_1_0_data.png)" in text
     assert (tmp_path / "out" / "table_5_1_0_data.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_table_9_6_reports_the_measured_costs_beside_the_thesis(tmp_path):
+    for seed, minutes in ((0, 2.0), (1, 4.0)):
+        path = write_run(tmp_path / f"r{seed}", "attention_coord_32x24", seed, [True])
+        result = json.loads(path.read_text())
+        result.update(parameters=128_000, inference_ms=1.5, training_seconds=60 * minutes)
+        path.write_text(json.dumps(result))
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    text = (tmp_path / "out" / "table_9_6.md").read_text()
+    assert "| Attention Coord 32x24 | 2 | 3.0 | 1.50 | 128,000 | 2 | 4 | 128K |" in text
+    assert "| Full image 128x96 | 0 | - | - | - | 7 | 6 | 266K |" in text  # not run here

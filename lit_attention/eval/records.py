@@ -35,6 +35,9 @@ class Record:
     trajectories: str  # identifies the test episodes: records with equal ones can be paired
     outcomes: tuple[bool, ...]
     final_distances: tuple[float, ...] = ()  # m, per episode (for threshold curves)
+    parameters: int | None = None
+    inference_ms: float | None = None
+    training_seconds: float | None = None
 
     @property
     def randomised_training(self) -> bool:
@@ -87,6 +90,9 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
         outcomes=tuple(bool(e["success"]) for e in result["episodes"]),
         final_distances=tuple(float(e.get("final_distance", "nan")) for e in result["episodes"]),
+        parameters=result.get("parameters"),
+        inference_ms=result.get("inference_ms"),
+        training_seconds=result.get("training_seconds"),
     )
 
 

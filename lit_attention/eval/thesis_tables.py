@@ -129,6 +129,24 @@ TABLE_9_5 = TableSpec(
     "full_128x96",
 )
 
+COSTS = {  # thesis table 9.6: training time (min), inference time (ms), parameters (GTX 1080)
+    "relative_baseline": ("Relative baseline", 2, 1, "5K"),
+    "full_128x96": ("Full image 128x96", 7, 6, "266K"),
+    "full_128x96_coord": ("Full image + Coord 128x96", 8, 5, "269K"),
+    "attention_coord_64x48": ("Attention Coord 64x48", 3, 3, "151K"),
+    "attention_coord_32x24": ("Attention Coord 32x24", 2, 4, "128K"),
+    "attention_tile_32x24": ("Attention Tile 32x24", 2, 9, "126K"),
+    "dsae": ("DSAE (64 features)", 37, 6, "1.063M"),
+    "keypoint_controller": ("Spatial keypoint controller", 40, 9, "1.076M"),
+    "heuristic_64x48": ("Heuristic spatial location 64x48", 79, 9, "1.214M"),
+    "heuristic_32x24": ("Heuristic spatial location 32x24", 79, 10, "1.191M"),
+    "recurrent_coord_32x24": ("Recurrent attention Coord 32x24", 2, 11, "132K"),
+    "soft_context": ("Recurrent weighted context vectors", 7, 5, "3.694M"),
+    "soft_mask": ("Recurrent mask", 4, 5, "3.691M"),
+    "meta_stn": ("MetaSTN 64x48", 11, 9, "279K"),
+}
+"""Table 9.6 (the thesis's keypoint controller and MetaSTN times include their DSAE's)."""
+
 TABLES: dict[str, TableSpec] = {
     table.key: table
     for table in (
