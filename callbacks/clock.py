@@ -1,8 +1,8 @@
 """``FitClock``: how long a fit has trained, in wall-clock seconds, kept in every checkpoint.
 
-A resumed fit counts on from its checkpoint's time, so the figure covers the whole training
-whatever interruptions it had. The evaluation reads it from the run's ``last.ckpt`` into
-``result.json`` (``training_seconds``), for the report's table 9.6.
+A resumed fit counts on from its checkpoint's time, so the figure covers the training up to
+that checkpoint whatever interruptions it had. The evaluation writes the evaluated (best)
+checkpoint's into ``result.json`` (``training_seconds``), for the report's table 9.6.
 """
 
 from __future__ import annotations

@@ -73,7 +73,7 @@ def evaluate_checkpoint(
         test_distractors=test_distractors, test_seed=test_seed,
         policy=stored_policy_class(checkpoint), task=task.to_dict(),
         training=_training(checkpoint, dataset), parameters=_parameters(policy),
-        inference_ms=_inference_ms(policy, dataset), training_seconds=_training_seconds(ckpt),
+        inference_ms=_inference_ms(policy, dataset), training_seconds=_training_seconds(checkpoint),
     )  # fmt: skip
     if out is not None:  # None: a fit without a run folder, which writes nothing
         atomic_write_json(Path(out), summary)
@@ -121,12 +121,10 @@ def _inference_ms(policy, dataset: Dataset, calls: int = INFERENCE_CALLS) -> flo
     return 1000 * float(np.median(times))
 
 
-def _training_seconds(ckpt: str | Path) -> float | None:
-    """How long the run trained: the fit clock of its ``last.ckpt`` (the whole fit), else of
-    the checkpoint itself; ``None`` for a checkpoint written without one."""
-    ckpt = Path(ckpt)
-    last = ckpt.with_name("last.ckpt")
-    state = read_checkpoint(last if last.is_file() else ckpt).get("callbacks", {})
+def _training_seconds(checkpoint: dict) -> float | None:
+    """How long the run had trained when it wrote this checkpoint (its fit clock); ``None``
+    for a checkpoint written without one."""
+    state = checkpoint.get("callbacks", {})
     clock = next((v for k, v in state.items() if k.split("{")[0] == FitClock.__qualname__), None)
     return None if clock is None else float(clock[CLOCK_KEY])
 

@@ -51,7 +51,7 @@ def test_help_shows_the_defaults():
         if name == "generate"
     ]  # fmt: skip
     text = " ".join(generate.format_help().split())
-    assert "number of demonstrations (default: 150)" in text
+    assert "number of demonstrations (default: 150 for reaching, 39 for disc insertion)" in text
     assert "seed of the demonstrations (default: 0)" in text
 
 

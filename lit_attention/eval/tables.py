@@ -194,8 +194,8 @@ def render_costs(records: list[Record]) -> str:
     lines = [
         "## Table 9.6: training time, inference time and parameters",
         "",
-        "Measured here on this machine's CPU: training minutes of the whole fit (the fit clock "
-        "of the run's `last.ckpt`; a keypoint controller's or MetaSTN's excludes its DSAE), "
+        "Measured here on this machine's CPU: training minutes until the kept checkpoint (its "
+        "fit clock; a keypoint controller's or MetaSTN's excludes its DSAE), "
         "milliseconds of one `act` on a stored frame, parameters (frozen parts included); the "
         "mean over the runs that recorded them (n). The thesis: a GTX 1080. `-`: not measured.",
         "",
