@@ -80,6 +80,15 @@ def test_rows_on_the_same_trajectories_get_a_paired_test(tmp_path):
     assert "(significant at 0.05)" in paired[0]
 
 
+def test_a_random_placement_is_a_table_of_its_own(tmp_path):
+    placed = {**_generator(), "target_placement": "random"}
+    write_run(tmp_path / "a", "full_128x96", 0, [True, False], placed)
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    thesis, placed_table = (tmp_path / "out" / "table_9_1.md").read_text().split("## Table")[1:]
+    assert "| Full image 128x96 | - |" in thesis
+    assert "target placement random" in placed_table and "50.0 +/- 0.0 (n 1)" in placed_table
+
+
 def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path):
     random = _generator(distractors="random")
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], random)  # table 9.3

@@ -31,6 +31,7 @@ class Record:
     test_distractors: str
     train_fraction: float
     expert_noise: float
+    target_placement: str
     protocol: str  # "bc" (a fit) or "dagger" (with its variant: "dagger, warm start, beta 0.5")
     trajectories: str  # identifies the test episodes: records with equal ones can be paired
     outcomes: tuple[bool, ...]
@@ -86,6 +87,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         test_distractors=generator["distractors"] if tested == "dataset" else tested,
         train_fraction=float(training.get("train_fraction") or run.get("train_fraction") or 0.8),
         expert_noise=float(generator.get("expert_noise", 0.0)),
+        target_placement=generator.get("target_placement", "fixed"),
         protocol=run["protocol"],
         trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
         outcomes=tuple(bool(e["success"]) for e in result["episodes"]),

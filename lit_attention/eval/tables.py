@@ -7,8 +7,8 @@ thesis's figure stands on the row below. A cell no run fills is shown as missing
 never filled. Where a row and the table's reference row (the full image) were evaluated on
 the same test trajectories with the same seeds, an exact McNemar test on the paired episodes
 says whether their difference is larger than chance. Runs trained under drift correction (on
-``--expert-noise`` demonstrations, or by ``dagger``: its run's final test) get their own copy of
-each table, one per protocol.
+``--expert-noise`` demonstrations, or by ``dagger``: its run's final test) or with the target
+placed at random get their own copy of each table, one per protocol.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from lit_attention.eval.thesis_tables import COSTS, TABLES, Column, Row, TableSp
 MISSING = "-"
 
 
-Protocol = tuple[str, float]  # how the training data came: ("bc" or a DAgger variant, DART noise)
+Protocol = tuple[str, float, str]  # ("bc" or a DAgger variant, DART noise, target placement)
 
 
 def cell_records(
@@ -42,7 +42,7 @@ def cell_records(
             and record.randomised_training == column.randomised_training
             and record.randomised_test == column.randomised_test
             and abs(record.train_fraction - column.train_fraction) < 1e-9
-            and (record.protocol, record.expert_noise) == protocol
+            and (record.protocol, record.expert_noise, record.target_placement) == protocol
         ):
             chosen.setdefault(record.seed, record)
     return [chosen[seed] for seed in sorted(chosen, key=lambda s: (s is None, s))]
@@ -97,14 +97,18 @@ def _paired_line(row: Row, reference: Row, column: Column, pairs) -> str:
 
 
 def protocol_name(protocol: Protocol) -> str:
-    kind, noise = protocol
+    kind, noise, placement = protocol
     data = "the thesis's demonstrations" if noise == 0 else f"DART {noise:g} demonstrations"
+    if placement != "fixed":
+        data += f", target placement {placement}"
     if kind == "bc":
         return f"behavioural cloning on {data}"
     return kind.replace("dagger", "DAgger", 1) + f" from {data}"
 
 
-def render_table(spec: TableSpec, records: list[Record], protocol: Protocol = ("bc", 0.0)) -> str:
+def render_table(
+    spec: TableSpec, records: list[Record], protocol: Protocol = ("bc", 0.0, "fixed")
+) -> str:
     """The Markdown of one table for the runs trained under ``protocol``."""
     lines = [
         f"## {spec.title} ({protocol_name(protocol)})",
@@ -128,7 +132,8 @@ def render_table(spec: TableSpec, records: list[Record], protocol: Protocol = ("
 
 def protocols(records: list[Record]) -> list[Protocol]:
     """The thesis protocol first, then every other one the records were trained under."""
-    return sorted({(r.protocol, r.expert_noise) for r in records} | {("bc", 0.0)})
+    found = {(r.protocol, r.expert_noise, r.target_placement) for r in records}
+    return sorted(found | {("bc", 0.0, "fixed")}, key=lambda p: (p[2] != "fixed", p))
 
 
 def write_report(
