@@ -60,7 +60,8 @@ NOISE_STREAM = 1  # the spawn-key stream of a demonstration's DART noise
 class GenerationConfig:
     """Everything that determines a dataset's content (``task_kind``: reaching over
     ``scene``, or disc insertion, whose scene is its own; ``target_placement``: the reaching
-    target at the table's centre, ``fixed``, or placed anew in every episode, ``random``)."""
+    target at the table's centre, ``fixed``, or placed anew in every episode, ``random``, and
+    also turned, ``random-yaw``)."""
 
     scene: str = "scene1"
     distractors: str = "scene"

@@ -41,6 +41,11 @@ class Record:
     training_seconds: float | None = None
 
     @property
+    def training_protocol(self) -> tuple[str, float, str]:
+        """How its training data came: fit or DAgger variant, DART noise, target placement."""
+        return (self.protocol, self.expert_noise, self.target_placement)
+
+    @property
     def randomised_training(self) -> bool:
         return self.train_distractors == RANDOMISED
 

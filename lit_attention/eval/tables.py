@@ -26,7 +26,7 @@ from lit_attention.eval.thesis_tables import COSTS, TABLES, Column, Row, TableSp
 MISSING = "-"
 
 
-Protocol = tuple[str, float, str]  # ("bc" or a DAgger variant, DART noise, target placement)
+Protocol = tuple[str, float, str]  # a Record's training_protocol
 
 
 def cell_records(
@@ -42,7 +42,7 @@ def cell_records(
             and record.randomised_training == column.randomised_training
             and record.randomised_test == column.randomised_test
             and abs(record.train_fraction - column.train_fraction) < 1e-9
-            and (record.protocol, record.expert_noise, record.target_placement) == protocol
+            and record.training_protocol == protocol
         ):
             chosen.setdefault(record.seed, record)
     return [chosen[seed] for seed in sorted(chosen, key=lambda s: (s is None, s))]
@@ -132,7 +132,7 @@ def render_table(
 
 def protocols(records: list[Record]) -> list[Protocol]:
     """The thesis protocol first, then every other one the records were trained under."""
-    found = {(r.protocol, r.expert_noise, r.target_placement) for r in records}
+    found = {r.training_protocol for r in records}
     return sorted(found | {("bc", 0.0, "fixed")}, key=lambda p: (p[2] != "fixed", p))
 
 
