@@ -12,8 +12,9 @@ when one is missed.
 
 With ``--expert-noise`` the generator draws and executes the DART noise; the bare loop renders
 the same (noisy) camera poses, so the ratio prices the noise's own cost. With ``--task
-disc-insertion`` (``--distractors none`` or ``random``) the bare loop renders the wrist camera's
-recorded poses over the arm at rest, so the ratio also prices the arm's physics and IK.
+disc-insertion`` (``--distractors none`` or ``random``) the bare loop poses the arm (untimed)
+so that the wrist camera is at each recorded pose, hand and disc in view as they were, so the
+ratio prices the arm's physics and IK.
 """
 
 from __future__ import annotations
@@ -42,11 +43,11 @@ def bare_render_rate(config: GenerationConfig, root: Path) -> float:
         elapsed = 0.0
         for spec, demo in zip(dataset.demos, dataset.demo_slices(), strict=True):
             env.reset(spec, render=False)
-            start = time.perf_counter()
             for pose in poses[demo]:
-                env.camera.teleport(pose[:3], pose[3:])
+                env.place_camera(pose)  # not timed: on the disc task it poses the arm by IK
+                start = time.perf_counter()
                 env.world.render(env.camera)
-            elapsed += time.perf_counter() - start
+                elapsed += time.perf_counter() - start
     return len(poses) / elapsed
 
 

@@ -173,6 +173,19 @@ def test_same_spec_twice_renders_identical_images(env):
     assert np.array_equal(np.stack(first), np.stack(fresh_frames))
 
 
+def test_placing_the_camera_at_a_recorded_pose_shows_the_recorded_frame(env):
+    """What the generation benchmark renders as its floor: the arm posed by IK so the wrist
+    camera is where a frame was recorded, hand and disc in view as they were then."""
+    spec = EpisodeSpec((0.05, -0.05, 0.0, 0.05, -0.03, 0.1))
+    recorded = _run_expert(env, spec, render=True)[2][8]
+    env.reset(EpisodeSpec((0.0,) * 6), render=False)
+    env.place_camera(recorded[keys.CAMERA_POSE].astype(np.float64))
+    replayed = env.observe()
+    np.testing.assert_allclose(replayed[keys.CAMERA_POSE], recorded[keys.CAMERA_POSE], atol=1e-5)
+    same = np.all(replayed[keys.IMAGE] == recorded[keys.IMAGE], axis=-1)
+    assert same.mean() > 0.99  # the moving arm lags its IK target by a millimetre or two
+
+
 def test_start_offsets_follow_the_original_ranges():
     rng = np.random.default_rng(0)
     offsets = np.array([task.sample_start_offset(rng) for _ in range(2000)])

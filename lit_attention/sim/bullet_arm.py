@@ -41,7 +41,10 @@ POSITION_GAIN, VELOCITY_GAIN = 0.1, 1.0
 """PyBullet's default joint gains. The targets are interpolated over each step and carry
 their velocity, so the disc tracks within 2 mm; gains from 0.05 to 0.5 made no difference."""
 FINGER_FORCE, FINGER_TRAVEL = 20.0, 0.04  # the finger joints' effort (N) and travel (m)
-IK_ITERATIONS = 200
+IK_ITERATIONS = 50
+"""Iterations of each IK solve. PyBullet's solver rarely reaches the residual threshold, so
+its cost grows with this cap: over 12 expert episodes 50 tracked the commanded disc as well as
+200 (largest error 1.59 against 1.60 mm) at a quarter of the cost; 30 left 3.5 mm."""
 IK_THRESHOLD = 1e-6
 """IK stops when its residual is below this (m)."""
 RESET_IK_PASSES = 10

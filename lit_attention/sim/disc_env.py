@@ -143,6 +143,16 @@ class DiscInsertionEnv:
         self.steps = 0
         return self.observe(render)
 
+    def place_camera(self, pose: np.ndarray) -> None:
+        """Pose the arm (by IK, at rest) so that its wrist camera is at a recorded pose
+        ``[x, y, z, roll, pitch, yaw]``: the scene a stored frame shows, hand and disc
+        included, for replaying it."""
+        pose = np.asarray(pose, dtype=np.float64)
+        disc_rotation = euler_to_matrix(pose[3:]) @ task.camera_in_disc().T
+        disc_position = pose[:3] - disc_rotation @ task.CAMERA_MOUNT
+        self.arm.reset(disc_position, disc_rotation, task.REST_POSE)
+        self._update_camera()
+
     def step(self, action: np.ndarray, render: bool = True) -> tuple[dict[str, Any], dict]:
         """Apply one action for 50 ms; ``info`` has the distance to the target point, the step
         count, ``success`` and ``failure`` (the reason it would fail now, else ``None``)."""

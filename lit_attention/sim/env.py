@@ -121,6 +121,11 @@ class ReachingEnv:
         self.steps = 0
         return self.observe(render)
 
+    def place_camera(self, pose: np.ndarray) -> None:
+        """Put the camera at a recorded pose ``[x, y, z, roll, pitch, yaw]`` (the scene a
+        stored frame shows, for replaying it)."""
+        self.camera.teleport(np.asarray(pose[:3]), np.asarray(pose[3:]))
+
     def step(self, action: np.ndarray, render: bool = True) -> tuple[dict[str, Any], dict]:
         """Apply one action for 50 ms; returns the next observation and ``info``: the distance
         to the target point, the step count and ``success`` (within the success distance)."""
