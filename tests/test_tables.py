@@ -80,6 +80,27 @@ def test_rows_on_the_same_trajectories_get_a_paired_test(tmp_path):
     assert "(significant at 0.05)" in paired[0]
 
 
+def test_chapter_tables_hold_their_families_against_their_own_reference(tmp_path):
+    """Table 7.1 compares the recurrent families with the recurrent full image; tables 5.2 and
+    6.2 take the crop and the full image from their chapters' runs."""
+    for seed in (0, 1):
+        write_run(tmp_path / f"s{seed}", "soft_context", seed, [True] * 15 + [False] * 5)
+        write_run(tmp_path / f"r{seed}", "recurrent_full_128x96", seed, [True] * 5 + [False] * 15)
+    write_run(tmp_path / "k", "keypoint_controller", 0, [True, False])
+    write_report([tmp_path], tmp_path / "out", ["5.2", "6.2", "7.1"])
+    table_7_1 = (tmp_path / "out" / "table_7_1.md").read_text().splitlines()
+    row = next(line for line in table_7_1 if line.startswith("| Recurrent soft context"))
+    assert "75.0 +/- 0.0 (n 2) 30/40" in row
+    assert table_7_1[table_7_1.index(row) + 1] == "| *thesis* | 71.67 |"
+    paired = [line for line in table_7_1 if "McNemar" in line]
+    assert len(paired) == 1 and "minus Recurrent full image 128x96: +50.0 points" in paired[0]
+    table_6_2 = (tmp_path / "out" / "table_6_2.md").read_text()
+    assert "| Spatial keypoint controller (table 6.2) | 50.0 +/- 0.0 (n 1)" in table_6_2
+    table_5_2 = (tmp_path / "out" / "table_5_2.md").read_text()
+    assert "| PE L = 1 | - | - | - | - | - | - |" in table_5_2
+    assert "| *thesis* | 81 | 48.67 | 23 | 8.67 | 7.33 | 0.67 |" in table_5_2
+
+
 def test_a_random_placement_is_a_table_of_its_own(tmp_path):
     placed = {**_generator(), "target_placement": "random"}
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], placed)
@@ -132,7 +153,7 @@ def test_bad_report_input_is_one_error_line(tmp_path, capsys):
     out = ["--out", str(tmp_path / "o")]
     assert main(["report", str(tmp_path / "r"), "--table", "9.9", *out]) == 2
     error = capsys.readouterr().err.strip().splitlines()
-    assert len(error) == 1 and "unknown table '9.9'; choose from 5.1, 9.1" in error[0]
+    assert len(error) == 1 and "unknown table '9.9'; choose from 5.1, 5.2, 6.2, 7.1, 9.1" in error[0]
     assert not (tmp_path / "o").exists()
 
 

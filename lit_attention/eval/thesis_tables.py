@@ -89,10 +89,13 @@ TABLE_9_4 = {
 }
 
 FRACTIONS = (0.8, 0.4, 0.2, 0.15, 0.1, 0.05)
+FRACTION_COLUMNS = tuple(
+    Column(f"{round(100 * f)}%", "scene1", train_fraction=f) for f in FRACTIONS
+)
 TABLE_5_1 = TableSpec(
     "5.1",
     "Table 5.1: success rate (%) on Scene 1 by the fraction of the data trained on",
-    tuple(Column(f"{round(100 * f)}%", "scene1", train_fraction=f) for f in FRACTIONS),
+    FRACTION_COLUMNS,
     (
         Row("relative_baseline", "Relative baseline", (98.33, 98.67, 65.33, 43.33, 16.33, 2.33)),
         Row("full_128x96", "Full image 128x96", (37.0, 22.0, 16.33, 7.33, 4.33, 0.33)),
@@ -106,6 +109,48 @@ TABLE_5_1 = TableSpec(
         ),  # fmt: skip
     ),
     "full_128x96",
+)
+
+TABLE_5_2 = TableSpec(
+    "5.2",
+    "Table 5.2: positional encodings of the 32x24 CoordConv crop, success rate (%) on Scene 1 "
+    "by the fraction of the data trained on",
+    FRACTION_COLUMNS,
+    (
+        Row("attention_coord_32x24", "Attention Coord 32x24 (table 5.1)", TABLE_5_1.rows[3].thesis),
+        Row("attention_pe1_32x24", "PE L = 1", (81.0, 48.67, 23.0, 8.67, 7.33, 0.67)),
+        Row("attention_pe2_32x24", "PE L = 2", (70.67, 34.0, 14.0, 5.33, 2.67, 0.67)),
+        Row("attention_pe5_32x24", "PE L = 5", (48.67, 21.0, 5.0, 2.67, 3.33, 0.33)),
+    ),
+    "attention_coord_32x24",
+)
+
+SCENE_1 = (Column("Scene 1", "scene1"),)
+TABLE_6_2 = TableSpec(
+    "6.2",
+    "Tables 6.2 and 6.3: controllers on the features of a DSAE with the default weighting "
+    "(64 keypoints, lambda_MSE = 0), success rate (%) on Scene 1",
+    SCENE_1,
+    (
+        Row("full_128x96", "Full image 128x96 (table 5.1)", (37.0,)),
+        Row("keypoint_controller", "Spatial keypoint controller (table 6.2)", (81.67,)),
+        Row("heuristic_32x24", "Heuristic spatial location 32x24 (table 6.3)", (56.33,)),
+    ),
+    "full_128x96",
+)
+TABLE_7_1 = TableSpec(
+    "7.1",
+    "Table 7.1: recurrent controllers, success rate (%) on Scene 1",
+    SCENE_1,
+    (
+        Row("recurrent_relative", "Recurrent baseline", (0.0,)),
+        Row("recurrent_full_128x96", "Recurrent full image 128x96", (29.67,)),
+        Row("recurrent_full_128x96_coord", "Recurrent full image + CoordConv 128x96", (28.33,)),
+        Row("recurrent_coord_32x24", "Recurrent CoordConv attention 32x24", (66.0,)),
+        Row("soft_mask", "Recurrent soft mask attention", (38.67,)),
+        Row("soft_context", "Recurrent soft context attention", (71.67,)),
+    ),
+    "recurrent_full_128x96",
 )
 
 DISC_COLUMNS = (
@@ -151,6 +196,9 @@ TABLES: dict[str, TableSpec] = {
     table.key: table
     for table in (
         TABLE_5_1,
+        TABLE_5_2,
+        TABLE_6_2,
+        TABLE_7_1,
         _chapter_9("9.1", "Table 9.1: trained without distractors, tested without", False,
                    False, TABLE_9_1),
         _chapter_9("9.2", "Table 9.2: trained without distractors, tested with random ones",
