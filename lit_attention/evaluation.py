@@ -13,7 +13,7 @@ import numpy as np
 from callbacks.clock import STATE_KEY as CLOCK_KEY
 from callbacks.clock import FitClock
 from lit_attention import keys
-from lit_attention.checkpoints import read_checkpoint
+from lit_attention.checkpoints import SUMMARY_KEY, read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
 from lit_attention.eval.episodes import check_render_settings, test_episodes
@@ -81,15 +81,42 @@ def evaluate_checkpoint(
     return summary
 
 
-def _training(checkpoint: dict, evaluated: Dataset) -> dict | None:
-    """What the policy was trained on, for the reports: its dataset's generator options and
+def checkpoint_figures(checkpoint: dict) -> dict[str, float]:
+    """The validation figures a checkpoint recorded at its epoch (its model's summary, and the
+    score of the checkpoint callbacks that monitored one)."""
+    figures = {name: float(value) for name, value in checkpoint.get(SUMMARY_KEY, {}).items()}
+    for name, state in checkpoint.get("callbacks", {}).items():
+        if name.startswith("ModelCheckpoint") and state.get("monitor"):
+            figures.setdefault(state["monitor"], float(state["best_model_score"]))
+    return figures
+
+
+def checkpoint_result(ckpt: str | Path, out: Path | None) -> dict:
+    """The ``result.json`` of a run that has no closed-loop evaluation (a DSAE): the
+    validation figures its best checkpoint recorded, what it was trained on and how long it
+    trained; written atomically to ``out`` unless that is ``None``."""
+    checkpoint = read_checkpoint(ckpt)
+    summary = {
+        "checkpoint": str(ckpt),
+        "data": checkpoint.get("datamodule_hyper_parameters", {}).get("root"),
+        "figures": checkpoint_figures(checkpoint),
+        "training": _training(checkpoint),
+        "training_seconds": _training_seconds(checkpoint),
+    }
+    if out is not None:
+        atomic_write_json(out, summary)
+    return summary
+
+
+def _training(checkpoint: dict, evaluated: Dataset | None = None) -> dict | None:
+    """What the model was trained on, for the reports: its dataset's generator options and
     training fraction (``None`` when the training dataset is not here to ask)."""
     hparams = checkpoint.get("datamodule_hyper_parameters", {})
     root = hparams.get("root")
     if root is None:
         return None
     try:
-        same = Path(root).resolve() == evaluated.root.resolve()
+        same = evaluated is not None and Path(root).resolve() == evaluated.root.resolve()
         dataset = evaluated if same else open_dataset(root, verify=False)
     except (ValueError, OSError):
         return None

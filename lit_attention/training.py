@@ -163,10 +163,10 @@ class LitAttentionCLI(LightningCLI):
         best = self.best_checkpoint()
         if not self.trainer.is_global_zero or not best:
             return
-        if self.rollouts() is None:  # a DSAE, say: its best checkpoint and what it recorded
-            print(f"best checkpoint {best}; " + checkpoint_summary(best))
-            return
         out = Path(folder) / "result.json" if folder else None
+        if self.rollouts() is None:  # a DSAE, say: its best checkpoint and what it recorded
+            print(figures_line(best, out))
+            return
         print(result_line(self.test_best(out), best, out))
 
     def rollouts(self) -> RolloutEvaluation | None:
@@ -198,16 +198,14 @@ def result_line(summary: dict, best: str | Path, out: Path | None) -> str:
     )
 
 
-def checkpoint_summary(path: str) -> str:
-    """The monitored score and the validation figures a checkpoint recorded, in one line."""
-    from lit_attention.checkpoints import SUMMARY_KEY, read_checkpoint
+def figures_line(best: str, out: Path | None) -> str:
+    """The best checkpoint of a fit without rollouts and the figures it recorded, in one line;
+    they go to ``out`` as ``result.json`` (not None)."""
+    from lit_attention.evaluation import checkpoint_result
 
-    checkpoint = read_checkpoint(path)
-    figures = dict(checkpoint.get(SUMMARY_KEY, {}))
-    for name, state in checkpoint.get("callbacks", {}).items():
-        if name.startswith("ModelCheckpoint") and state.get("monitor"):
-            figures.setdefault(state["monitor"], float(state["best_model_score"]))
-    return ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"
+    figures = checkpoint_result(best, out)["figures"]
+    text = ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"
+    return f"best checkpoint {best}; {text}" + (f"; wrote {out}" if out else "")
 
 
 KNOWN_WARNINGS = (

@@ -231,6 +231,9 @@ def test_the_dsae_trains_through_the_cli(tiny_dataset, tmp_path, capsys):
     (best,) = (run / "checkpoints").glob("epoch=*.ckpt")  # the monitored checkpoint
     summary = re.search(rf"best checkpoint {re.escape(str(best))}; (.*)", capsys.readouterr().out)
     assert summary and "val/keypoint_min_distance_px" in summary[1] and "val/loss" in summary[1]
+    result = json.loads((run / "result.json").read_text())  # what `report` makes table 6.1 of
+    assert result["checkpoint"] == str(best) and result["training"]["train_fraction"] == 0.8
+    assert set(result["figures"]) == {"val/keypoint_min_distance_px", "val/loss"}
 
 
 # --- the keypoint controller ---------------------------------------------------------------

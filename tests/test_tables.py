@@ -101,6 +101,40 @@ def test_chapter_tables_hold_their_families_against_their_own_reference(tmp_path
     assert "| *thesis* | 81 | 48.67 | 23 | 8.67 | 7.33 | 0.67 |" in table_5_2
 
 
+def _dsae_run(folder: Path, seed: int, weights: tuple, distance: float) -> None:
+    """A DSAE's run folder: its config and the result.json of its best checkpoint's figures."""
+    folder.mkdir(parents=True)
+    names = ("reconstruction_weight", "slow_weight", "action_weight")
+    config = {
+        "seed_everything": seed,
+        "model": {"init_args": {"keypoints": 16, **dict(zip(names, weights, strict=True))}},
+        "trainer": {"logger": {"init_args": {"name": "dsae"}}},
+        "data": {"init_args": {"root": "data/d", "train_fraction": 0.8}},
+    }
+    (folder / "config.yaml").write_text(yaml.safe_dump(config))
+    result = {
+        "data": "data/d",
+        "figures": {"val/loss": 0.1, "val/keypoint_min_distance_px": distance},
+        "training": {"train_fraction": 0.8, "generator": _generator()},
+    }
+    (folder / "result.json").write_text(json.dumps(result))
+
+
+def test_table_6_1_holds_each_weightings_keypoint_distance(tmp_path):
+    for seed, distance in enumerate([4.0, 6.0]):
+        _dsae_run(tmp_path / f"a{seed}", seed, (0.0, 1.0, 1.0), distance)
+    _dsae_run(tmp_path / "b", 0, (1.0, 0.0, 0.0), 17.5)
+    write_run(tmp_path / "c", "attention_coord_32x24", 0, [True, False])  # not a DSAE's
+    write_report([tmp_path], tmp_path / "out", ["6.1"])
+    lines = (tmp_path / "out" / "table_6_1.md").read_text().splitlines()
+    row = next(line for line in lines if line.startswith("| Target and g_slow (0, 1, 1) |"))
+    assert row == "| Target and g_slow (0, 1, 1) | 5.00 +/- 1.00 (n 2) | - | - |"
+    assert lines[lines.index(row) + 1] == "| *thesis* | 4.53 | 5.04 | 7.03 |"
+    assert "| MSE only (1, 0, 0) | 17.50 +/- 0.00 (n 1) | - | - |" in lines
+    assert "| Target only (0, 0, 1) | - | - | - |" in lines
+    assert not any("McNemar" in line for line in lines)
+
+
 def test_a_random_placement_is_a_table_of_its_own(tmp_path):
     placed = {**_generator(), "target_placement": "random"}
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], placed)
@@ -153,7 +187,10 @@ def test_bad_report_input_is_one_error_line(tmp_path, capsys):
     out = ["--out", str(tmp_path / "o")]
     assert main(["report", str(tmp_path / "r"), "--table", "9.9", *out]) == 2
     error = capsys.readouterr().err.strip().splitlines()
-    assert len(error) == 1 and "unknown table '9.9'; choose from 5.1, 5.2, 6.2, 7.1, 9.1" in error[0]
+    assert (
+        len(error) == 1
+        and "unknown table '9.9'; choose from 5.1, 5.2, 6.1, 6.2, 7.1, 9.1" in error[0]
+    )
     assert not (tmp_path / "o").exists()
 
 

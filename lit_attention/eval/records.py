@@ -1,5 +1,6 @@
 """What a ``result.json`` measured, read back for the reports: which model, trained on what,
-tested how, with every test trajectory's outcome.
+tested how, with every test trajectory's outcome (or, for a run without closed-loop
+evaluation such as a DSAE, the validation figures of its best checkpoint).
 
 A result says what it tested; what it was trained on comes from its ``training`` section
 (written since the reports exist) or, for older results, from the run's ``config.yaml`` beside
@@ -10,7 +11,8 @@ seed in its ``rounds.json``.
 from __future__ import annotations
 
 import json
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import yaml
@@ -39,6 +41,8 @@ class Record:
     parameters: int | None = None
     inference_ms: float | None = None
     training_seconds: float | None = None
+    figures: dict[str, float] = field(default_factory=dict)  # validation figures (a DSAE's)
+    hyperparameters: dict = field(default_factory=dict)  # the model's init_args, as configured
 
     @property
     def training_protocol(self) -> tuple[str, float, str]:
@@ -55,7 +59,8 @@ class Record:
 
     @property
     def success_rate(self) -> float:
-        return sum(self.outcomes) / len(self.outcomes)
+        """Of the test episodes; NaN for a run without closed-loop evaluation."""
+        return sum(self.outcomes) / len(self.outcomes) if self.outcomes else math.nan
 
 
 def find_results(paths: list[Path]) -> list[Path]:
@@ -75,7 +80,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
     """The record of one result file, or ``None`` when it is not an evaluation (a sweep's
     study file, a result without episodes) or its training cannot be told."""
     result = json.loads(path.read_text())
-    if not isinstance(result, dict) or "episodes" not in result:
+    if not isinstance(result, dict) or not ({"episodes", "figures"} & set(result)):
         return None
     run = _run_description(path, result)
     training = result.get("training") or _training_from_manifest(path, result, run, data_root)
@@ -83,6 +88,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         return None
     generator = training["generator"]
     tested = result.get("test_distractors", "dataset")
+    episodes = result.get("episodes", [])
     return Record(
         path=path,
         model=run["model"],
@@ -95,11 +101,13 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         target_placement=generator.get("target_placement", "fixed"),
         protocol=run["protocol"],
         trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
-        outcomes=tuple(bool(e["success"]) for e in result["episodes"]),
-        final_distances=tuple(float(e.get("final_distance", "nan")) for e in result["episodes"]),
+        outcomes=tuple(bool(e["success"]) for e in episodes),
+        final_distances=tuple(float(e.get("final_distance", "nan")) for e in episodes),
         parameters=result.get("parameters"),
         inference_ms=result.get("inference_ms"),
         training_seconds=result.get("training_seconds"),
+        figures=dict(result.get("figures") or {}),
+        hyperparameters=run.get("hyperparameters", {}),
     )
 
 
@@ -131,6 +139,7 @@ def _run_description(path: Path, result: dict) -> dict | None:
         "seed": config.get("seed_everything"),
         "protocol": "bc",
         "train_fraction": data.get("train_fraction", 0.8),
+        "hyperparameters": (config.get("model") or {}).get("init_args") or {},
     }
 
 

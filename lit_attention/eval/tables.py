@@ -29,8 +29,19 @@ MISSING = "-"
 Protocol = tuple[str, float, str]  # a Record's training_protocol
 
 
+def _measures(record: Record, metric: str | None) -> bool:
+    """Whether a run has the table's figure: a validation figure, or test episodes."""
+    return metric in record.figures if metric else bool(record.outcomes)
+
+
+def _given(record: Record, row: Row) -> bool:
+    """Whether the run's model was configured with the row's arguments."""
+    arguments = record.hyperparameters
+    return all(name in arguments and arguments[name] == value for name, value in row.where)
+
+
 def cell_records(
-    records: list[Record], row: Row, column: Column, protocol: Protocol
+    records: list[Record], row: Row, column: Column, protocol: Protocol, metric: str | None = None
 ) -> list[Record]:
     """The runs of one cell, one per seed (the first file of a seed: ``result.json`` before
     ``result_none.json`` when both tested the same way)."""
@@ -38,6 +49,8 @@ def cell_records(
     for record in records:
         if (
             record.model == row.model
+            and _measures(record, metric)
+            and _given(record, row)
             and record.scene == column.scene
             and record.randomised_training == column.randomised_training
             and record.randomised_test == column.randomised_test
@@ -48,10 +61,14 @@ def cell_records(
     return [chosen[seed] for seed in sorted(chosen, key=lambda s: (s is None, s))]
 
 
-def format_cell(runs: list[Record]) -> str:
-    """``mean +/- std (n seeds) k/N [low, high]`` in %, or the missing mark."""
+def format_cell(runs: list[Record], metric: str | None = None) -> str:
+    """``mean +/- std (n seeds) k/N [low, high]`` in %, ``mean +/- std (n seeds)`` of a
+    validation figure, or the missing mark."""
     if not runs:
         return MISSING
+    if metric:
+        values = np.array([r.figures[metric] for r in runs])
+        return f"{values.mean():.2f} +/- {values.std():.2f} (n {len(runs)})"
     rates = np.array([100 * r.success_rate for r in runs])
     wins = sum(sum(r.outcomes) for r in runs)
     episodes = sum(len(r.outcomes) for r in runs)
@@ -66,6 +83,8 @@ def _thesis_cell(value: float | None) -> str:
 
 def paired_lines(spec: TableSpec, records: list[Record], protocol: Protocol) -> list[str]:
     """One line per row and column evaluated on the reference row's trajectories and seeds."""
+    if spec.reference is None or spec.metric:
+        return []
     reference = next(row for row in spec.rows if row.model == spec.reference)
     lines = []
     for column in spec.columns:
@@ -110,18 +129,25 @@ def render_table(
     spec: TableSpec, records: list[Record], protocol: Protocol = ("bc", 0.0, "fixed")
 ) -> str:
     """The Markdown of one table for the runs trained under ``protocol``."""
+    cell = (
+        f"mean +/- std of `{spec.metric}` at the kept checkpoint over seeds (n seeds)"
+        if spec.metric
+        else "mean +/- std of the success rate over seeds (n seeds), then all their test "
+        "episodes pooled with the Wilson 95% interval"
+    )
     lines = [
         f"## {spec.title} ({protocol_name(protocol)})",
         "",
-        "Each cell: mean +/- std of the success rate over seeds (n seeds), then all their test "
-        "episodes pooled with the Wilson 95% interval; the thesis's figure on the row below. "
-        f"`{MISSING}`: not run.",
+        f"Each cell: {cell}; the thesis's figure on the row below. `{MISSING}`: not run.",
         "",
         "| model | " + " | ".join(c.label for c in spec.columns) + " |",
         "|---|" + "---|" * len(spec.columns),
     ]
     for row in spec.rows:
-        cells = [format_cell(cell_records(records, row, c, protocol)) for c in spec.columns]
+        cells = [
+            format_cell(cell_records(records, row, c, protocol, spec.metric), spec.metric)
+            for c in spec.columns
+        ]
         lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("| *thesis* | " + " | ".join(_thesis_cell(v) for v in row.thesis) + " |")
     paired = paired_lines(spec, records, protocol)
@@ -184,6 +210,8 @@ def _figures(spec: TableSpec, records: list[Record], protocol: Protocol, stem: P
     curve (table 5.1), as PNG files beside the table."""
     from lit_attention.eval.table_figures import fraction_figure, threshold_figure
 
+    if spec.metric:  # the curves are of test episodes
+        return []
     cells = {(row.model, column.label): cell_records(records, row, column, protocol)
              for row in spec.rows for column in spec.columns}  # fmt: skip
     title = f"{spec.title.split(':')[0]} ({protocol_name(protocol)})"

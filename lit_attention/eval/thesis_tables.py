@@ -28,6 +28,7 @@ class Row:
     model: str
     label: str
     thesis: tuple[float | None, ...]  # one per column; None where the thesis has none
+    where: tuple[tuple[str, float], ...] = ()  # model arguments a run must have been given
 
 
 @dataclass(frozen=True)
@@ -36,7 +37,8 @@ class TableSpec:
     title: str
     columns: tuple[Column, ...]
     rows: tuple[Row, ...]
-    reference: str  # the row every other is compared with (paired tests)
+    reference: str | None  # the row every other is compared with (paired tests)
+    metric: str | None = None  # a validation figure instead of the test success rate
 
 
 def _scene_columns(randomised_training: bool, randomised_test: bool) -> tuple[Column, ...]:
@@ -125,6 +127,28 @@ TABLE_5_2 = TableSpec(
     "attention_coord_32x24",
 )
 
+
+def _dsae_row(label: str, weights: tuple[float, float, float], thesis: tuple) -> Row:
+    names = ("reconstruction_weight", "slow_weight", "action_weight")
+    return Row("dsae", label, thesis, tuple(zip(names, weights, strict=True)))
+
+
+TABLE_6_1 = TableSpec(
+    "6.1",
+    "Table 6.1: the DSAE's keypoint closest to the target pixel (px, over the validation split; "
+    "the thesis: its test split) by loss weighting and fraction of the data trained on",
+    FRACTION_COLUMNS[:3],
+    (
+        _dsae_row("Target only (0, 0, 1)", (0.0, 0.0, 1.0), (11.68, 11.99, 13.15)),
+        _dsae_row("Target and g_slow (0, 1, 1)", (0.0, 1.0, 1.0), (4.53, 5.04, 7.03)),
+        _dsae_row("MSE only (1, 0, 0)", (1.0, 0.0, 0.0), (18.79, 20.03, 19.03)),
+        _dsae_row("MSE and g_slow (1, 1, 0)", (1.0, 1.0, 0.0), (16.44, 18.83, 20.13)),
+        _dsae_row("MSE, g_slow and target (0.01, 1, 1)", (0.01, 1.0, 1.0), (7.56, 12.75, 13.77)),
+    ),
+    None,
+    metric="val/keypoint_min_distance_px",
+)
+
 SCENE_1 = (Column("Scene 1", "scene1"),)
 TABLE_6_2 = TableSpec(
     "6.2",
@@ -197,6 +221,7 @@ TABLES: dict[str, TableSpec] = {
     for table in (
         TABLE_5_1,
         TABLE_5_2,
+        TABLE_6_1,
         TABLE_6_2,
         TABLE_7_1,
         _chapter_9("9.1", "Table 9.1: trained without distractors, tested without", False,
