@@ -163,6 +163,10 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument(
         "--data-root", help="where the results' relative dataset paths start (default: here)"
     )
+    report.add_argument(
+        "--readme", help="also put the headline table between this file's "
+        "'<!-- report: headline -->' and '<!-- /report: headline -->' lines (README.md)",
+    )  # fmt: skip
     report.set_defaults(func=commands.report)
 
     dg = subcommands.add_parser(

@@ -128,7 +128,10 @@ def report(args: argparse.Namespace) -> int:
     from lit_attention.eval.tables import write_report
 
     data_root = Path(args.data_root) if args.data_root else None
-    write_report([Path(p) for p in args.results], Path(args.out), args.tables, data_root)
+    readme = Path(args.readme) if args.readme else None
+    write_report(
+        [Path(p) for p in args.results], Path(args.out), args.tables, data_root, readme=readme
+    )
     return 0
 
 

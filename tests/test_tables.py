@@ -135,6 +135,36 @@ def test_table_6_1_holds_each_weightings_keypoint_distance(tmp_path):
     assert not any("McNemar" in line for line in lines)
 
 
+def test_the_headline_table_goes_between_the_readmes_markers(tmp_path):
+    dart = _generator(noise=0.4)
+    for seed, wins in enumerate([[True] * 3 + [False], [True] * 2 + [False] * 2]):
+        write_run(tmp_path / "r" / f"s{seed}", "attention_coord_32x24", seed, wins, dart)
+    readme = tmp_path / "README.md"
+    readme.write_text(
+        "# Title\n\n<!-- report: headline -->\nold\n<!-- /report: headline -->\nend\n"
+    )
+    write_report([tmp_path / "r"], tmp_path / "docs" / "results", ["9.1"], readme=readme)
+    text = readme.read_text()
+    assert text.startswith("# Title\n\n<!-- report: headline -->\n| what |") and "old" not in text
+    assert text.endswith("<!-- /report: headline -->\nend\n")
+    row = next(line for line in text.splitlines() if "Scene 1, DART 0.4 demonstrations" in line)
+    assert "| 62.5 (75, 50) | 5/8 [31, 86] | - |" in row
+    assert "Full image 128x96, Scene 1, DART 0.4 | - | - | - |" in text  # not run
+    headline = (tmp_path / "docs" / "results" / "headline.md").read_text()
+    assert "| 62.5 (75, 50) |" in headline
+
+
+def test_a_readme_without_the_markers_is_refused_before_anything_is_written(tmp_path, capsys):
+    write_run(tmp_path / "r", "full_128x96", 0, [True])
+    readme = tmp_path / "README.md"
+    readme.write_text("# no markers\n")
+    out = tmp_path / "o"
+    assert main(["report", str(tmp_path / "r"), "--out", str(out), "--readme", str(readme)]) == 2
+    (error,) = capsys.readouterr().err.strip().splitlines()
+    assert "needs one <!-- report: headline --> line" in error
+    assert not out.exists() and readme.read_text() == "# no markers\n"
+
+
 def test_a_random_placement_is_a_table_of_its_own(tmp_path):
     placed = {**_generator(), "target_placement": "random"}
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], placed)

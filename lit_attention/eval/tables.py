@@ -13,6 +13,7 @@ placed at random get their own copy of each table, one per protocol.
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -21,9 +22,20 @@ import numpy as np
 from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.eval.records import Record, load_records
 from lit_attention.eval.report import mcnemar_p, wilson_interval
-from lit_attention.eval.thesis_tables import COSTS, TABLES, Column, Row, TableSpec
+from lit_attention.eval.thesis_tables import (
+    COSTS,
+    HEADLINE,
+    TABLES,
+    THESIS_PROTOCOL,
+    Column,
+    Row,
+    TableSpec,
+)
 
 MISSING = "-"
+PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
+HEADLINE_BLOCK = ("<!-- report: headline -->", "<!-- /report: headline -->")
+"""The markers of the block that ``report --readme FILE`` replaces with the headline table."""
 
 
 Protocol = tuple[str, float, str]  # a Record's training_protocol
@@ -126,7 +138,7 @@ def protocol_name(protocol: Protocol) -> str:
 
 
 def render_table(
-    spec: TableSpec, records: list[Record], protocol: Protocol = ("bc", 0.0, "fixed")
+    spec: TableSpec, records: list[Record], protocol: Protocol = THESIS_PROTOCOL
 ) -> str:
     """The Markdown of one table for the runs trained under ``protocol``."""
     cell = (
@@ -159,7 +171,51 @@ def render_table(
 def protocols(records: list[Record]) -> list[Protocol]:
     """The thesis protocol first, then every other one the records were trained under."""
     found = {r.training_protocol for r in records}
-    return sorted(found | {("bc", 0.0, "fixed")}, key=lambda p: (p[2] != "fixed", p))
+    return sorted(found | {THESIS_PROTOCOL}, key=lambda p: (p[2] != "fixed", p))
+
+
+def render_headline(records: list[Record], base: Path = PROJECT_ROOT) -> str:
+    """The headline table: per :data:`HEADLINE` row, the mean success over seeds with each
+    seed's, the pooled episodes with their Wilson interval, the thesis's figure and the page
+    that discusses it (linked relative to ``base``, the folder the table is read from)."""
+    lines = [
+        "| what | success (%): mean (per seed) | pooled, Wilson 95% | thesis | page |",
+        "|---|---|---|---|---|",
+    ]
+    for item in HEADLINE:
+        row = Row(item.model, item.label, ())
+        runs = cell_records(records, row, item.column, item.protocol)
+        link = os.path.relpath(PROJECT_ROOT / item.page, base.resolve())
+        page = f"[{Path(item.page).stem.replace('_', ' ')}]({link})"
+        lines.append(f"| {item.label} | {_seeds_cell(runs)} | {_pooled_cell(runs)} | "
+                     f"{_thesis_cell(item.thesis)} | {page} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def _seeds_cell(runs: list[Record]) -> str:
+    if not runs:
+        return MISSING
+    rates = [100 * r.success_rate for r in runs]
+    if len(runs) == 1:
+        return f"{rates[0]:.0f} (seed {runs[0].seed})"
+    return f"{np.mean(rates):.1f} (" + ", ".join(f"{rate:.0f}" for rate in rates) + ")"
+
+
+def _pooled_cell(runs: list[Record]) -> str:
+    if not runs:
+        return MISSING
+    wins, episodes = sum(sum(r.outcomes) for r in runs), sum(len(r.outcomes) for r in runs)
+    low, high = wilson_interval(wins, episodes)
+    return f"{wins}/{episodes} [{100 * low:.0f}, {100 * high:.0f}]"
+
+
+def replace_block(text: str, block: str, markers: tuple[str, str], name: str) -> str:
+    """``text`` with what stands between its two ``markers`` lines replaced by ``block``."""
+    start, end = markers
+    if text.count(start) != 1 or text.count(end) != 1 or text.index(start) > text.index(end):
+        raise ValueError(f"{name} needs one {start} line and one {end} line after it")
+    head, rest = text.split(start)
+    return head + start + "\n" + block + end + rest.split(end, 1)[1]
 
 
 def write_report(
@@ -168,19 +224,27 @@ def write_report(
     tables: list[str] | None = None,
     data_root: Path | None = None,
     log: Callable[[str], None] = print,
+    readme: Path | None = None,
 ) -> list[Path]:
     """Render ``tables`` (default: all) from the results below ``paths`` into ``out``: one
-    Markdown file per table and an index; returns the files written."""
+    Markdown file per table, the headline table and an index; with ``readme``, the headline
+    also replaces that file's :data:`HEADLINE_BLOCK`. Returns the files written."""
     keys = tables or list(TABLES)
     unknown = [k for k in keys if k not in TABLES]
     if unknown:
         raise ValueError(f"unknown table {unknown[0]!r}; choose from {', '.join(TABLES)}")
+    if readme is not None and not readme.is_file():
+        raise ValueError(f"--readme {readme} does not exist")
     records, skipped = load_records(paths, data_root)
     if not records:
         raise ValueError(
             f"no evaluation results below {', '.join(map(str, paths))} (result.json files "
             "written by fit, reproduce, dagger or evaluate, with the run's config.yaml beside)"
         )
+    readme_text = None  # the README's new text, made before anything is written
+    if readme is not None:
+        block = render_headline(records, readme.parent)
+        readme_text = replace_block(readme.read_text(), block, HEADLINE_BLOCK, str(readme))
     out.mkdir(parents=True, exist_ok=True)
     written = []
     for key in keys:
@@ -194,6 +258,12 @@ def write_report(
         path = out / f"{stem}.md"
         atomic_write_bytes(path, "\n".join(sections).encode())
         written.append(path)
+    headline = out / "headline.md"
+    atomic_write_bytes(headline, f"## Headline results\n\n{render_headline(records, out)}".encode())
+    written.append(headline)
+    if readme_text is not None:
+        atomic_write_bytes(readme, readme_text.encode())
+        written.append(readme)
     costs = out / "table_9_6.md"
     atomic_write_bytes(costs, render_costs(records).encode())
     written.append(costs)
@@ -258,6 +328,7 @@ def _mean(values, scale: float, digits: int) -> str:
 def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:
     lines = ["# Results", "", f"Generated by `lit-attention report` from {len(records)} "
              "evaluations.", ""]  # fmt: skip
+    lines += ["- [Headline results](headline.md)"]
     lines += [f"- [{TABLES[k].title}](table_{k.replace('.', '_')}.md)" for k in keys]
     lines.append("- [Table 9.6: training time, inference time and parameters](table_9_6.md)")
     if skipped:

@@ -235,3 +235,53 @@ TABLES: dict[str, TableSpec] = {
         TABLE_9_5,
     )
 }  # fmt: skip
+
+
+THESIS_PROTOCOL = ("bc", 0.0, "fixed")  # behavioural cloning on the thesis's demonstrations
+DART_04 = ("bc", 0.4, "fixed")
+DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed")
+RANDOM_PLACEMENT = ("bc", 0.0, "random")
+
+
+@dataclass(frozen=True)
+class Headline:
+    """A row of the README's headline table: one model trained and tested one way."""
+
+    label: str
+    model: str
+    column: Column
+    protocol: tuple[str, float, str]  # a Record's training_protocol
+    thesis: float | None
+    page: str  # the documentation page that discusses it (from the repository's root)
+
+
+_SCENE_1 = Column("Scene 1", "scene1")
+_DISC = Column("disc insertion", DISC_SCENE)
+_DRIFT, _TASKS = "docs/drift_correction.md", "docs/task.md"
+HEADLINE = (
+    Headline("CoordConv 32x24, Scene 1, DART 0.4 demonstrations", "attention_coord_32x24",
+             _SCENE_1, DART_04, None, _DRIFT),
+    Headline("CoordConv 64x48, Scene 1, DART 0.4", "attention_coord_64x48", _SCENE_1, DART_04,
+             None, _DRIFT),
+    Headline("Full image 128x96, Scene 1, DART 0.4", "full_128x96", _SCENE_1, DART_04, None,
+             _DRIFT),
+    Headline("CoordConv 32x24, Scene 1, DAgger from DART 0.4, warm start", "attention_coord_32x24",
+             _SCENE_1, DAGGER_WARM_DART_04, None, _DRIFT),
+    Headline("CoordConv 64x48, Scene 1, DAgger from DART 0.4, warm start", "attention_coord_64x48",
+             _SCENE_1, DAGGER_WARM_DART_04, None, _DRIFT),
+    Headline("Full image 128x96, Scene 1, DAgger from DART 0.4, warm start", "full_128x96",
+             _SCENE_1, DAGGER_WARM_DART_04, None, _DRIFT),
+    Headline("CoordConv 64x48, disc insertion, thesis protocol", "attention_coord_64x48", _DISC,
+             THESIS_PROTOCOL, 83.67, _TASKS),
+    Headline("Full image 128x96, disc insertion, thesis protocol", "full_128x96", _DISC,
+             THESIS_PROTOCOL, 73.67, _TASKS),
+    Headline("CoordConv 64x48, disc insertion, DART 0.4", "attention_coord_64x48", _DISC, DART_04,
+             None, _TASKS),
+    Headline("CoordConv 64x48, disc insertion, DAgger from DART 0.4, warm start",
+             "attention_coord_64x48", _DISC, DAGGER_WARM_DART_04, None, _TASKS),
+    Headline("CoordConv 32x24, Scene 1, target placed at random", "attention_coord_32x24",
+             _SCENE_1, RANDOM_PLACEMENT, None, _TASKS),
+    Headline("Full image 128x96, Scene 1, target placed at random", "full_128x96", _SCENE_1,
+             RANDOM_PLACEMENT, None, _TASKS),
+)  # fmt: skip
+"""The README's headline table (``report --readme``): the thesis's figure where it has one."""
