@@ -32,6 +32,10 @@ TRAIN_SPEEDUP_ATTENTION_COORD_32X24 = 1.5
 TRAIN_SPEEDUP_FULL_128X96 = 3.0
 TRAIN_OVERHEAD = 0.9
 
+# bench/stacked_seeds.py: samples/s of three CoordConv 32x24 seeds trained in one stacked
+# (vmapped) step / trained one after another (the seeds-trained-together target).
+TRAIN_STACKED_SEEDS = 2.0
+
 # bench/sequences.py: Soft Context training, Lightning / a bare loop over the same padded
 # whole-demonstration batches (the sequence DataModule and the LSTM step add no cost).
 TRAIN_SEQUENCE_OVERHEAD = 0.9
