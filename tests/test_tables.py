@@ -165,6 +165,27 @@ def test_a_readme_without_the_markers_is_refused_before_anything_is_written(tmp_
     assert not out.exists() and readme.read_text() == "# no markers\n"
 
 
+def test_table_8_1_tells_the_scales_of_one_config_apart(tmp_path):
+    for folder, scale, wins in (("half", 0.5, [True, True]), ("quarter", 0.25, [True, False])):
+        path = write_run(tmp_path / folder, "meta_stn", 0, wins)
+        config = yaml.safe_load((path.parent / "config.yaml").read_text())
+        config["model"] = {"init_args": {"scale": scale, "sampler": "linearised"}}
+        (path.parent / "config.yaml").write_text(yaml.safe_dump(config))
+    write_report([tmp_path], tmp_path / "out", ["8.1"])
+    lines = (tmp_path / "out" / "table_8_1.md").read_text().splitlines()
+    assert "| MetaSTN, scale 0.5, linearised | 100.0 +/- 0.0 (n 1) 2/2 [34, 100] |" in lines
+    assert "| MetaSTN, scale 0.25, linearised | 50.0 +/- 0.0 (n 1) 1/2 [9, 91] |" in lines
+
+
+def test_every_tables_rows_have_labels_of_their_own():
+    from lit_attention.eval.thesis_tables import TABLES
+
+    for table in TABLES.values():  # the figures' curves are keyed by row label
+        labels = [row.label for row in table.rows]
+        assert len(set(labels)) == len(labels), table.key
+        assert all(len(row.thesis) == len(table.columns) for row in table.rows), table.key
+
+
 def test_a_random_placement_is_a_table_of_its_own(tmp_path):
     placed = {**_generator(), "target_placement": "random"}
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], placed)
@@ -219,7 +240,7 @@ def test_bad_report_input_is_one_error_line(tmp_path, capsys):
     error = capsys.readouterr().err.strip().splitlines()
     assert (
         len(error) == 1
-        and "unknown table '9.9'; choose from 5.1, 5.2, 6.1, 6.2, 7.1, 9.1" in error[0]
+        and "unknown table '9.9'; choose from 5.1, 5.2, 6.1, 6.2, 7.1, 8.1, 9.1" in error[0]
     )
     assert not (tmp_path / "o").exists()
 

@@ -29,13 +29,13 @@ def _figure(panels: int):
 def threshold_figure(spec: TableSpec, cells: dict, title: str, out: Path) -> Path | None:
     """Success rate (%) against the final-distance threshold, one panel per column that has
     runs, one line per row (the mean over its seeds); ``cells[(row, column)]`` are the runs."""
-    columns = [c for c in spec.columns if any(cells.get((r.model, c.label)) for r in spec.rows)]
+    columns = [c for c in spec.columns if any(cells.get((r.label, c.label)) for r in spec.rows)]
     if not columns:
         return None
     figure, axes = _figure(len(columns))
     for axis, column in zip(axes, columns, strict=True):
         for row in spec.rows:
-            runs: list[Record] = cells.get((row.model, column.label), [])
+            runs: list[Record] = cells.get((row.label, column.label), [])
             if runs:
                 curves = [[100 * np.mean(np.array(r.final_distances) * 100 < t)
                            for t in THRESHOLDS_CM] for r in runs]  # fmt: skip
@@ -53,8 +53,8 @@ def fraction_figure(spec: TableSpec, cells: dict, title: str, out: Path) -> Path
     figure, (axis,) = _figure(1)
     drawn = False
     for row in spec.rows:
-        points = [(c.train_fraction, [100 * r.success_rate for r in cells[(row.model, c.label)]])
-                  for c in spec.columns if cells.get((row.model, c.label))]  # fmt: skip
+        points = [(c.train_fraction, [100 * r.success_rate for r in cells[(row.label, c.label)]])
+                  for c in spec.columns if cells.get((row.label, c.label))]  # fmt: skip
         if points:
             x = [100 * f for f, _ in points]
             bars = axis.errorbar(x, [np.mean(v) for _, v in points],

@@ -282,7 +282,7 @@ def _figures(spec: TableSpec, records: list[Record], protocol: Protocol, stem: P
 
     if spec.metric:  # the curves are of test episodes
         return []
-    cells = {(row.model, column.label): cell_records(records, row, column, protocol)
+    cells = {(row.label, column.label): cell_records(records, row, column, protocol)
              for row in spec.rows for column in spec.columns}  # fmt: skip
     title = f"{spec.title.split(':')[0]} ({protocol_name(protocol)})"
     drawn = [threshold_figure(spec, cells, title, stem.with_name(stem.name + "_thresholds.png"))]

@@ -28,7 +28,7 @@ class Row:
     model: str
     label: str
     thesis: tuple[float | None, ...]  # one per column; None where the thesis has none
-    where: tuple[tuple[str, float], ...] = ()  # model arguments a run must have been given
+    where: tuple[tuple[str, object], ...] = ()  # model arguments a run must have been given
 
 
 @dataclass(frozen=True)
@@ -177,6 +177,37 @@ TABLE_7_1 = TableSpec(
     "recurrent_full_128x96",
 )
 
+
+def _meta_row(model: str, label: str, scale: float, sampler: str, thesis: float) -> Row:
+    return Row(model, f"{label}, scale {scale:g}, {sampler}", (thesis,),
+               (("scale", scale), ("sampler", sampler)))  # fmt: skip
+
+
+TABLE_8_1 = TableSpec(
+    "8.1",
+    "Table 8.1: MetaSTN controllers just after meta-learning (the thesis's (a) figures), "
+    "success rate (%) on Scene 1",
+    SCENE_1,
+    (
+        _meta_row("meta_stn", "MetaSTN", 0.5, "linearised", 27.0),
+        _meta_row("meta_stn_dsae", "MetaSTN + DSAE features", 0.5, "linearised", 49.67),
+        _meta_row("meta_stn_dsae_guided", "MetaSTN + DSAE + guided init", 0.5, "linearised",
+                  68.67),
+        _meta_row("meta_stn_dsae_anneal", "MetaSTN + DSAE + scale annealing", 0.5, "linearised",
+                  29.0),
+        _meta_row("meta_stn", "MetaSTN", 0.25, "linearised", 11.67),
+        _meta_row("meta_stn_dsae", "MetaSTN + DSAE features", 0.25, "linearised", 21.67),
+        _meta_row("meta_stn_dsae_guided", "MetaSTN + DSAE + guided init", 0.25, "bilinear", 27.33),
+        _meta_row("meta_stn_dsae_guided", "MetaSTN + DSAE + guided init", 0.25, "linearised",
+                  35.0),
+        _meta_row("meta_stn_dsae_anneal", "MetaSTN + DSAE + scale annealing", 0.25, "bilinear",
+                  9.33),
+        _meta_row("meta_stn_dsae_anneal", "MetaSTN + DSAE + scale annealing", 0.25, "linearised",
+                  15.0),
+    ),
+    None,
+)  # fmt: skip
+
 DISC_COLUMNS = (
     Column("trained w/o, tested w/o", DISC_SCENE, False, False),
     Column("trained w/o, tested w/", DISC_SCENE, False, True),
@@ -224,6 +255,7 @@ TABLES: dict[str, TableSpec] = {
         TABLE_6_1,
         TABLE_6_2,
         TABLE_7_1,
+        TABLE_8_1,
         _chapter_9("9.1", "Table 9.1: trained without distractors, tested without", False,
                    False, TABLE_9_1),
         _chapter_9("9.2", "Table 9.2: trained without distractors, tested with random ones",
