@@ -82,11 +82,7 @@ def format_cell(runs: list[Record], metric: str | None = None) -> str:
         values = np.array([r.figures[metric] for r in runs])
         return f"{values.mean():.2f} +/- {values.std():.2f} (n {len(runs)})"
     rates = np.array([100 * r.success_rate for r in runs])
-    wins = sum(sum(r.outcomes) for r in runs)
-    episodes = sum(len(r.outcomes) for r in runs)
-    low, high = wilson_interval(wins, episodes)
-    return (f"{rates.mean():.1f} +/- {rates.std():.1f} (n {len(runs)}) {wins}/{episodes} "
-            f"[{100 * low:.0f}, {100 * high:.0f}]")  # fmt: skip
+    return f"{rates.mean():.1f} +/- {rates.std():.1f} (n {len(runs)}) {_pooled_cell(runs)}"
 
 
 def _thesis_cell(value: float | None) -> str:
