@@ -30,7 +30,9 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
+from lit_attention.eval.episodes import test_episodes
 from lit_attention.eval.report import aggregate, load_results, markdown_table
 from lit_attention.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
 
@@ -267,10 +269,17 @@ def _repoint(result_path: Path, old: Path, new: Path) -> None:
 
 
 def _evaluate_setting(run_dir: Path, setting: str, filename: str) -> None:
-    """Evaluate a run's best checkpoint under another distractor setting, once."""
+    """Evaluate a run's best checkpoint under another distractor setting, once. A setting that
+    gives the very episodes of the run's own evaluation (``none`` on a dataset without
+    distractors) is not rolled out again: a policy's rollouts are deterministic, so its result
+    is the run's own, copied."""
     if (run_dir / filename).is_file():
         return
     main = json.loads((run_dir / RESULT).read_text())
+    dataset = open_dataset(main["data"], verify=False)
+    if test_episodes(dataset, test_distractors=setting) == test_episodes(dataset):
+        atomic_write_json(run_dir / filename, {**main, "test_distractors": setting})
+        return
     evaluate_checkpoint(
         main["checkpoint"], data=main["data"], test_distractors=setting,
         out=run_dir / filename,

@@ -236,6 +236,33 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert list(cwd.iterdir()) == []
 
 
+def test_a_setting_that_repeats_the_runs_own_episodes_is_copied_not_rolled_out(
+    tmp_path, monkeypatch
+):
+    from dataclasses import replace
+
+    from lit_attention import grid
+    from lit_attention.data.generate import generate_dataset
+    from tests.conftest import TINY
+
+    bare = generate_dataset(replace(TINY, distractors="none", demos=2), tmp_path / "bare")
+    run = tmp_path / "run"
+    run.mkdir()
+    episodes = [{"success": True}, {"success": False}]
+    main_result = {"checkpoint": "best.ckpt", "data": str(bare), "episodes": episodes,
+                   "test_distractors": "dataset"}  # fmt: skip
+    (run / "result.json").write_text(json.dumps(main_result))
+    evaluated = []
+    monkeypatch.setattr(grid, "evaluate_checkpoint", lambda *a, **k: evaluated.append(k))
+    grid._evaluate_setting(run, "none", "result_none.json")  # the same episodes: copied
+    assert json.loads((run / "result_none.json").read_text()) == {
+        **main_result,
+        "test_distractors": "none",
+    }
+    grid._evaluate_setting(run, "random", "result_random.json")  # other episodes: rolled out
+    assert [call["test_distractors"] for call in evaluated] == ["random"]
+
+
 def test_last_checkpoint_follows_the_last_epoch_not_the_best(tiny_dataset, tmp_path):
     import torch
 
