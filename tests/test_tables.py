@@ -189,10 +189,12 @@ def test_every_tables_rows_have_labels_of_their_own():
 def test_a_random_placement_is_a_table_of_its_own(tmp_path):
     placed = {**_generator(), "target_placement": "random"}
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], placed)
-    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    write_report([tmp_path], tmp_path / "out", ["9.1", "9.5"])
     thesis, placed_table = (tmp_path / "out" / "table_9_1.md").read_text().split("## Table")[1:]
     assert "| Full image 128x96 | - |" in thesis
     assert "target placement random" in placed_table and "50.0 +/- 0.0 (n 1)" in placed_table
+    disc = (tmp_path / "out" / "table_9_5.md").read_text()  # no disc run: no random-placement copy
+    assert disc.count("## Table 9.5") == 1 and "thesis's demonstrations" in disc
 
 
 def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path):

@@ -164,6 +164,12 @@ def render_table(
     return "\n".join(lines) + "\n"
 
 
+def filled(spec: TableSpec, records: list[Record], protocol: Protocol) -> bool:
+    """Whether any cell of the table has a run trained under ``protocol``."""
+    return any(cell_records(records, row, column, protocol, spec.metric)
+               for row in spec.rows for column in spec.columns)  # fmt: skip
+
+
 def protocols(records: list[Record]) -> list[Protocol]:
     """The thesis protocol first, then every other one the records were trained under."""
     found = {r.training_protocol for r in records}
@@ -247,6 +253,8 @@ def write_report(
         stem = f"table_{key.replace('.', '_')}"
         sections = []
         for index, protocol in enumerate(protocols(records)):
+            if index and not filled(TABLES[key], records, protocol):
+                continue  # a copy per protocol that trained some row of this table
             text = render_table(TABLES[key], records, protocol)
             figures = _figures(TABLES[key], records, protocol, out / f"{stem}_{index}")
             sections.append(text + "".join(f"\n![{p.stem}]({p.name})\n" for p in figures))
