@@ -273,6 +273,7 @@ THESIS_PROTOCOL = ("bc", 0.0, "fixed")  # behavioural cloning on the thesis's de
 DART_04 = ("bc", 0.4, "fixed")
 DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed")
 RANDOM_PLACEMENT = ("bc", 0.0, "random")
+RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random")
 
 
 @dataclass(frozen=True)
@@ -315,5 +316,7 @@ HEADLINE = (
              _SCENE_1, RANDOM_PLACEMENT, None, _TASKS),
     Headline("Full image 128x96, Scene 1, target placed at random", "full_128x96", _SCENE_1,
              RANDOM_PLACEMENT, None, _TASKS),
+    Headline("CoordConv 32x24, Scene 1, target placed at random, DART 0.4",
+             "attention_coord_32x24", _SCENE_1, RANDOM_PLACEMENT_DART_04, None, _TASKS),
 )  # fmt: skip
 """The README's headline table (``report --readme``): the thesis's figure where it has one."""
