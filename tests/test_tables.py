@@ -107,8 +107,11 @@ def _dsae_run(folder: Path, seed: int, weights: tuple, distance: float) -> None:
     names = ("reconstruction_weight", "slow_weight", "action_weight")
     config = {
         "seed_everything": seed,
-        "model": {"init_args": {"keypoints": 16, **dict(zip(names, weights, strict=True))}},
-        "trainer": {"logger": {"init_args": {"name": "dsae"}}},
+        "model": {
+            "class_path": "lit_attention.models.dsae.DeepSpatialAutoencoder",
+            "init_args": {"keypoints": 16, **dict(zip(names, weights, strict=True))},
+        },
+        "trainer": {"logger": {"init_args": {"name": f"dsae_seed{seed}"}}},  # any name
         "data": {"init_args": {"root": "data/d", "train_fraction": 0.8}},
     }
     (folder / "config.yaml").write_text(yaml.safe_dump(config))

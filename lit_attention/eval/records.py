@@ -43,6 +43,7 @@ class Record:
     training_seconds: float | None = None
     figures: dict[str, float] = field(default_factory=dict)  # validation figures (a DSAE's)
     hyperparameters: dict = field(default_factory=dict)  # the model's init_args, as configured
+    model_class: str | None = None  # the configured class_path
 
     @property
     def training_protocol(self) -> tuple[str, float, str]:
@@ -108,6 +109,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         training_seconds=result.get("training_seconds"),
         figures=dict(result.get("figures") or {}),
         hyperparameters=run.get("hyperparameters", {}),
+        model_class=run.get("model_class"),
     )
 
 
@@ -140,6 +142,7 @@ def _run_description(path: Path, result: dict) -> dict | None:
         "protocol": "bc",
         "train_fraction": data.get("train_fraction", 0.8),
         "hyperparameters": (config.get("model") or {}).get("init_args") or {},
+        "model_class": (config.get("model") or {}).get("class_path"),
     }
 
 

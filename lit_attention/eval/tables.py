@@ -46,6 +46,14 @@ def _measures(record: Record, metric: str | None) -> bool:
     return metric in record.figures if metric else bool(record.outcomes)
 
 
+def _of_row(record: Record, row: Row) -> bool:
+    """Whether the run is of the row's model: its config's name, or its class for a row that
+    names one (a DSAE run is one whatever it was called)."""
+    if row.model_class is not None:
+        return record.model_class == row.model_class
+    return record.model == row.model
+
+
 def _given(record: Record, row: Row) -> bool:
     """Whether the run's model was configured with the row's arguments."""
     arguments = record.hyperparameters
@@ -60,7 +68,7 @@ def cell_records(
     chosen: dict[int | None, Record] = {}
     for record in records:
         if (
-            record.model == row.model
+            _of_row(record, row)
             and _measures(record, metric)
             and _given(record, row)
             and record.scene == column.scene

@@ -29,6 +29,7 @@ class Row:
     label: str
     thesis: tuple[float | None, ...]  # one per column; None where the thesis has none
     where: tuple[tuple[str, object], ...] = ()  # model arguments a run must have been given
+    model_class: str | None = None  # match runs of this class, whatever their name, not model
 
 
 @dataclass(frozen=True)
@@ -128,9 +129,12 @@ TABLE_5_2 = TableSpec(
 )
 
 
+DSAE_CLASS = "lit_attention.models.dsae.DeepSpatialAutoencoder"
+
+
 def _dsae_row(label: str, weights: tuple[float, float, float], thesis: tuple) -> Row:
     names = ("reconstruction_weight", "slow_weight", "action_weight")
-    return Row("dsae", label, thesis, tuple(zip(names, weights, strict=True)))
+    return Row("dsae", label, thesis, tuple(zip(names, weights, strict=True)), DSAE_CLASS)
 
 
 TABLE_6_1 = TableSpec(
