@@ -278,6 +278,7 @@ DART_04 = ("bc", 0.4, "fixed")
 DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed")
 RANDOM_PLACEMENT = ("bc", 0.0, "random")
 RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random")
+RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random")
 
 
 @dataclass(frozen=True)
@@ -322,5 +323,7 @@ HEADLINE = (
              RANDOM_PLACEMENT, None, _TASKS),
     Headline("CoordConv 32x24, Scene 1, target placed at random, DART 0.4",
              "attention_coord_32x24", _SCENE_1, RANDOM_PLACEMENT_DART_04, None, _TASKS),
+    Headline("CoordConv 32x24, Scene 1, target placed at random, DAgger from DART 0.4, warm "
+             "start", "attention_coord_32x24", _SCENE_1, RANDOM_PLACEMENT_DAGGER, None, _TASKS),
 )  # fmt: skip
 """The README's headline table (``report --readme``): the thesis's figure where it has one."""
