@@ -182,32 +182,33 @@ TABLE_7_1 = TableSpec(
 )
 
 
-def _meta_row(model: str, label: str, scale: float, sampler: str, thesis: float) -> Row:
-    return Row(model, f"{label}, scale {scale:g}, {sampler}", (thesis,),
-               (("scale", scale), ("sampler", sampler)))  # fmt: skip
-
-
+META_STN_VARIANTS = {  # configs/meta_stn.yaml and the configs/meta/ files after it
+    "meta_stn": "MetaSTN",
+    "meta_stn_dsae": "MetaSTN + DSAE features",
+    "meta_stn_dsae_guided": "MetaSTN + DSAE + guided init",
+    "meta_stn_dsae_anneal": "MetaSTN + DSAE + scale annealing",
+}
+TABLE_8_1_FIGURES = (  # (config, scale, sampler, thesis (a): after meta-learning)
+    ("meta_stn", 0.5, "linearised", 27.0),
+    ("meta_stn_dsae", 0.5, "linearised", 49.67),
+    ("meta_stn_dsae_guided", 0.5, "linearised", 68.67),
+    ("meta_stn_dsae_anneal", 0.5, "linearised", 29.0),
+    ("meta_stn", 0.25, "linearised", 11.67),
+    ("meta_stn_dsae", 0.25, "linearised", 21.67),
+    ("meta_stn_dsae_guided", 0.25, "bilinear", 27.33),
+    ("meta_stn_dsae_guided", 0.25, "linearised", 35.0),
+    ("meta_stn_dsae_anneal", 0.25, "bilinear", 9.33),
+    ("meta_stn_dsae_anneal", 0.25, "linearised", 15.0),
+)
 TABLE_8_1 = TableSpec(
     "8.1",
     "Table 8.1: MetaSTN controllers just after meta-learning (the thesis's (a) figures), "
     "success rate (%) on Scene 1",
     SCENE_1,
-    (
-        _meta_row("meta_stn", "MetaSTN", 0.5, "linearised", 27.0),
-        _meta_row("meta_stn_dsae", "MetaSTN + DSAE features", 0.5, "linearised", 49.67),
-        _meta_row("meta_stn_dsae_guided", "MetaSTN + DSAE + guided init", 0.5, "linearised",
-                  68.67),
-        _meta_row("meta_stn_dsae_anneal", "MetaSTN + DSAE + scale annealing", 0.5, "linearised",
-                  29.0),
-        _meta_row("meta_stn", "MetaSTN", 0.25, "linearised", 11.67),
-        _meta_row("meta_stn_dsae", "MetaSTN + DSAE features", 0.25, "linearised", 21.67),
-        _meta_row("meta_stn_dsae_guided", "MetaSTN + DSAE + guided init", 0.25, "bilinear", 27.33),
-        _meta_row("meta_stn_dsae_guided", "MetaSTN + DSAE + guided init", 0.25, "linearised",
-                  35.0),
-        _meta_row("meta_stn_dsae_anneal", "MetaSTN + DSAE + scale annealing", 0.25, "bilinear",
-                  9.33),
-        _meta_row("meta_stn_dsae_anneal", "MetaSTN + DSAE + scale annealing", 0.25, "linearised",
-                  15.0),
+    tuple(
+        Row(model, f"{META_STN_VARIANTS[model]}, scale {scale:g}, {sampler}", (thesis,),
+            (("scale", scale), ("sampler", sampler)))
+        for model, scale, sampler, thesis in TABLE_8_1_FIGURES
     ),
     None,
 )  # fmt: skip
