@@ -30,6 +30,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
+from lit_attention.config_errors import explain
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import test_episodes
@@ -246,8 +247,9 @@ def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log)
                                   "a RolloutEvaluation callback")  # fmt: skip
         summary = cli.test_best(partial / RESULT)
     except Exception as error:  # any failure of one run stops the grid with its name
-        reason = (str(error).strip().splitlines() or [type(error).__name__])[0]
-        raise ExperimentError(f"training {label} failed ({reason}); see {partial}") from error
+        reason = explain(error) or (str(error).strip().splitlines() or [type(error).__name__])[0]
+        where = f"; see {partial}" if partial.exists() else ""  # a bad config writes nothing
+        raise ExperimentError(f"training {label} failed ({reason}){where}") from error
     if run_dir.exists():
         shutil.rmtree(run_dir)
     os.replace(partial, run_dir)  # the paths printed from here on are the final ones

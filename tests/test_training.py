@@ -236,6 +236,20 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert list(cwd.iterdir()) == []
 
 
+def test_reproduce_names_an_unknown_key_and_points_at_nothing_missing(
+    tiny_dataset, tmp_path, capsys
+):
+    override = tiny_override(tiny_dataset, tmp_path)
+    out = tmp_path / "results"
+    args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
+            "--override", str(override), "--seeds", "0", "--out", str(out),
+            "--", "--model.test_episode", "2"]  # fmt: skip
+    assert main(args) != 0
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "failed (unknown key 'HardAttentionPolicy.test_episode'" in line, line
+    assert "see " not in line  # the run's folder was never made
+
+
 def test_a_setting_that_repeats_the_runs_own_episodes_is_copied_not_rolled_out(
     tmp_path, monkeypatch
 ):
