@@ -180,6 +180,20 @@ def test_table_8_1_tells_the_scales_of_one_config_apart(tmp_path):
     assert "| MetaSTN, scale 0.25, linearised | 50.0 +/- 0.0 (n 1) 1/2 [9, 91] |" in lines
 
 
+def test_table_9_5_tells_the_retrained_transformers_scales_apart(tmp_path):
+    disc = _generator("disc_insertion", "none")
+    for folder, scale, wins in (("half", 0.5, [True, True]), ("quarter", 0.25, [False, True])):
+        path = write_run(tmp_path / folder, "meta_stn_retrained", 0, wins, disc)
+        stn = {"scale": scale, "localisation": "dsae", "guide_keypoint": 3}  # from its checkpoint
+        (path.parent / "hparams.yaml").write_text(yaml.safe_dump({"lr": 1e-4, "stn": stn}))
+    write_report([tmp_path], tmp_path / "out", ["9.5"])
+    lines = (tmp_path / "out" / "table_9_5.md").read_text().splitlines()
+    half = next(line for line in lines if "scale 0.5, retrained" in line)
+    quarter = next(line for line in lines if "scale 0.25, retrained" in line)
+    assert "| 100.0 +/- 0.0 (n 1) 2/2 [34, 100] | - |" in half
+    assert "| 50.0 +/- 0.0 (n 1) 1/2 [9, 91] | - |" in quarter
+
+
 def test_every_tables_rows_have_labels_of_their_own():
     from lit_attention.eval.thesis_tables import TABLES
 

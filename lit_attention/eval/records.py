@@ -141,9 +141,25 @@ def _run_description(path: Path, result: dict) -> dict | None:
         "seed": config.get("seed_everything"),
         "protocol": "bc",
         "train_fraction": data.get("train_fraction", 0.8),
-        "hyperparameters": (config.get("model") or {}).get("init_args") or {},
+        "hyperparameters": {
+            **((config.get("model") or {}).get("init_args") or {}),
+            **_inherited_hyperparameters(path.parent),
+        },
         "model_class": (config.get("model") or {}).get("class_path"),
     }
+
+
+INHERITED = ("stn",)
+"""Hyperparameters a model takes from the checkpoint it builds on rather than from its config
+(MetaSTN's retraining stage: the transformer's, scale included), read from ``hparams.yaml``."""
+
+
+def _inherited_hyperparameters(run: Path) -> dict:
+    hparams = run / "hparams.yaml"
+    if not hparams.is_file():
+        return {}
+    saved = yaml.safe_load(hparams.read_text()) or {}
+    return {key: saved[key] for key in INHERITED if isinstance(saved.get(key), dict)}
 
 
 def _training_from_manifest(

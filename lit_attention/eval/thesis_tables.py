@@ -230,6 +230,20 @@ TABLE_9_5 = TableSpec(
         Row("attention_coord_32x24", "Attention Coord 32x24", (83.0, 82.33, 94.0, 93.67)),
         Row("keypoint_controller", "Spatial keypoint controller", (85.67, 53.67, 96.0, 91.33)),
         Row("soft_context", "Recurrent weighted context vectors", (86.0, 72.33, 88.33, 83.67)),
+        # The thesis's row label is lost in its text; its figures sit where table 9.1 has
+        # "+ DSAE + Guide (64x48) R", so it is read as that row.
+        Row(
+            "meta_stn_retrained",
+            "MetaSTN + DSAE + guided, scale 0.5, retrained (R)",
+            (76.67, 62.67, 82.0, 82.0),
+            (("stn.scale", 0.5), ("stn.localisation", "dsae")),
+        ),
+        Row(
+            "meta_stn_retrained",
+            "MetaSTN + DSAE + guided, scale 0.25, retrained (R)",
+            (53.0, 42.33, 61.67, 61.0),
+            (("stn.scale", 0.25), ("stn.localisation", "dsae")),
+        ),
     ),
     "full_128x96",
 )
