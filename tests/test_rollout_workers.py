@@ -219,3 +219,16 @@ def test_a_recurrent_policy_keeps_one_state_per_episode_in_the_workers(episodes)
     assert pooled == inline  # each episode starts from a cleared state, wherever it runs
     alone = evaluate_policy(policy, TASK, episodes[2:3], workers=1)
     assert alone[0] == inline[2]  # and carries nothing over from the episode before
+
+
+def test_an_episode_bar_in_a_log_redraws_seldom(capsys):
+    import time
+
+    from lit_attention.eval.progress import episode_bar
+
+    advance = episode_bar("episodes")(40)
+    for _ in range(40):  # 0.6 s: a terminal's bar would redraw about six times
+        time.sleep(0.015)
+        advance(1)
+    drawn = capsys.readouterr().err.count("episodes:")  # stderr is a file here, not a terminal
+    assert 1 < drawn <= 3  # the start and the finish, not one line per episode

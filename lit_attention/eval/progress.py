@@ -2,7 +2,11 @@
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Callable
+
+LOG_INTERVAL_S = 30.0
+"""How often a bar redraws when stderr is a file (a log), not a terminal."""
 
 Advance = Callable[[int], None]
 """Called with the number of episodes just finished."""
@@ -16,7 +20,9 @@ def episode_bar(desc: str, disable: bool = False, leave: bool = True) -> StartBa
     def start(total: int) -> Advance:
         from tqdm import tqdm
 
-        bar = tqdm(total=total, unit="episode", desc=desc, disable=disable, leave=leave)
+        interval = 0.1 if sys.stderr.isatty() else LOG_INTERVAL_S  # a log keeps a few lines
+        bar = tqdm(total=total, unit="episode", desc=desc, disable=disable, leave=leave,
+                   mininterval=interval)  # fmt: skip
 
         def advance(count: int) -> None:
             bar.update(count)
