@@ -21,6 +21,10 @@ RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json sum
 RANDOMISED = "random"  # the distractor mode of the thesis's "with distractors" (chapter 9)
 
 
+MISSING = object()
+"""What :meth:`Record.hyperparameter` returns for an argument the run was not given."""
+
+
 @dataclass(frozen=True)
 class Record:
     """One evaluation: its model (the config's name), seed, training and test settings."""
@@ -44,6 +48,16 @@ class Record:
     figures: dict[str, float] = field(default_factory=dict)  # validation figures (a DSAE's)
     hyperparameters: dict = field(default_factory=dict)  # the model's init_args, as configured
     model_class: str | None = None  # the configured class_path
+
+    def hyperparameter(self, name: str) -> object:
+        """A model argument of the run, ``MISSING`` where it has none; a dotted name reaches
+        into a nested one (``stn.scale``)."""
+        value: object = self.hyperparameters
+        for part in name.split("."):
+            if not isinstance(value, dict) or part not in value:
+                return MISSING
+            value = value[part]
+        return value
 
     @property
     def training_protocol(self) -> tuple[str, float, str]:

@@ -55,20 +55,8 @@ def _of_row(record: Record, row: Row) -> bool:
 
 
 def _given(record: Record, row: Row) -> bool:
-    """Whether the run's model was configured with the row's arguments (a dotted name reaches
-    into a nested one: ``stn.scale``)."""
-    return all(_argument(record.hyperparameters, name) == value for name, value in row.where)
-
-
-_MISSING = object()
-
-
-def _argument(arguments: dict, name: str) -> object:
-    for part in name.split("."):
-        if not isinstance(arguments, dict) or part not in arguments:
-            return _MISSING
-        arguments = arguments[part]
-    return arguments
+    """Whether the run's model was configured with the row's arguments."""
+    return all(record.hyperparameter(name) == value for name, value in row.where)
 
 
 def cell_records(
