@@ -17,7 +17,7 @@ import sys
 from collections.abc import Sequence
 
 from lit_attention import commands
-from lit_attention.config_errors import LIGHTNING_COMMANDS
+from lit_attention.config_errors import LIGHTNING_COMMANDS, config_error_line, one_line
 from lit_attention.data.generate import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
@@ -268,7 +268,7 @@ def _run_lightning(args: Sequence[str] | None) -> int:
 
         cli_main(None if args is None else list(args))
     except errors as error:
-        print(f"error: {commands.config_error_line(error)}", file=sys.stderr)
+        print(f"error: {config_error_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("error: interrupted; continue with --ckpt_path RUN/checkpoints/last.ckpt",
@@ -297,7 +297,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         _silence_stdout()
         return 0
     except commands.user_errors() as error:
-        print(f"error: {commands.one_line(error)}", file=sys.stderr)
+        print(f"error: {one_line(error)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         again = "--resume" if args.command == "generate" else "the same command"

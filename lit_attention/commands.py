@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lit_attention.config_errors import UsageError
+from lit_attention.config_errors import UsageError, config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import (
     GenerationConfig,
@@ -189,18 +189,6 @@ def rl_crop(args: argparse.Namespace) -> int:
     return 0
 
 
-def one_line(error: BaseException) -> str:
-    """The line of an error message that names the problem.
-
-    jsonargparse wraps a constructor's ``ValueError`` in a report over every type of a Union
-    ("Does not validate against any of the Union subtypes ... - <ours> - Expected NoneType");
-    the constructor's own message is the useful one.
-    """
-    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
-    causes = [line[2:] for line in lines if line.startswith("- ") and "NoneType" not in line]
-    return causes[0] if causes else (lines[0] if lines else type(error).__name__)
-
-
 def user_errors() -> tuple[type[BaseException], ...]:
     """What every command reports as one ``error:`` line (exit 2) instead of a traceback:
     bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
@@ -216,10 +204,3 @@ def lightning_errors() -> tuple[type[BaseException], ...]:
     from lightning.fabric.utilities.exceptions import MisconfigurationException
 
     return (*user_errors(), ArgumentError, MisconfigurationException)
-
-
-def config_error_line(error: BaseException) -> str:
-    """One line for a LightningCLI error; an unknown key gets the nearest valid one."""
-    from lit_attention.config_errors import explain
-
-    return explain(error) or one_line(error)

@@ -71,3 +71,20 @@ def explain(error: BaseException) -> str | None:
         types = [t for t in re.findall(r"<class '([\w.]+)'>", subtypes) if t != "NoneType"]
         return f"{key}: expected {' or '.join(types)}, got {given.strip()!r}"
     return None
+
+
+def one_line(error: BaseException) -> str:
+    """The line of an error message that names the problem.
+
+    jsonargparse wraps a constructor's ``ValueError`` in a report over every type of a Union
+    ("Does not validate against any of the Union subtypes ... - <ours> - Expected NoneType");
+    the constructor's own message is the useful one.
+    """
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    causes = [line[2:] for line in lines if line.startswith("- ") and "NoneType" not in line]
+    return causes[0] if causes else (lines[0] if lines else type(error).__name__)
+
+
+def config_error_line(error: BaseException) -> str:
+    """One line for a LightningCLI error; an unknown key gets the nearest valid one."""
+    return explain(error) or one_line(error)

@@ -30,7 +30,7 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from lit_attention.config_errors import explain
+from lit_attention.config_errors import config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import test_episodes
@@ -247,7 +247,7 @@ def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log)
                                   "a RolloutEvaluation callback")  # fmt: skip
         summary = cli.test_best(partial / RESULT)
     except Exception as error:  # any failure of one run stops the grid with its name
-        reason = explain(error) or (str(error).strip().splitlines() or [type(error).__name__])[0]
+        reason = config_error_line(error)
         where = f"; see {partial}" if partial.exists() else ""  # a bad config writes nothing
         raise ExperimentError(f"training {label} failed ({reason}){where}") from error
     if run_dir.exists():
