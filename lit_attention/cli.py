@@ -21,7 +21,7 @@ from lit_attention.config_errors import LIGHTNING_COMMANDS, config_error_line, o
 from lit_attention.data.generate import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
-from lit_attention.eval.thesis_tables import TABLES as THESIS_TABLES
+from lit_attention.eval.thesis_tables import REPORT_TABLES
 from lit_attention.sim import disc_insertion
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
@@ -158,7 +158,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.add_argument("--out", default="docs/results", help="the tables' Markdown goes here")
     report.add_argument(
         "--table", action="append", dest="tables",
-        help=f"a table to render (repeatable; default all: {', '.join(THESIS_TABLES)})",
+        help=f"a table to render (repeatable; default all: {', '.join(REPORT_TABLES)})",
     )  # fmt: skip
     report.add_argument(
         "--data-root", help="where the results' relative dataset paths start (default: here)"

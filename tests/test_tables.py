@@ -260,6 +260,7 @@ def test_bad_report_input_is_one_error_line(tmp_path, capsys):
     assert (
         len(error) == 1
         and "unknown table '9.9'; choose from 5.1, 5.2, 6.1, 6.2, 7.1, 8.1, 9.1" in error[0]
+        and error[0].endswith("9.5, 9.6")
     )
     assert not (tmp_path / "o").exists()
 
@@ -315,7 +316,9 @@ def test_table_9_6_reports_the_measured_costs_beside_the_thesis(tmp_path):
         result = json.loads(path.read_text())
         result.update(parameters=128_000, inference_ms=1.5, training_seconds=60 * minutes)
         path.write_text(json.dumps(result))
-    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    write_report([tmp_path], tmp_path / "out", ["9.6"])  # the costs alone, as --table 9.6
+    assert not (tmp_path / "out" / "table_9_1.md").exists()
+    assert "(table_9_6.md)" in (tmp_path / "out" / "index.md").read_text()
     text = (tmp_path / "out" / "table_9_6.md").read_text()
     assert "| Attention Coord 32x24 | 2 | 3.0 | 1.50 | 128,000 | 2 | 4 | 128K |" in text
     assert "| Full image 128x96 | 0 | - | - | - | 7 | 6 | 266K |" in text  # not run here

@@ -286,6 +286,9 @@ TABLES: dict[str, TableSpec] = {
         TABLE_9_5,
     )
 }  # fmt: skip
+COSTS_TABLE = "9.6"  # parameters and times, one row per model: rendered apart from TABLES
+REPORT_TABLES = (*TABLES, COSTS_TABLE)
+"""Every table `report --table` can name."""
 
 
 THESIS_PROTOCOL = ("bc", 0.0, "fixed")  # behavioural cloning on the thesis's demonstrations
