@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from lit_attention.cli import main
@@ -185,7 +186,17 @@ def test_table_9_5_tells_the_retrained_transformers_scales_apart(tmp_path):
     for folder, scale, wins in (("half", 0.5, [True, True]), ("quarter", 0.25, [False, True])):
         path = write_run(tmp_path / folder, "meta_stn_retrained", 0, wins, disc)
         stn = {"scale": scale, "localisation": "dsae", "guide_keypoint": 3}  # from its checkpoint
-        (path.parent / "hparams.yaml").write_text(yaml.safe_dump({"lr": 1e-4, "stn": stn}))
+        if folder == "half":  # a resumed fit: hparams.yaml holds what it inherited
+            (path.parent / "hparams.yaml").write_text(yaml.safe_dump({"lr": 1e-4, "stn": stn}))
+            continue
+        # A fresh fit: hparams.yaml holds the constructor's None; only the checkpoint has it.
+        (path.parent / "hparams.yaml").write_text(yaml.safe_dump({"lr": 1e-4, "stn": None}))
+        checkpoint = path.parent / "checkpoints" / "best-epoch=3.ckpt"
+        checkpoint.parent.mkdir()
+        torch.save({"hyper_parameters": {"lr": 1e-4, "stn": stn}}, checkpoint)
+        result = json.loads(path.read_text())
+        result["checkpoint"] = str(checkpoint.relative_to(tmp_path))  # as run from tmp_path
+        path.write_text(json.dumps(result))
     write_report([tmp_path], tmp_path / "out", ["9.5"])
     lines = (tmp_path / "out" / "table_9_5.md").read_text().splitlines()
     half = next(line for line in lines if "scale 0.5, retrained" in line)

@@ -17,6 +17,8 @@ from pathlib import Path
 
 import yaml
 
+from lit_attention.checkpoints import init_kwargs, read_checkpoint
+
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
 RANDOMISED = "random"  # the distractor mode of the thesis's "with distractors" (chapter 9)
 
@@ -157,7 +159,7 @@ def _run_description(path: Path, result: dict) -> dict | None:
         "train_fraction": data.get("train_fraction", 0.8),
         "hyperparameters": {
             **((config.get("model") or {}).get("init_args") or {}),
-            **_inherited_hyperparameters(path.parent),
+            **_inherited_hyperparameters(path, result),
         },
         "model_class": (config.get("model") or {}).get("class_path"),
     }
@@ -165,15 +167,30 @@ def _run_description(path: Path, result: dict) -> dict | None:
 
 INHERITED = ("stn",)
 """Hyperparameters a model takes from the checkpoint it builds on rather than from its config
-(MetaSTN's retraining stage: the transformer's, scale included), read from ``hparams.yaml``."""
+(MetaSTN's retraining stage: the transformer's, scale included). ``hparams.yaml`` holds them
+only for a resumed fit; otherwise they are read from the result's own checkpoint."""
 
 
-def _inherited_hyperparameters(run: Path) -> dict:
-    hparams = run / "hparams.yaml"
-    if not hparams.is_file():
-        return {}
-    saved = yaml.safe_load(hparams.read_text()) or {}
-    return {key: saved[key] for key in INHERITED if isinstance(saved.get(key), dict)}
+def _inherited_hyperparameters(path: Path, result: dict) -> dict:
+    hparams = path.parent / "hparams.yaml"
+    saved = (yaml.safe_load(hparams.read_text()) or {}) if hparams.is_file() else {}
+    found = {key: saved[key] for key in INHERITED if isinstance(saved.get(key), dict)}
+    if all(key in found or key not in saved for key in INHERITED):
+        return found  # nothing inherited, or all of it already in hparams.yaml
+    checkpoint = _result_checkpoint(path, result)
+    recorded = init_kwargs(read_checkpoint(checkpoint)) if checkpoint else {}
+    return found | {key: recorded[key] for key in INHERITED if isinstance(recorded.get(key), dict)}
+
+
+def _result_checkpoint(path: Path, result: dict) -> Path | None:
+    """The checkpoint a result evaluated: as it names it (relative to the folder the run was
+    started from, a folder above the result) or, moved with its run, beside the result."""
+    if not result.get("checkpoint"):
+        return None
+    named = Path(result["checkpoint"])
+    candidates = [named] if named.is_absolute() else [base / named for base in path.parents]
+    candidates += [path.parent / "checkpoints" / named.name]
+    return next((candidate for candidate in candidates if candidate.is_file()), None)
 
 
 def _training_from_manifest(
