@@ -225,6 +225,15 @@ def test_a_random_placement_is_a_table_of_its_own(tmp_path):
     assert disc.count("## Table 9.5") == 1 and "thesis's demonstrations" in disc
 
 
+def test_a_supersampled_render_is_a_table_of_its_own(tmp_path):
+    write_run(tmp_path / "a", "full_128x96", 0, [True, False], {**_generator(), "supersample": 5})
+    write_run(tmp_path / "b", "full_128x96", 0, [True, True], {**_generator(), "supersample": 1})
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    thesis, rendered = (tmp_path / "out" / "table_9_1.md").read_text().split("## Table")[1:]
+    assert "| Full image 128x96 | 100.0 +/- 0.0 (n 1)" in thesis
+    assert "rendered at 5x and area-resized" in rendered and "50.0 +/- 0.0 (n 1)" in rendered
+
+
 def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path):
     random = _generator(distractors="random")
     write_run(tmp_path / "a", "full_128x96", 0, [True, False], random)  # table 9.3

@@ -50,6 +50,7 @@ class Record:
     figures: dict[str, float] = field(default_factory=dict)  # validation figures (a DSAE's)
     hyperparameters: dict = field(default_factory=dict)  # the model's init_args, as configured
     model_class: str | None = None  # the configured class_path
+    supersample: int = 1  # the training images' render oversampling (`generate --supersample`)
 
     def hyperparameter(self, name: str) -> object:
         """A model argument of the run, ``MISSING`` where it has none; a dotted name reaches
@@ -62,9 +63,10 @@ class Record:
         return value
 
     @property
-    def training_protocol(self) -> tuple[str, float, str]:
-        """How its training data came: fit or DAgger variant, DART noise, target placement."""
-        return (self.protocol, self.expert_noise, self.target_placement)
+    def training_protocol(self) -> tuple[str, float, str, int]:
+        """How its training data came: fit or DAgger variant, DART noise, target placement,
+        render supersampling."""
+        return (self.protocol, self.expert_noise, self.target_placement, self.supersample)
 
     @property
     def randomised_training(self) -> bool:
@@ -126,6 +128,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         figures=dict(result.get("figures") or {}),
         hyperparameters=run.get("hyperparameters", {}),
         model_class=run.get("model_class"),
+        supersample=int(generator.get("supersample", 1)),
     )
 
 

@@ -40,7 +40,7 @@ HEADLINE_BLOCK = ("<!-- report: headline -->", "<!-- /report: headline -->")
 """The markers of the block that ``report --readme FILE`` replaces with the headline table."""
 
 
-Protocol = tuple[str, float, str]  # a Record's training_protocol
+Protocol = tuple[str, float, str, int]  # a Record's training_protocol
 
 
 def _measures(record: Record, metric: str | None) -> bool:
@@ -133,10 +133,10 @@ def _paired_line(row: Row, reference: Row, column: Column, pairs) -> str:
 
 
 def protocol_name(protocol: Protocol) -> str:
-    kind, noise, placement = protocol
+    kind, noise, placement, supersample = protocol
     data = "the thesis's demonstrations" if noise == 0 else f"DART {noise:g} demonstrations"
-    if placement != "fixed":
-        data += f", target placement {placement}"
+    data += f", target placement {placement}" if placement != "fixed" else ""
+    data += f", rendered at {supersample}x and area-resized" if supersample != 1 else ""
     if kind == "bc":
         return f"behavioural cloning on {data}"
     return kind.replace("dagger", "DAgger", 1) + f" from {data}"
@@ -182,7 +182,7 @@ def filled(spec: TableSpec, records: list[Record], protocol: Protocol) -> bool:
 def protocols(records: list[Record]) -> list[Protocol]:
     """The thesis protocol first, then every other one the records were trained under."""
     found = {r.training_protocol for r in records}
-    return sorted(found | {THESIS_PROTOCOL}, key=lambda p: (p[2] != "fixed", p))
+    return sorted(found | {THESIS_PROTOCOL}, key=lambda p: (p[2] != "fixed", p[3] != 1, p))
 
 
 def render_headline(records: list[Record], base: Path = PROJECT_ROOT) -> str:

@@ -291,12 +291,12 @@ REPORT_TABLES = (*TABLES, COSTS_TABLE)
 """Every table `report --table` can name."""
 
 
-THESIS_PROTOCOL = ("bc", 0.0, "fixed")  # behavioural cloning on the thesis's demonstrations
-DART_04 = ("bc", 0.4, "fixed")
-DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed")
-RANDOM_PLACEMENT = ("bc", 0.0, "random")
-RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random")
-RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random")
+THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1)  # behavioural cloning on the thesis's demonstrations
+DART_04 = ("bc", 0.4, "fixed", 1)
+DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1)
+RANDOM_PLACEMENT = ("bc", 0.0, "random", 1)
+RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random", 1)
+RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random", 1)
 
 
 @dataclass(frozen=True)
@@ -306,7 +306,7 @@ class Headline:
     label: str
     model: str
     column: Column
-    protocol: tuple[str, float, str]  # a Record's training_protocol
+    protocol: tuple[str, float, str, int]  # a Record's training_protocol
     thesis: float | None
     page: str  # the documentation page that discusses it (from the repository's root)
 
