@@ -178,21 +178,26 @@ def _inherited_hyperparameters(path: Path, result: dict) -> dict:
     hparams = path.parent / "hparams.yaml"
     saved = (yaml.safe_load(hparams.read_text()) or {}) if hparams.is_file() else {}
     found = {key: saved[key] for key in INHERITED if isinstance(saved.get(key), dict)}
-    if all(key in found or key not in saved for key in INHERITED):
+    if not [key for key in INHERITED if key in saved and key not in found]:
         return found  # nothing inherited, or all of it already in hparams.yaml
     checkpoint = _result_checkpoint(path, result)
     recorded = init_kwargs(read_checkpoint(checkpoint)) if checkpoint else {}
     return found | {key: recorded[key] for key in INHERITED if isinstance(recorded.get(key), dict)}
 
 
+def _named_places(named: Path, path: Path) -> list[Path]:
+    """Where a path that the result at ``path`` names may be: under each folder above it (the
+    run was started from one of them), then as it stands."""
+    return [base / named for base in path.parents] + [named]
+
+
 def _result_checkpoint(path: Path, result: dict) -> Path | None:
-    """The checkpoint a result evaluated: as it names it (relative to the folder the run was
-    started from, a folder above the result) or, moved with its run, beside the result."""
+    """The checkpoint a result evaluated, where it names it or, moved with its run, beside
+    the result."""
     if not result.get("checkpoint"):
         return None
     named = Path(result["checkpoint"])
-    candidates = [named] if named.is_absolute() else [base / named for base in path.parents]
-    candidates += [path.parent / "checkpoints" / named.name]
+    candidates = _named_places(named, path) + [path.parent / "checkpoints" / named.name]
     return next((candidate for candidate in candidates if candidate.is_file()), None)
 
 
@@ -205,9 +210,7 @@ def _training_from_manifest(
     if run is None:
         return None
     root = Path(result["data"])
-    bases = [data_root] if data_root else []
-    bases += [] if root.is_absolute() else list(path.parents)
-    for candidate in [base / root for base in bases] + [root]:
+    for candidate in ([data_root / root] if data_root else []) + _named_places(root, path):
         if (candidate / "manifest.json").is_file():
             generator = json.loads((candidate / "manifest.json").read_text())["generator"]
             return {"generator": generator, "train_fraction": run.get("train_fraction", 0.8)}
