@@ -27,6 +27,8 @@ def write_run(
     test_distractors: str = "dataset",
     name: str = "result.json",
     with_training: bool = True,
+    data: str = "data/d",
+    starts: list[float] | None = None,
 ) -> Path:
     """A run folder as a grid cell leaves it: its config.yaml and one result file."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -36,12 +38,15 @@ def write_run(
         "data": {"init_args": {"root": "data/d", "train_fraction": 0.8}},
     }
     (folder / "config.yaml").write_text(yaml.safe_dump(config))
+    episodes = [{"success": w} for w in wins]
+    for episode, yaw in zip(episodes, starts or [], strict=False):
+        episode |= {"start_yaw": yaw, "distances": [0.5 + yaw, 0.01]}
     result = {
-        "data": "data/d",
+        "data": data,
         "test_seed": None,
         "test_distractors": test_distractors,
         "success_rate": sum(wins) / len(wins),
-        "episodes": [{"success": w} for w in wins],
+        "episodes": episodes,
     }
     if with_training:
         result["training"] = {"train_fraction": 0.8, "generator": generator or _generator()}
@@ -79,6 +84,30 @@ def test_rows_on_the_same_trajectories_get_a_paired_test(tmp_path):
         in (paired[0])
     )
     assert "(significant at 0.05)" in paired[0]
+
+
+def test_results_pair_by_their_episodes_starts_not_by_where_their_data_lay(tmp_path):
+    """Copies of one dataset on two machines give the same test episodes: they pair. Other
+    starts under the same path do not."""
+    crop, full = [True] * 9 + [False], [False] * 9 + [True]
+    starts = [0.1 * i for i in range(10)]
+    write_run(tmp_path / "a/c", "attention_coord_32x24", 0, crop, data="/m1/d", starts=starts)
+    write_run(tmp_path / "a/f", "full_128x96", 0, full, data="/m2/d", starts=starts)
+    write_run(tmp_path / "b/c", "attention_coord_32x24", 0, crop, data="/m1/d", starts=starts)
+    moved = [s + 0.5 for s in starts]
+    write_run(tmp_path / "b/f", "full_128x96", 0, full, data="/m1/d", starts=moved)
+    for folder in ("a", "b"):
+        write_report([tmp_path / folder], tmp_path / folder / "out", ["9.1"])
+    paired = {
+        folder: [
+            line
+            for line in (tmp_path / folder / "out" / "table_9_1.md").read_text().splitlines()
+            if "McNemar" in line
+        ]
+        for folder in ("a", "b")
+    }
+    assert len(paired["a"]) == 1 and "+80.0 points over 10" in paired["a"][0]
+    assert paired["b"] == []
 
 
 def test_chapter_tables_hold_their_families_against_their_own_reference(tmp_path):
@@ -317,6 +346,26 @@ def test_a_dagger_run_is_a_table_of_its_own(tmp_path):
     dagger = text.split("## Table 9.1")[-1]
     assert dagger.startswith(": trained without distractors, tested without (DAgger from DART 0.4")
     assert "| Attention Coord 32x24 | 75.0 +/- 0.0 (n 1) 3/4" in dagger
+
+
+def test_a_dagger_round_0_evaluation_is_a_fit_on_the_base_dataset(tmp_path):
+    """``evaluate --out DIR/rounds/round_0/result.json``: round 0 trained as ``fit`` does, so
+    it fills the behavioural-cloning table; a later round's evaluation is no protocol's."""
+    run = tmp_path / "dagger_s1"
+    definition = {"configs": ["configs/attention_coord_64x48.yaml"],
+                  "fit_args": ["--data.root", "data/d", "--seed_everything", "1"]}  # fmt: skip
+    for round_ in (0, 1):
+        folder = run / "rounds" / f"round_{round_}"
+        folder.mkdir(parents=True)
+        (folder / "config.yaml").write_text(yaml.safe_dump({"seed_everything": 1}))
+        result = {"data": "data/d", "test_seed": None, "test_distractors": "dataset",
+                  "episodes": [{"success": True}, {"success": False}],
+                  "training": {"train_fraction": 0.8, "generator": _generator()}}  # fmt: skip
+        (folder / "result.json").write_text(json.dumps(result))
+    (run / "rounds.json").write_text(json.dumps({"definition": definition, "rounds": []}))
+    (record,), skipped = load_records([tmp_path])
+    assert (record.model, record.seed, record.protocol) == ("attention_coord_64x48", 1, "bc")
+    assert record.path.parent.name == "round_0" and [p.parent.name for p in skipped] == ["round_1"]
 
 
 def test_figures_are_drawn_for_the_filled_columns_and_linked(tmp_path):

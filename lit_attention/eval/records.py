@@ -10,6 +10,7 @@ seed in its ``rounds.json``.
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -107,6 +108,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         return None
     generator = training["generator"]
     tested = result.get("test_distractors", "dataset")
+    test_distractors = generator["distractors"] if tested == "dataset" else tested
     episodes = result.get("episodes", [])
     return Record(
         path=path,
@@ -114,12 +116,12 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
         seed=run["seed"],
         scene=generator["scene"],
         train_distractors=generator["distractors"],
-        test_distractors=generator["distractors"] if tested == "dataset" else tested,
+        test_distractors=test_distractors,
         train_fraction=float(training.get("train_fraction") or run.get("train_fraction") or 0.8),
         expert_noise=float(generator.get("expert_noise", 0.0)),
         target_placement=generator.get("target_placement", "fixed"),
         protocol=run["protocol"],
-        trajectories=f"{result['data']}|{result.get('test_seed')}|{tested}",
+        trajectories=_test_episodes_key(result, generator["scene"], test_distractors),
         outcomes=tuple(bool(e["success"]) for e in episodes),
         final_distances=tuple(float(e.get("final_distance", "nan")) for e in episodes),
         parameters=result.get("parameters"),
@@ -132,21 +134,44 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
     )
 
 
+START_DECIMALS = 4  # 0.1 mm and 1e-4 rad: a start's identity, not its last float bits
+
+
+def _test_episodes_key(result: dict, scene: str, tested: str) -> str:
+    """What the test episodes were, not where their dataset lay: the scene, the test seed and
+    distractor mode, and every episode's start (its yaw and first distance to the target
+    point), so that results read from copies of one dataset, or written on other machines,
+    pair. A result whose episodes do not record their starts falls back to its dataset path."""
+    episodes = result.get("episodes", [])
+    if episodes and all("start_yaw" in e and e.get("distances") for e in episodes):
+        starts = [
+            (round(e["start_yaw"], START_DECIMALS), round(e["distances"][0], START_DECIMALS))
+            for e in episodes
+        ]
+        where = hashlib.sha256(repr(starts).encode()).hexdigest()[:16]
+    else:
+        where = result["data"]
+    return f"{scene}|{where}|{result.get('test_seed')}|{tested}"
+
+
 def _run_description(path: Path, result: dict) -> dict | None:
     """Model, seed and protocol from the run's ``config.yaml`` (a fit or a grid cell) or its
     ``rounds.json`` (DAgger)."""
     rounds = path.parent / "rounds.json"
     if "rounds" in result and rounds.is_file():
-        definition = json.loads(rounds.read_text())["definition"]
-        args = definition["fit_args"]
-        seed = (
-            int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
-        )
+        model, seed, definition = _dagger_definition(rounds)
         variant = ["dagger"] + (["warm start"] if definition.get("warm_start") else [])
         variant += [f"beta {definition['beta']:g}"] if definition.get("beta") else []
-        model = Path(definition["configs"][0]).stem
         return {"model": model, "seed": seed, "protocol": ", ".join(variant)}
     config_path = path.parent / "config.yaml"
+    dagger_rounds = path.parent.parent.parent / "rounds.json"
+    if path.parent.parent.name == "rounds" and dagger_rounds.is_file():
+        # An evaluation of one DAgger round's fit: round 0 is a fit on the base dataset as
+        # ``fit`` does it; a later round's data is an aggregated version, no protocol of ours.
+        if path.parent.name != "round_0":
+            return None
+        model, seed, _ = _dagger_definition(dagger_rounds)
+        return {"model": model, "seed": seed, "protocol": "bc"}
     if not config_path.is_file():
         return None
     config = yaml.safe_load(config_path.read_text())
@@ -166,6 +191,14 @@ def _run_description(path: Path, result: dict) -> dict | None:
         },
         "model_class": (config.get("model") or {}).get("class_path"),
     }
+
+
+def _dagger_definition(rounds: Path) -> tuple[str, int | None, dict]:
+    """A DAgger run's model (its first config's name), seed and definition."""
+    definition = json.loads(rounds.read_text())["definition"]
+    args = definition["fit_args"]
+    seed = int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
+    return Path(definition["configs"][0]).stem, seed, definition
 
 
 INHERITED = ("stn",)
