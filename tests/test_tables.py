@@ -86,6 +86,16 @@ def test_rows_on_the_same_trajectories_get_a_paired_test(tmp_path):
     assert "(significant at 0.05)" in paired[0]
 
 
+def test_closed_loop_selection_is_a_row_beside_the_crop_it_selects_for(tmp_path):
+    write_run(tmp_path / "s0", "attention_coord_32x24_rollout_select", 0, [True] * 9 + [False])
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    lines = (tmp_path / "out" / "table_9_1.md").read_text().splitlines()
+    label = "| Attention Coord 32x24, kept on validation rollouts |"
+    row = next(line for line in lines if line.startswith(label))
+    assert row.startswith(f"{label} 90.0 +/- 0.0 (n 1) 9/10")
+    assert lines[lines.index(row) + 1].startswith("| *thesis* | 80.67 | 86.67 |")  # the crop's
+
+
 def test_results_pair_by_their_episodes_starts_not_by_where_their_data_lay(tmp_path):
     """Copies of one dataset on two machines give the same test episodes: they pair. Other
     starts under the same path do not."""

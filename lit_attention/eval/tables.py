@@ -20,12 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
+from lit_attention.eval.headline import HEADLINE
 from lit_attention.eval.records import Record, load_records
 from lit_attention.eval.report import mcnemar_p, wilson_interval
 from lit_attention.eval.thesis_tables import (
     COSTS,
     COSTS_TABLE,
-    HEADLINE,
     REPORT_TABLES,
     TABLES,
     THESIS_PROTOCOL,

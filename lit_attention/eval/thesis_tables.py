@@ -50,7 +50,10 @@ def _scene_columns(randomised_training: bool, randomised_test: bool) -> tuple[Co
 
 
 def _chapter_9(key: str, title: str, training: bool, test: bool, figures: dict) -> TableSpec:
-    rows = tuple(Row(model, label, figures[model]) for model, label in CHAPTER_9_ROWS)
+    rows = tuple(
+        Row(model, label, figures[SELECTED_ON_ROLLOUTS.get(model, model)])
+        for model, label in CHAPTER_9_ROWS
+    )
     return TableSpec(key, title, _scene_columns(training, test), rows, "full_128x96")
 
 
@@ -60,7 +63,12 @@ CHAPTER_9_ROWS = (
     ("attention_coord_64x48", "Attention Coord 64x48"),
     ("attention_coord_32x24", "Attention Coord 32x24"),
     ("keypoint_controller", "Spatial keypoint controller"),
+    ("attention_coord_32x24_rollout_select", "Attention Coord 32x24, kept on validation rollouts"),
 )
+SELECTED_ON_ROLLOUTS = {"attention_coord_32x24_rollout_select": "attention_coord_32x24"}
+"""Configs that train a row's model but keep the checkpoint with the best validation-episode
+success (closed-loop selection) instead of the best ``val/loss``: the thesis's figure beside
+them is the one of the model it selected on ``val/loss``."""
 # Thesis tables 9.1-9.4, Scenes 1-5, for the rows above.
 TABLE_9_1 = {
     "relative_baseline": (99.0, 100.0, 100.0, 99.67, 91.33),
@@ -254,6 +262,12 @@ COSTS = {  # thesis table 9.6: training time (min), inference time (ms), paramet
     "full_128x96_coord": ("Full image + Coord 128x96", 8, 5, "269K"),
     "attention_coord_64x48": ("Attention Coord 64x48", 3, 3, "151K"),
     "attention_coord_32x24": ("Attention Coord 32x24", 2, 4, "128K"),
+    "attention_coord_32x24_rollout_select": (
+        "Attention Coord 32x24, kept on validation rollouts",
+        None,
+        None,
+        None,
+    ),
     "attention_tile_32x24": ("Attention Tile 32x24", 2, 9, "126K"),
     "dsae": ("DSAE (64 features)", 37, 6, "1.063M"),
     "keypoint_controller": ("Spatial keypoint controller", 40, 9, "1.076M"),
@@ -292,56 +306,3 @@ REPORT_TABLES = (*TABLES, COSTS_TABLE)
 
 
 THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1)  # behavioural cloning on the thesis's demonstrations
-DART_04 = ("bc", 0.4, "fixed", 1)
-DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1)
-RANDOM_PLACEMENT = ("bc", 0.0, "random", 1)
-RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random", 1)
-RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random", 1)
-
-
-@dataclass(frozen=True)
-class Headline:
-    """A row of the README's headline table: one model trained and tested one way."""
-
-    label: str
-    model: str
-    column: Column
-    protocol: tuple[str, float, str, int]  # a Record's training_protocol
-    thesis: float | None
-    page: str  # the documentation page that discusses it (from the repository's root)
-
-
-_SCENE_1 = Column("Scene 1", "scene1")
-_DISC = Column("disc insertion", DISC_SCENE)
-_DRIFT, _TASKS = "docs/drift_correction.md", "docs/task.md"
-HEADLINE = (
-    Headline("CoordConv 32x24, Scene 1, DART 0.4 demonstrations", "attention_coord_32x24",
-             _SCENE_1, DART_04, None, _DRIFT),
-    Headline("CoordConv 64x48, Scene 1, DART 0.4", "attention_coord_64x48", _SCENE_1, DART_04,
-             None, _DRIFT),
-    Headline("Full image 128x96, Scene 1, DART 0.4", "full_128x96", _SCENE_1, DART_04, None,
-             _DRIFT),
-    Headline("CoordConv 32x24, Scene 1, DAgger from DART 0.4, warm start", "attention_coord_32x24",
-             _SCENE_1, DAGGER_WARM_DART_04, None, _DRIFT),
-    Headline("CoordConv 64x48, Scene 1, DAgger from DART 0.4, warm start", "attention_coord_64x48",
-             _SCENE_1, DAGGER_WARM_DART_04, None, _DRIFT),
-    Headline("Full image 128x96, Scene 1, DAgger from DART 0.4, warm start", "full_128x96",
-             _SCENE_1, DAGGER_WARM_DART_04, None, _DRIFT),
-    Headline("CoordConv 64x48, disc insertion, thesis protocol", "attention_coord_64x48", _DISC,
-             THESIS_PROTOCOL, 83.67, _TASKS),
-    Headline("Full image 128x96, disc insertion, thesis protocol", "full_128x96", _DISC,
-             THESIS_PROTOCOL, 73.67, _TASKS),
-    Headline("CoordConv 64x48, disc insertion, DART 0.4", "attention_coord_64x48", _DISC, DART_04,
-             None, _TASKS),
-    Headline("CoordConv 64x48, disc insertion, DAgger from DART 0.4, warm start",
-             "attention_coord_64x48", _DISC, DAGGER_WARM_DART_04, None, _TASKS),
-    Headline("CoordConv 32x24, Scene 1, target placed at random", "attention_coord_32x24",
-             _SCENE_1, RANDOM_PLACEMENT, None, _TASKS),
-    Headline("Full image 128x96, Scene 1, target placed at random", "full_128x96", _SCENE_1,
-             RANDOM_PLACEMENT, None, _TASKS),
-    Headline("CoordConv 32x24, Scene 1, target placed at random, DART 0.4",
-             "attention_coord_32x24", _SCENE_1, RANDOM_PLACEMENT_DART_04, None, _TASKS),
-    Headline("CoordConv 32x24, Scene 1, target placed at random, DAgger from DART 0.4, warm "
-             "start", "attention_coord_32x24", _SCENE_1, RANDOM_PLACEMENT_DAGGER, None, _TASKS),
-)  # fmt: skip
-"""The README's headline table (``report --readme``): the thesis's figure where it has one."""
