@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import re
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -317,3 +319,20 @@ def test_a_checkpoint_naming_the_heuristic_crops_former_module_still_loads(tiny_
     from lit_attention.policy import import_class
 
     assert import_class(former) is HeuristicCropPolicy  # what LightningCLI's _class_path names
+
+
+def test_keypoint_bands_scores_each_distance_band(tiny_dataset, tiny_dsae):
+    result = subprocess.run(
+        [sys.executable, "docs/keypoint_bands.py", "--ckpt", str(tiny_dsae), "--data",
+         str(tiny_dataset), "--json"],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    table = json.loads(result.stdout.splitlines()[-1])
+    assert sum(table["frames"]) > 0 and len(table["keypoints"]) == 3
+    for row in table["keypoints"].values():
+        banded = [v for v in row["by_band"] if v is not None]
+        assert banded and min(banded) <= row["mean"] <= max(banded)  # the bands' weighted mean
+    assert all(
+        closest is None or closest <= min(r["by_band"][i] for r in table["keypoints"].values())
+        for i, closest in enumerate(table["closest_any"])
+    )  # frame by frame, the closest of every keypoint is at least as close as any one
