@@ -1,9 +1,10 @@
 """The drift-correction table and figure (docs/drift_correction.md): success by labels.
 
 Reads the ``result.json`` of ``reproduce`` grids (one folder per protocol, ``NAME/seedN/``) and
-of ``dagger`` runs (``rounds.json``, and each round's test evaluation ``round_K_test.json``,
+of ``dagger`` runs (``rounds.json``, each round's test evaluation ``round_K_test.json``,
 written by ``lit-attention evaluate --ckpt ROUND_BEST --out DIR/round_K_test.json`` for this
-report only: DAgger itself selects nothing on the test trajectories). Prints a Markdown table
+report only, and the run's own ``result.json`` for its last round: DAgger itself selects
+nothing on the test trajectories). Prints a Markdown table
 and writes the PNG:
 
     python docs/drift_correction.py --out docs/figures/drift_correction.png \\
@@ -40,14 +41,19 @@ def _grid_cell(folder: Path, model: str) -> tuple[list[dict], int | None]:
 
 
 def _dagger_cells(pattern: str, model: str) -> dict[int, tuple[list[dict], int]]:
-    """Per round: the test results of each seed's round checkpoint, and the expert labels."""
+    """Per round: the test results of each seed's round checkpoint (the last round's from the
+    run's own ``result.json`` where no ``round_K_test.json`` was written), and the expert
+    labels."""
     cells: dict[int, tuple[list[dict], int]] = {}
     for seed in range(10):
         folder = Path(pattern.format(model=DAGGER_NAMES.get(model, model), seed=seed))
         if not (folder / "rounds.json").is_file():
             continue
-        for row in json.loads((folder / "rounds.json").read_text())["rounds"]:
+        rounds = json.loads((folder / "rounds.json").read_text())["rounds"]
+        for row in rounds:
             test = folder / f"round_{row['round']}_test.json"
+            if not test.is_file() and row is rounds[-1]:
+                test = folder / "result.json"  # the run's own test, after its last round
             if test.is_file():
                 results, _ = cells.get(row["round"], ([], 0))
                 result = json.loads(test.read_text())

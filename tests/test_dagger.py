@@ -175,3 +175,38 @@ def test_dagger_runs_for_sequence_and_frozen_feature_families(
     assert second["added_demos"] == 1  # one rollout, one new demonstration (or sequence)
     assert second["training_frames"] == first["training_frames"] + 30  # 29 steps, 30 frames
     assert second["expert_labels"] == first["expert_labels"] + 30
+
+
+def _test_result(wins: list[bool], data: str = "data/d") -> str:
+    episodes = [{"success": w} for w in wins]
+    return json.dumps({"data": data, "success_rate": sum(wins) / len(wins), "episodes": episodes})
+
+
+def test_the_drift_correction_table_takes_a_runs_last_round_from_its_own_result(tmp_path):
+    """docs/drift_correction.py: rounds evaluated afterwards (``round_K_test.json``) and, for
+    the last round, the run's own test (``result.json``), beside a grid's cell with the frames
+    of its dataset."""
+    run = tmp_path / "dagger_c32_s0"
+    run.mkdir()
+    rounds = [{"round": 0, "expert_labels": 100}, {"round": 1, "expert_labels": 130}]
+    (run / "rounds.json").write_text(json.dumps({"rounds": rounds}))
+    (run / "round_0_test.json").write_text(_test_result([True, False, False, False]))
+    (run / "result.json").write_text(_test_result([True, True, True, False]))
+    data = tmp_path / "data" / "d"
+    data.mkdir(parents=True)
+    (data / "manifest.json").write_text(json.dumps({"counts": {"samples": 90}}))
+    cell = tmp_path / "results" / "dart04" / "attention_coord_32x24" / "seed0"
+    cell.mkdir(parents=True)
+    (cell / "result.json").write_text(_test_result([True, True, False, False]))
+    result = subprocess.run(
+        [sys.executable, "docs/drift_correction.py", "--models", "attention_coord_32x24",
+         "--grid", f"DART 0.4={tmp_path / 'results' / 'dart04'}",
+         "--dagger", f"DAgger={tmp_path}/dagger_{{model}}_s{{seed}}",
+         "--out", str(tmp_path / "figure.png")],
+        capture_output=True, text=True, check=True,
+    )  # fmt: skip
+    rows = [line for line in result.stdout.splitlines() if line.startswith("| DA")]
+    assert rows[0].startswith("| DART 0.4 | 90 | 50.0 +/- 0.0 (50)")
+    assert rows[1].startswith("| DAgger round 0 | 100 | 25.0 +/- 0.0 (25)")
+    assert rows[2].startswith("| DAgger round 1 | 130 | 75.0 +/- 0.0 (75)")
+    assert (tmp_path / "figure.png").read_bytes()[:4] == b"\x89PNG"
