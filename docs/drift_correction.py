@@ -61,6 +61,9 @@ def _dagger_cells(pattern: str, model: str) -> dict[int, tuple[list[dict], int]]
     return cells
 
 
+SERIES_STYLES = ("o-", "^--", "D:")  # one marker and line per DAgger series
+
+
 def _rates(results: list[dict]) -> list[float]:
     return [100 * r["success_rate"] for r in results]
 
@@ -126,7 +129,7 @@ def _plot(rows, models: list[str], out: Path) -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    figure, axis = plt.subplots(figsize=(7, 4.2))
+    figure, axis = plt.subplots(figsize=(9.5, 4.2))
     series = sorted({label.split(" round")[0] for label, _, _ in rows if " round" in label})
     for index, model in enumerate(models):
         for number, name in enumerate(series):  # each DAgger run's rounds, one line
@@ -134,7 +137,7 @@ def _plot(rows, models: list[str], out: Path) -> None:
                       if r[index] and f and label.startswith(f"{name} round")]  # fmt: skip
             if points:
                 x, y, e = zip(*points, strict=True)
-                axis.errorbar(x, y, e, fmt="o-" if number == 0 else "^--", capsize=3,
+                axis.errorbar(x, y, e, fmt=SERIES_STYLES[number % len(SERIES_STYLES)], capsize=3,
                               color=f"C{index}", label=f"{model} {name} rounds")  # fmt: skip
         points = [(f, np.mean(r[index]), np.std(r[index]), label) for label, f, r in rows
                   if r[index] and f and " round" not in label]  # fmt: skip
@@ -148,7 +151,7 @@ def _plot(rows, models: list[str], out: Path) -> None:
     axis.set_xlabel("expert-labelled frames")
     axis.set_ylabel("test success (%), mean +/- std over seeds")
     axis.grid(alpha=0.3)
-    axis.legend(fontsize=7)
+    axis.legend(fontsize=7, loc="upper left", bbox_to_anchor=(1.01, 1.0))  # off the points
     figure.tight_layout()
     out.parent.mkdir(parents=True, exist_ok=True)
     figure.savefig(out, dpi=120)
