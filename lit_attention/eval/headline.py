@@ -32,6 +32,8 @@ _DRIFT, _TASKS = "docs/drift_correction.md", "docs/task.md"
 HEADLINE = (
     Headline("CoordConv 32x24, Scene 1, thesis protocol", "attention_coord_32x24", _SCENE_1,
              THESIS_PROTOCOL, 89.0, "docs/scene1_results.md"),
+    Headline("CoordConv 64x48, Scene 1, thesis protocol", "attention_coord_64x48", _SCENE_1,
+             THESIS_PROTOCOL, 81.33, _DRIFT),
     Headline("CoordConv 32x24, Scene 1, DART 0.4 demonstrations", "attention_coord_32x24",
              _SCENE_1, DART_04, None, _DRIFT),
     Headline("CoordConv 32x24, Scene 1, DART 0.4, kept on validation rollouts",
