@@ -211,7 +211,7 @@ def _inherited_hyperparameters(path: Path, result: dict) -> dict:
     hparams = path.parent / "hparams.yaml"
     saved = (yaml.safe_load(hparams.read_text()) or {}) if hparams.is_file() else {}
     found = {key: saved[key] for key in INHERITED if isinstance(saved.get(key), dict)}
-    if not [key for key in INHERITED if key in saved and key not in found]:
+    if all(key in found or key not in saved for key in INHERITED):
         return found  # nothing inherited, or all of it already in hparams.yaml
     checkpoint = _result_checkpoint(path, result)
     recorded = init_kwargs(read_checkpoint(checkpoint)) if checkpoint else {}
