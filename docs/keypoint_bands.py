@@ -20,11 +20,12 @@ import torch
 
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
+from lit_attention.data.inspect import DISTANCE_BANDS
 from lit_attention.data.splits import TRAIN_BLOCK, split_demos
 from lit_attention.nn.dsae import keypoint_pixels
 from lit_attention.nn.frozen import DSAE_INPUT, dsae_latents, load_dsae_encoder
 
-BANDS_M = ((0.0, 0.1), (0.1, 0.3), (0.3, 0.6), (0.6, np.inf))  # inspect's distance bands
+BANDS_M = tuple(zip(DISTANCE_BANDS[:-1], DISTANCE_BANDS[1:], strict=True))  # inspect's bands
 SHOWN = 3  # keypoints listed, as in the thesis's keypoint-tracks figure (fig. 6.1)
 
 
