@@ -23,7 +23,7 @@ ROLLOUT_ONE_WORKER = 0.85  # one worker (inline) / the bare render + forward loo
 ROLLOUT_TWO_WORKERS = 1.6  # two workers (processes) / one worker
 
 # bench/inference.py: batch-1 latency, bare forward ms / act(obs) ms, for every model
-# (act's preprocessing and conversions cost at most 1.5x the forward pass itself).
+# (act, with its preprocessing and conversions, costs at most 2.5x the forward pass itself).
 INFERENCE_ACT = 0.4
 
 # bench/train.py: training samples/s, Lightning / a bare fp32 loop ("speed-up") for two
@@ -84,7 +84,8 @@ def no_dataset(root: str | Path, error: Exception) -> int:
     else:
         message = (
             f"no dataset at {root}; create it with: "
-            f"lit-attention generate --scene scene1 --out {root}"
+            f"lit-attention generate --scene scene1 --out {root} (or the --task and --scene "
+            "the benchmark should measure)"
         )
     print(f"error: {message}", file=sys.stderr)
     return NO_DATA_EXIT

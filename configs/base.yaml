@@ -1,6 +1,7 @@
 # Shared by every model config; LightningCLI reads it before the --config files (a model file
-# holds its model and log name). Training as in the original code: Adam 1e-4, batch 32, up to
-# 250 epochs, early stopping on val/loss with patience 10, best-validation weights kept.
+# holds its model and log name, a few also their epochs, DataModule or callbacks). Training as
+# in the original code: Adam 1e-4, batch 32, up to 250 epochs, early stopping on val/loss with
+# patience 10, best-validation weights kept.
 # Closed-loop rollouts on 10 validation episodes (seed 7) after every epoch (docs/performance.md);
 # after fit the best checkpoint is evaluated on the test trajectories.
 # Another scene: --data.root data/sceneK --data.scene sceneK.

@@ -15,6 +15,7 @@ import argparse
 import os
 import sys
 from collections.abc import Sequence
+from typing import NoReturn
 
 from lit_attention import commands
 from lit_attention.config_errors import LIGHTNING_COMMANDS, config_error_line, one_line
@@ -26,6 +27,14 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
 from lit_attention.sim.task import TASK_KINDS
+
+
+class OneLineErrors(argparse.ArgumentParser):
+    """Bad arguments end with one ``error:`` line and exit status 2, as every other bad input
+    does, instead of argparse's usage block (``--help`` still shows it)."""
+
+    def error(self, message: str) -> NoReturn:
+        self.exit(2, f"error: {message} (see {self.prog} --help)\n")
 
 
 class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
@@ -40,7 +49,7 @@ class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lit-attention", description=__doc__.splitlines()[0])
+    parser = OneLineErrors(prog="lit-attention", description=__doc__.splitlines()[0])
     subcommands = parser.add_subparsers(dest="command", required=True)
 
     gen = subcommands.add_parser("generate", help="record expert demonstrations into a dataset")
@@ -131,7 +140,8 @@ def build_parser() -> argparse.ArgumentParser:
     rep.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="training seeds")
     rep.add_argument(
         "--test-distractors", nargs="+", default=["dataset"],
-        help=f"evaluate every best checkpoint under each of {', '.join(TEST_DISTRACTORS)}",
+        help=f"evaluate every best checkpoint under each of {', '.join(TEST_DISTRACTORS)} "
+        "(dataset, the test each fit runs, is always among them)",
     )  # fmt: skip
     rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
     rep.add_argument(
@@ -248,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     for command in (parser, *subcommands.choices.values()):
         command.formatter_class = DefaultsHelp
         command.allow_abbrev = False  # `--demo 10` is refused, not read as --demos
+        command.set_defaults(parser=command)  # the innermost one: its --help for a stray option
     return parser
 
 
@@ -255,9 +266,9 @@ def lightning_main() -> None:
     """Entry point of the ``lightning`` console script: ``lightning fit --config X.yaml``."""
     argv = sys.argv[1:]
     if argv and argv[0] not in (*LIGHTNING_COMMANDS, "-h", "--help", "--version"):
-        sys.exit(
-            f"error: unknown subcommand {argv[0]!r}; choose one of {', '.join(LIGHTNING_COMMANDS)}"
-        )
+        choices = ", ".join(LIGHTNING_COMMANDS)
+        print(f"error: unknown subcommand {argv[0]!r}; choose one of {choices}", file=sys.stderr)
+        sys.exit(2)
     sys.exit(_run_lightning(None))
 
 
@@ -288,7 +299,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     if argv and argv[0] == "sweep" and "--" in argv:  # after the kind, argparse cannot split
         split = argv.index("--")
         argv, extra = argv[:split], argv[split + 1 :]
-    args = parser.parse_args(argv)
+    args, unknown = parser.parse_known_args(argv)
+    if unknown:
+        args.parser.error(f"unrecognized arguments: {' '.join(unknown)}")
     if extra:
         args.extra = extra
     try:

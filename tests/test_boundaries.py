@@ -112,7 +112,9 @@ def _imports(path: Path, with_names: bool = False) -> set[str]:
     for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.Import):
             names.update(alias.name for alias in node.names)
-        elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+        elif isinstance(node, ast.ImportFrom) and node.level:  # would escape the name checks
+            raise AssertionError(f"{path}: relative import; import the package by its name")
+        elif isinstance(node, ast.ImportFrom) and node.module:
             names.add(node.module)
             if with_names:
                 names.update(f"{node.module}.{alias.name}" for alias in node.names)

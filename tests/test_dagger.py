@@ -9,10 +9,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from datamodules.demonstrations import DemonstrationDataModule
 from lit_attention import keys
-from lit_attention.dagger import ROUNDS, DaggerConfig, run_dagger
+from lit_attention.checkpoints import read_checkpoint
+from lit_attention.dagger import ROUNDS, DaggerConfig, DaggerError, run_dagger
 from lit_attention.data.cache import open_dataset
 from lit_attention.eval.episodes import draw_episodes
 from lit_attention.eval.relabel import ExpertMixture, collect
@@ -103,7 +105,45 @@ def test_dagger_resumes_at_the_round_it_was_in(dagger_run):
     assert [row["round"] for row in state["rounds"]] == [0, 1, 2]
     assert summary["episodes_count"] == 3 and len(summary["rounds"]) == 3
     assert "test trajectories after round 2" in lines[-1]
-    assert all(0.0 <= row["val_success_rate"] <= 1.0 for row in state["rounds"])
+    assert all(row["val_success_rate"] * 2 in (0, 1, 2) for row in state["rounds"])  # 2 episodes
+
+
+def test_dagger_refuses_other_options_in_a_runs_folder(dagger_run):
+    out, _, _, _ = dagger_run
+    state = json.loads((out / ROUNDS).read_text())
+    definition = state["definition"]
+    other = DaggerConfig(
+        configs=tuple(definition["configs"]), rounds=2, episodes=2, beta=0.9, val_episodes=2,
+        fit_args=tuple(definition["fit_args"]),
+    )  # fmt: skip
+    with pytest.raises(DaggerError, match=r"other parameters \(beta: 0.5 there, 0.9 here\)"):
+        run_dagger(other, out, workers=1, log=lambda line: None)
+    assert json.loads((out / ROUNDS).read_text()) == state  # the run's record is untouched
+
+
+@pytest.mark.slow
+def test_a_warm_start_begins_each_round_from_the_previous_rounds_best_weights(
+    tiny_dataset, tmp_path, monkeypatch
+):
+    from lightning.pytorch import Trainer
+
+    starts, real_fit = [], Trainer.fit
+
+    def recording_fit(trainer, model, *args, **kwargs):
+        starts.append({k: v.clone() for k, v in model.state_dict().items()})
+        return real_fit(trainer, model, *args, **kwargs)
+
+    monkeypatch.setattr(Trainer, "fit", recording_fit)
+    config = DaggerConfig(
+        configs=(str(CONFIG), str(tiny_override(tiny_dataset, tmp_path))), rounds=1,
+        episodes=1, val_episodes=1, warm_start=True,
+        fit_args=("--trainer.max_epochs", "1", "--trainer.enable_progress_bar", "false"),
+    )  # fmt: skip
+    summary = run_dagger(config, tmp_path / "out", workers=1, log=lambda line: None)
+    round_0_best = read_checkpoint(summary["rounds"][0]["checkpoint"])["state_dict"]
+    assert len(starts) == 2 and set(starts[1]) == set(round_0_best)
+    assert all(torch.equal(starts[1][k], round_0_best[k]) for k in round_0_best)
+    assert not all(torch.equal(starts[0][k], round_0_best[k]) for k in round_0_best)  # it trained
 
 
 def test_dagger_adds_training_demonstrations_only(dagger_run, tiny_dataset):

@@ -55,9 +55,24 @@ def test_dataset_layout_and_contents(tiny_dataset):
 def test_same_seed_is_byte_identical_and_independent_of_workers(tmp_path, tiny_dataset):
     again = generate_dataset(TINY, tmp_path / "again", workers=2)
     assert _file_bytes(again) == _file_bytes(tiny_dataset)
-    assert (again / "test_trajectories.json").read_text() == (
-        tiny_dataset / "test_trajectories.json"
-    ).read_text()
+    records = ("test_trajectories.json", "demos.json", "manifest.json")
+    for name in records:  # every file, not only the arrays
+        assert (again / name).read_bytes() == (tiny_dataset / name).read_bytes(), name
+    assert {p.name for p in again.iterdir() if p.is_file()} == {*ARRAY_FILES.values(), *records}
+
+
+def test_a_datamodule_generates_its_missing_dataset_as_generate_would(tmp_path, tiny_dataset):
+    from datamodules.demonstrations import DemonstrationDataModule
+
+    root = tmp_path / "first_use"
+    datamodule = DemonstrationDataModule(
+        root=str(root), scene=TINY.scene, distractors=TINY.distractors, demos=TINY.demos,
+        test_trajectories=TINY.test_trajectories, image_width=TINY.width,
+        image_height=TINY.height, workers=1,
+    )  # fmt: skip
+    datamodule.prepare_data()
+    assert _file_bytes(root) == _file_bytes(tiny_dataset)  # what `generate` writes
+    assert datamodule.open().manifest == open_dataset(tiny_dataset).manifest
 
 
 def test_other_seed_differs(tmp_path, tiny_dataset):
@@ -124,6 +139,21 @@ def test_atomic_writes_give_files_the_mode_open_would(tmp_path):
         assert (tmp_path / name).stat().st_mode & 0o777 == 0o644, name
     assert json.loads((tmp_path / "result.json").read_text()) == {"success_rate": 0.5}
     assert [p.name for p in tmp_path.iterdir() if p.name.startswith(".")] == []
+
+
+class _Unsaveable:
+    def __array__(self, *args, **kwargs):
+        raise ValueError("unserialisable")
+
+
+def test_a_write_that_fails_midway_leaves_the_old_file_whole(tmp_path):
+    atomic_write_json(tmp_path / "result.json", {"success_rate": 0.5})
+    before = (tmp_path / "result.json").read_bytes()
+    with pytest.raises(ValueError, match="unserialisable"):
+        # np.savez writes the first array, then fails on the object array
+        atomic_save_npz(tmp_path / "result.json", {"a": np.zeros(1000), "b": _Unsaveable()})
+    assert (tmp_path / "result.json").read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["result.json"]  # no temporary file left
 
 
 def test_truncated_array_is_refused(tmp_path, tiny_dataset):
@@ -195,8 +225,16 @@ def test_inspect_prints_statistics_and_writes_preview(tmp_path, tiny_dataset, ca
     preview = tmp_path / "preview.png"
     assert main(["inspect", str(tiny_dataset), "--preview", str(preview), "--json"]) == 0
     summary = json.loads(capsys.readouterr().out.split("\npreview written")[0])
-    assert summary["demos"] == 10 and summary["samples"] > 10 * 25
-    assert set(summary["actions"]) == {"vx", "vy", "vz", "rx", "ry", "rz"}
+    dataset = open_dataset(tiny_dataset)
+    actions = np.asarray(dataset.arrays[keys.ACTION], dtype=np.float64)
+    assert summary["demos"] == 10 and summary["samples"] == len(dataset) == len(actions)
+    assert summary["mean_demo_length"] == pytest.approx(len(dataset) / 10)
+    assert list(summary["actions"]) == ["vx", "vy", "vz", "rx", "ry", "rz"]
+    for i, stats in enumerate(summary["actions"].values()):  # the array's own statistics
+        assert (stats["mean"], stats["max"]) == pytest.approx(
+            (actions[:, i].mean(), actions[:, i].max())
+        )
+    assert summary["lateral_deviation_m"]["p90"] < 1e-3  # clean demonstrations fly straight
     import cv2
 
     image = cv2.imread(str(preview))

@@ -18,13 +18,14 @@ import pytest
 import torch
 
 from lit_attention import keys
+from lit_attention.checkpoints import read_checkpoint
 from lit_attention.cli import lightning_main, main
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.generate import GenerationConfig, generate_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.training import cli_main
-from tests.tiny import ROOT, tiny_config, tiny_override
+from tests.tiny import ROOT, logged_events, tiny_config, tiny_override
 
 COORD = ROOT / "configs/attention_coord_32x24.yaml"
 
@@ -111,6 +112,13 @@ def test_the_lightning_entry_point_exits_non_zero(tiny_dataset, tmp_path, monkey
         lightning_main()
     assert exit_info.value.code == 2
     assert "unknown encoding 'foo'" in one_error(capsys)
+    monkeypatch.setattr(sys, "argv", ["lightning", "fitt"])
+    with pytest.raises(SystemExit) as exit_info:
+        lightning_main()
+    assert exit_info.value.code == 2
+    assert "unknown subcommand 'fitt'; choose one of fit, validate, test, predict" in one_error(
+        capsys
+    )
 
 
 @pytest.mark.parametrize(
@@ -190,6 +198,26 @@ def test_a_checkpoint_that_would_run_code_is_refused(trained_ckpt, tmp_path, cap
     assert not marker.exists()
 
 
+def test_a_checkpoint_may_only_name_the_projects_classes(
+    trained_ckpt, tmp_path, monkeypatch, capsys
+):
+    from lit_attention.models.base import POLICY_CLASS_KEY
+
+    marker = tmp_path / "imported"
+    (tmp_path / "foreign_policy.py").write_text(
+        f"from pathlib import Path\nPath({str(marker)!r}).touch()\nclass Policy: pass\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    checkpoint = torch.load(trained_ckpt, weights_only=True)
+    checkpoint[POLICY_CLASS_KEY] = "foreign_policy.Policy"
+    foreign = tmp_path / "foreign.ckpt"
+    torch.save(checkpoint, foreign)
+    assert main(["evaluate", "--ckpt", str(foreign), "--out", str(tmp_path / "r.json")]) == 2
+    assert "class 'foreign_policy.Policy' is not part of lit_attention" in one_error(capsys)
+    assert not marker.exists()  # its module was never imported
+    assert not (tmp_path / "r.json").exists()
+
+
 def test_a_config_may_only_name_the_projects_classes(tiny_dataset, tmp_path, monkeypatch, capsys):
     module = tmp_path / "foreign_callbacks.py"
     module.write_text(
@@ -254,7 +282,11 @@ def test_nan_weights_stop_the_fit_before_validation(tiny_dataset, tmp_path, monk
     assert main(["fit", *args]) == 2
     assert "became non-finite in epoch 1" in one_error(capsys)
     (run,) = (tmp_path / "runs" / "attention_coord_32x24").iterdir()
-    assert (run / "result.json").is_file()
+    result = json.loads((run / "result.json").read_text())
+    assert result["checkpoint"].endswith("best-epoch=0.ckpt") and result["episodes"]
+    for checkpoint in (run / "checkpoints").glob("*.ckpt"):  # none holds the broken weights
+        weights = read_checkpoint(checkpoint)["state_dict"].values()
+        assert all(torch.isfinite(w).all() for w in weights if w.is_floating_point()), checkpoint
 
 
 # --- policy-owned windows ---------------------------------------------------------------------
@@ -360,10 +392,14 @@ def test_a_killed_fit_resumes_from_its_last_epoch(tiny_dataset, tmp_path):
     assert process.wait() == -signal.SIGKILL  # killed mid-fit, not finished
     assert not (run / "result.json").exists()
     killed_at = torch.load(last, weights_only=True)["epoch"]
+    logs_before = set(run.glob("events.out.tfevents.*"))
     resumed = subprocess.run([*command, "--ckpt_path", str(last)], capture_output=True,
                              text=True, timeout=600)  # fmt: skip
     assert resumed.returncode == 0, resumed.stderr[-2000:]
     assert (run / "result.json").is_file()  # the same run folder, finished
     assert sorted(p.name for p in run.parent.iterdir()) == ["version_0"]
-    assert torch.load(last, weights_only=True)["epoch"] > killed_at
+    assert torch.load(last, weights_only=True)["epoch"] == 5
+    # the resumed process trained only the epochs after the kill, not all six again
+    (log,) = set(run.glob("events.out.tfevents.*")) - logs_before
+    assert len(logged_events(log).Scalars("val/loss")) == 5 - killed_at
     shutil.rmtree(run.parent)

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -119,6 +121,14 @@ def test_an_epoch_is_a_plain_pass_then_meta_pairs(tiny_dataset):
     assert epoch[-1][1][keys.INPUT].shape[1:] == (5, 96, 128)
 
 
+def _assert_rolled_out(run: Path, policy: str) -> None:
+    """The fit rolled out its best checkpoint on every test trajectory, the window drawn."""
+    result = json.loads((run / "result.json").read_text())
+    assert result["policy"] == f"lit_attention.models.meta_stn.{policy}"
+    assert len(result["episodes"]) == 3
+    assert "val_rollout/animation" in logged_events(run).Tags()["images"]
+
+
 def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_dataset, tmp_path):
     override = tiny_override(tiny_dataset, tmp_path)
     args = ["fit", "--config", str(ROOT / "configs/meta_stn.yaml"), "--config", str(override),
@@ -128,6 +138,7 @@ def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_
     logged = set(logged_events(run).Tags()["scalars"])
     assert {"train/plain_loss", "train/meta_loss", "val/window_target_distance_px"} <= logged
     (checkpoint,) = (run / "checkpoints").glob("best-*.ckpt")
+    _assert_rolled_out(run, "MetaSTNPolicy")
     policy = MetaSTNPolicy.load_policy(checkpoint)
     assert not torch.equal(  # the meta step moved the localisation network off the centre
         policy.net.locate.regressor[-1].weight,
@@ -146,6 +157,7 @@ def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_
                "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(retrain) == 0
     (run,) = (tmp_path / "runs" / "meta_stn_retrained").iterdir()
+    _assert_rolled_out(run, "RetrainedSTNPolicy")
     retrained = RetrainedSTNPolicy.load_policy(next((run / "checkpoints").glob("best-*.ckpt")))
     moved = retrained.net.locate.regressor[-1].weight != policy.net.locate.regressor[-1].weight
     assert moved.any()  # end to end: the localisation network trained too

@@ -38,7 +38,10 @@ def test_a_run_without_a_run_folder_leaves_the_working_directory_alone(
 def test_abbreviated_options_are_refused(tiny_dataset, tmp_path, capsys):
     with pytest.raises(SystemExit) as exit_:
         main(["generate", "--demo", "10", "--out", str(tmp_path / "x")])
-    assert exit_.value.code == 2 and "unrecognized arguments: --demo" in capsys.readouterr().err
+    assert exit_.value.code == 2
+    assert capsys.readouterr().err == (
+        "error: unrecognized arguments: --demo 10 (see lit-attention generate --help)\n"
+    )  # one line, not argparse's usage block
     assert not (tmp_path / "x").exists()
     args = tiny_config(COORD, tiny_dataset, tmp_path)
     assert main(["fit", *args, "--trainer.max_epoch", "1"]) == 2

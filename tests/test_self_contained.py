@@ -3,6 +3,7 @@ evaluated from its own checkpoint after the parts' files are gone."""
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -41,9 +42,12 @@ def test_a_policy_is_evaluated_after_its_frozen_part_is_deleted(
     args = tiny_config(ROOT / "configs" / f"{name}.yaml", tiny_dataset, tmp_path, 1000)
     assert main(["fit", *args, *options, "--trainer.max_epochs", "1"]) == 0
     (best,) = (tmp_path / "runs").glob("*/*/checkpoints/best-*.ckpt")
+    with_parts = json.loads((best.parents[1] / "result.json").read_text())["episodes"][0]
     shutil.rmtree(folder)  # the DSAE's, the MetaSTN's, the agent's files are gone
     summary = evaluate_checkpoint(best, out=tmp_path / "result.json", trajectories=1)
-    assert 0.0 <= summary["success_rate"] <= 1.0
+    # the same policy: test trajectory 0 ends where it ended while the parts' files existed
+    (without_parts,) = summary["episodes"]
+    assert without_parts["final_distance"] == pytest.approx(with_parts["final_distance"], abs=1e-6)
     hparams = read_checkpoint(best)["hyper_parameters"]
     recorded = {"dsae_checkpoint": "dsae", "stn_checkpoint": "stn", "agent": "agent_network"}
     for option in parts:  # what rebuilt each part instead of its file

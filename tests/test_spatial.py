@@ -275,6 +275,18 @@ def test_keypoint_features_are_cached_per_dsae_and_match_act(tiny_dsae, tiny_dat
     shutil.rmtree(tiny_dataset / "features")
 
 
+def test_another_dsaes_weights_get_other_cached_features(tiny_dsae, tmp_path):
+    checkpoint = torch.load(tiny_dsae, weights_only=True)
+    first_weight = next(k for k, v in checkpoint["state_dict"].items() if v.is_floating_point())
+    checkpoint["state_dict"][first_weight] = checkpoint["state_dict"][first_weight] + 0.01
+    other = tmp_path / "other.ckpt"
+    torch.save(checkpoint, other)
+    assert KeypointPolicy(str(other)).feature_key != KeypointPolicy(str(tiny_dsae)).feature_key
+    copy = tmp_path / "copy.ckpt"
+    shutil.copy(tiny_dsae, copy)  # the same weights elsewhere: the same cache
+    assert KeypointPolicy(str(copy)).feature_key == KeypointPolicy(str(tiny_dsae)).feature_key
+
+
 def test_the_keypoint_controller_trains_and_rolls_out(tiny_dsae, tiny_dataset, tmp_path):
     override = tiny_override(tiny_dataset, tmp_path)
     args = ["fit", "--config", str(ROOT / "configs/keypoint_controller.yaml"),
@@ -284,6 +296,9 @@ def test_the_keypoint_controller_trains_and_rolls_out(tiny_dsae, tiny_dataset, t
     (run,) = (tmp_path / "runs" / "keypoint_controller").iterdir()
     result = json.loads((run / "result.json").read_text())
     assert result["policy"] == "lit_attention.models.keypoints.KeypointPolicy"
+    assert len(result["episodes"]) == result["episodes_count"] == 3  # every test trajectory
+    losses = [e.value for e in logged_events(run).Scalars("train/loss")]
+    assert losses and all(np.isfinite(losses))
     shutil.rmtree(tiny_dataset / "features")
 
 

@@ -86,6 +86,20 @@ def test_rows_on_the_same_trajectories_get_a_paired_test(tmp_path):
     assert "(significant at 0.05)" in paired[0]
 
 
+def test_a_paired_test_pairs_episodes_of_the_same_seed_only(tmp_path):
+    """Seed 0 of the crop against seed 0 of the full image; the crop's seed 1 and the full
+    image's seed 2 have no partner and stay out of the test."""
+    crop, full = [True] * 18 + [False] * 2, [True] * 8 + [False] * 12
+    write_run(tmp_path / "c0", "attention_coord_32x24", 0, crop)
+    write_run(tmp_path / "c1", "attention_coord_32x24", 1, [False] * 20)
+    write_run(tmp_path / "f0", "full_128x96", 0, full)
+    write_run(tmp_path / "f2", "full_128x96", 2, [True] * 20)
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    text = (tmp_path / "out" / "table_9_1.md").read_text()
+    (paired,) = [line for line in text.splitlines() if "McNemar" in line]
+    assert "+50.0 points over 20 paired episodes (seeds 0)" in paired, paired
+
+
 def test_closed_loop_selection_is_a_row_beside_the_crop_it_selects_for(tmp_path):
     write_run(tmp_path / "s0", "attention_coord_32x24_rollout_select", 0, [True] * 9 + [False])
     write_report([tmp_path], tmp_path / "out", ["9.1"])

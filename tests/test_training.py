@@ -87,10 +87,22 @@ def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys)
     assert main(args + extra) == 0
     result = json.loads(out.read_text())
     assert set(result) >= RESULT_KEYS
-    assert 0.0 <= result["success_rate"] <= 1.0 and result["mean_final_distance"] > 0
-    assert len(result["episodes"]) == (3 if "--test-seed" in extra else 2)
-    assert all(set(e) >= EPISODE_KEYS for e in result["episodes"])
+    episodes = result["episodes"]
+    assert len(episodes) == (3 if "--test-seed" in extra else 2)
+    assert all(set(e) >= EPISODE_KEYS for e in episodes)
+    # the summary is the episodes' own: success is the task's rule (3 cm), the curve there the rate
+    threshold = result["success_threshold_m"]
+    assert threshold == 0.03
+    assert all(e["success"] == (e["final_distance"] < threshold) for e in episodes)
+    assert result["success_rate"] == sum(e["success"] for e in episodes) / len(episodes)
+    assert result["threshold_curve"][f"{threshold:.3f}"] == result["success_rate"]
+    assert result["mean_final_distance"] == pytest.approx(
+        sum(e["final_distance"] for e in episodes) / len(episodes)
+    )
     assert result["threshold_curve"]["0.450"] >= result["threshold_curve"]["0.030"]
+    # the options are recorded, so a report never mixes settings
+    assert result["test_distractors"] == ("random" if "random" in extra else "dataset")
+    assert result["test_seed"] == (5 if "--test-seed" in extra else None)
 
 
 def test_evaluate_films_the_first_episodes(trained_run, tmp_path, capsys):

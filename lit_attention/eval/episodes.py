@@ -13,7 +13,8 @@ from lit_attention.sim.scenes import EpisodeSpec
 TEST_DISTRACTORS = ("dataset", "none", "scene", "random")
 """``dataset``: the episodes' own distractors; ``none``: no distractors (the same start
 offsets); ``scene``: the scene's fixed distractors placed afresh; ``random``: the episodes'
-distractors plus three random ones each."""
+distractors plus three random ones each (disc insertion: four random ones instead of its own;
+it refuses ``scene``)."""
 
 
 _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes

@@ -164,8 +164,9 @@ TABLE_6_1 = TableSpec(
 SCENE_1 = (Column("Scene 1", "scene1"),)
 TABLE_6_2 = TableSpec(
     "6.2",
-    "Tables 6.2 and 6.3: controllers on the features of a DSAE with the default weighting "
-    "(64 keypoints, lambda_MSE = 0), success rate (%) on Scene 1",
+    "Tables 6.2 and 6.3: controllers on a frozen DSAE's features (the thesis's DSAE: 64 "
+    "keypoints, the default weighting; each run's own is in its config), success rate (%) on "
+    "Scene 1",
     SCENE_1,
     (
         Row("full_128x96", "Full image 128x96 (table 5.1)", (37.0,)),
