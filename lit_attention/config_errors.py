@@ -10,8 +10,10 @@ import re
 
 from lit_attention.policy import import_class
 
-LIGHTNING_COMMANDS = ("fit", "validate", "test", "predict")
-"""The LightningCLI subcommands, which ``lit-attention`` and ``lightning`` hand over to it."""
+LIGHTNING_COMMANDS = ("fit", "validate", "test")
+"""The LightningCLI subcommands, which ``lit-attention`` and ``lightning`` hand over to it.
+LightningCLI's ``predict`` is not among them: the DataModules have no predict split, and a
+policy's predictions are its closed-loop actions (``lit-attention evaluate``)."""
 
 
 class UsageError(Exception):

@@ -116,9 +116,12 @@ def test_the_lightning_entry_point_exits_non_zero(tiny_dataset, tmp_path, monkey
     with pytest.raises(SystemExit) as exit_info:
         lightning_main()
     assert exit_info.value.code == 2
-    assert "unknown subcommand 'fitt'; choose one of fit, validate, test, predict" in one_error(
-        capsys
-    )
+    assert "unknown subcommand 'fitt'; choose one of fit, validate, test" in one_error(capsys)
+    monkeypatch.setattr(sys, "argv", ["lightning", "predict"])  # no predict split: refused
+    with pytest.raises(SystemExit) as exit_info:
+        lightning_main()
+    assert exit_info.value.code == 2
+    assert "unknown subcommand 'predict'" in one_error(capsys)
 
 
 @pytest.mark.parametrize(
