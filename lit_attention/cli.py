@@ -164,7 +164,10 @@ def build_parser() -> argparse.ArgumentParser:
     report = subcommands.add_parser(
         "report", help="render the thesis's tables from result.json files, with statistics"
     )
-    report.add_argument("results", nargs="+", help="result.json files or folders holding them")
+    report.add_argument(
+        "results", nargs="+",
+        help="result.json files, folders holding them, or a report's records.jsonl",
+    )  # fmt: skip
     report.add_argument("--out", default="docs/results", help="the tables' Markdown goes here")
     report.add_argument(
         "--table", action="append", dest="tables",

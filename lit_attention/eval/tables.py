@@ -20,11 +20,12 @@ from pathlib import Path
 import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
+from lit_attention.eval.costs import render_costs
 from lit_attention.eval.headline import HEADLINE
-from lit_attention.eval.records import Record, load_records
+from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
+from lit_attention.eval.records import Record
 from lit_attention.eval.report import mcnemar_p, wilson_interval
 from lit_attention.eval.thesis_tables import (
-    COSTS,
     COSTS_TABLE,
     REPORT_TABLES,
     TABLES,
@@ -237,20 +238,22 @@ def write_report(
     log: Callable[[str], None] = print,
     readme: Path | None = None,
 ) -> list[Path]:
-    """Render ``tables`` (default: all) from the results below ``paths`` into ``out``: one
-    Markdown file per table, the headline table and an index; with ``readme``, the headline
-    also replaces that file's :data:`HEADLINE_BLOCK`. Returns the files written."""
+    """Render ``tables`` (default: all) from the results and record stores in ``paths`` into
+    ``out``: a Markdown file per table, the headline, an index and the store of every record
+    read (:mod:`.record_store`); with ``readme``, the headline also replaces that file's
+    :data:`HEADLINE_BLOCK`. Returns the files written."""
     keys = tables or list(REPORT_TABLES)
     unknown = [k for k in keys if k not in REPORT_TABLES]
     if unknown:
         raise ValueError(f"unknown table {unknown[0]!r}; choose from {', '.join(REPORT_TABLES)}")
     if readme is not None and not readme.is_file():
         raise ValueError(f"--readme {readme} does not exist")
-    records, skipped = load_records(paths, data_root)
+    records, skipped = load_all(paths, data_root)
     if not records:
         raise ValueError(
             f"no evaluation results below {', '.join(map(str, paths))} (result.json files "
-            "written by fit, reproduce, dagger or evaluate, with the run's config.yaml beside)"
+            "written by fit, reproduce, dagger or evaluate, with the run's config.yaml beside, "
+            f"or a report's {RECORDS_FILE})"
         )
     readme_text = None  # the README's new text, made before anything is written
     if readme is not None:
@@ -281,7 +284,8 @@ def write_report(
         atomic_write_bytes(out / "table_9_6.md", render_costs(records).encode())
         written.append(out / "table_9_6.md")
     atomic_write_bytes(out / "index.md", _index(keys, records, skipped).encode())
-    written.append(out / "index.md")
+    write_store(out / RECORDS_FILE, records)
+    written += [out / "index.md", out / RECORDS_FILE]
     log(f"read {len(records)} results ({len(skipped)} skipped); wrote {len(written)} files "
         f"to {out}")  # fmt: skip
     return written
@@ -301,40 +305,6 @@ def _figures(spec: TableSpec, records: list[Record], protocol: Protocol, stem: P
     if len({c.train_fraction for c in spec.columns}) > 1:
         drawn.append(fraction_figure(spec, cells, title, stem.with_name(stem.name + "_data.png")))
     return [path for path in drawn if path is not None]
-
-
-def render_costs(records: list[Record]) -> str:
-    """Table 9.6: per model, its parameters, training time and inference time as measured
-    here (the mean over its runs that recorded them) beside the thesis's."""
-    lines = [
-        "## Table 9.6: training time, inference time and parameters",
-        "",
-        "Measured here on this machine's CPU: training minutes until the kept checkpoint (its "
-        "fit clock; a keypoint controller's or MetaSTN's excludes its DSAE), "
-        "milliseconds of one `act` on a stored frame, parameters (frozen parts included); the "
-        "mean over the runs that recorded them (n). The thesis: a GTX 1080. `-`: not measured.",
-        "",
-        "| model | runs | training (min) | inference (ms) | parameters | thesis: training (min) "
-        "| thesis: inference (ms) | thesis: parameters |",
-        "|---|---|---|---|---|---|---|---|",
-    ]
-    models = sorted({r.model for r in records} | set(COSTS))
-    for model in models:
-        runs = {r.path.parent: r for r in records if r.model == model}.values()  # one per run
-        label, *thesis = COSTS.get(model, (model, None, None, None))
-        lines.append(
-            f"| {label} | {len(runs)} | {_mean((r.training_seconds for r in runs), 1 / 60, 1)} | "
-            f"{_mean((r.inference_ms for r in runs), 1, 2)} | "
-            f"{_mean((r.parameters for r in runs), 1, 0)} | "
-            + " | ".join(MISSING if v is None else str(v) for v in thesis)
-            + " |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def _mean(values, scale: float, digits: int) -> str:
-    known = [v * scale for v in values if v is not None]
-    return f"{np.mean(known):,.{digits}f}" if known else MISSING
 
 
 def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:

@@ -1,0 +1,45 @@
+"""Table 9.6 of ``lit-attention report``: each model's parameters, training time and
+inference time as measured here, beside the thesis's."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from lit_attention.eval.records import Record
+from lit_attention.eval.thesis_tables import COSTS
+
+MISSING = "-"  # as in the other tables
+
+
+def render_costs(records: list[Record]) -> str:
+    """Table 9.6: per model, its parameters, training time and inference time as measured
+    here (the mean over its runs that recorded them) beside the thesis's."""
+    lines = [
+        "## Table 9.6: training time, inference time and parameters",
+        "",
+        "Measured here on this machine's CPU: training minutes until the kept checkpoint (its "
+        "fit clock; a keypoint controller's or MetaSTN's excludes its DSAE), "
+        "milliseconds of one `act` on a stored frame, parameters (frozen parts included); the "
+        "mean over the runs that recorded them (n). The thesis: a GTX 1080. `-`: not measured.",
+        "",
+        "| model | runs | training (min) | inference (ms) | parameters | thesis: training (min) "
+        "| thesis: inference (ms) | thesis: parameters |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    models = sorted({r.model for r in records} | set(COSTS))
+    for model in models:
+        runs = {r.path.parent: r for r in records if r.model == model}.values()  # one per run
+        label, *thesis = COSTS.get(model, (model, None, None, None))
+        lines.append(
+            f"| {label} | {len(runs)} | {_mean((r.training_seconds for r in runs), 1 / 60, 1)} | "
+            f"{_mean((r.inference_ms for r in runs), 1, 2)} | "
+            f"{_mean((r.parameters for r in runs), 1, 0)} | "
+            + " | ".join(MISSING if v is None else str(v) for v in thesis)
+            + " |"
+        )
+    return "\n".join(lines) + "\n"
+
+
+def _mean(values, scale: float, digits: int) -> str:
+    known = [v * scale for v in values if v is not None]
+    return f"{np.mean(known):,.{digits}f}" if known else MISSING

@@ -1,0 +1,86 @@
+"""The records behind a report, kept beside its tables.
+
+``report`` writes every evaluation it rendered to ``OUT/records.jsonl``, one record a line,
+and reads such files back among its inputs. A published table can then be rendered again,
+with new results added, after the run folders it came from are gone (a ``result.json`` holds
+every episode's trajectory, about 100 KB; a record holds what the tables read, about 4 KB).
+
+A record read from a ``result.json`` comes before the stored ones, so that where a stored
+record and a fresh one are of the same cell and seed the fresh one fills the cell (a table
+keeps the first record of a seed). A stored record equal to a fresh one in all but its path
+is the same evaluation and is kept once.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+from lit_attention.data.writing import atomic_write_bytes
+from lit_attention.eval.records import Record, load_records
+
+RECORDS_FILE = "records.jsonl"
+STORE_SUFFIX = ".jsonl"  # an input with this suffix is a store, not a result file
+_TUPLES = ("outcomes", "final_distances")  # tuples in a Record, lists in JSON
+
+
+def is_store(path: Path) -> bool:
+    return path.suffix == STORE_SUFFIX
+
+
+def record_line(record: Record) -> str:
+    """One record as one JSON line (its path as a string)."""
+    fields = dataclasses.asdict(record)
+    fields["path"] = str(record.path)
+    return json.dumps(fields, sort_keys=True)
+
+
+def record_from_line(line: str, source: Path, number: int) -> Record:
+    """The record of one stored line; a line that is not one is refused, naming it."""
+    try:
+        fields = json.loads(line)
+        fields["path"] = Path(fields["path"])
+        for name in _TUPLES:
+            fields[name] = tuple(fields[name])
+        return Record(**fields)
+    except (ValueError, KeyError, TypeError) as error:
+        raise ValueError(f"{source}:{number} is not a record written by report ({error})") from None
+
+
+def read_store(path: Path) -> list[Record]:
+    """Every record of a store file, in its order."""
+    if not path.is_file():
+        raise ValueError(f"no records file at {path}: name a {RECORDS_FILE} written by report")
+    lines = path.read_text().splitlines()
+    return [record_from_line(line, path, n) for n, line in enumerate(lines, 1) if line.strip()]
+
+
+def write_store(path: Path, records: list[Record]) -> None:
+    """The records, a line each, written atomically."""
+    atomic_write_bytes(path, "".join(record_line(r) + "\n" for r in records).encode())
+
+
+def _content(record: Record) -> str:
+    """What identifies an evaluation: everything but its path, as text (NaN equals NaN)."""
+    return record_line(dataclasses.replace(record, path=Path()))
+
+
+def merge_records(fresh: list[Record], stored: list[Record]) -> list[Record]:
+    """The fresh records, then each stored one that is not the same evaluation as a record
+    already kept."""
+    kept, contents = list(fresh), {_content(r) for r in fresh}
+    for record in stored:
+        if (content := _content(record)) not in contents:
+            kept.append(record)
+            contents.add(content)
+    return kept
+
+
+def load_all(paths: list[Path], data_root: Path | None = None) -> tuple[list[Record], list[Path]]:
+    """The records of the result files below ``paths`` and of the stores among them, merged,
+    and the result files that could not be read as one."""
+    stores = [p for p in paths if is_store(p)]
+    fresh, skipped = load_records([p for p in paths if not is_store(p)], data_root)
+    stored = [record for store in stores for record in read_store(store)]
+    return merge_records(fresh, stored), skipped

@@ -1,0 +1,58 @@
+"""A report's ``records.jsonl``: its tables rendered again once the run folders are gone."""
+
+from __future__ import annotations
+
+import shutil
+
+from lit_attention.cli import main
+from lit_attention.eval.record_store import RECORDS_FILE, read_store
+from lit_attention.eval.tables import write_report
+from tests.test_tables import write_run
+
+TABLE = "table_9_1.md"
+
+
+def _coord_cell(table: str) -> str:
+    row = next(line for line in table.splitlines() if line.startswith("| Attention Coord 32x24 |"))
+    return row.split("|")[2].strip()  # Scene 1
+
+
+def test_the_stored_records_render_the_same_tables_without_their_runs(tmp_path):
+    for seed, wins in enumerate([[True] * 8 + [False] * 2, [True] * 6 + [False] * 4]):
+        write_run(tmp_path / "r" / f"coord/seed{seed}", "attention_coord_32x24", seed, wins)
+    write_run(tmp_path / "r/full", "full_128x96", 0, [True] * 3 + [False] * 7)
+    write_report([tmp_path / "r"], tmp_path / "first", ["9.1"], log=print)
+    shutil.rmtree(tmp_path / "r")
+    store = tmp_path / "first" / RECORDS_FILE
+    assert len(read_store(store)) == 3
+    write_report([store], tmp_path / "again", ["9.1"], log=print)
+    for name in (TABLE, "headline.md", "index.md", RECORDS_FILE):
+        assert (tmp_path / "again" / name).read_text() == (tmp_path / "first" / name).read_text()
+    assert _coord_cell((tmp_path / "again" / TABLE).read_text()).startswith("70.0 +/- 10.0 (n 2)")
+
+
+def test_a_fresh_result_fills_its_seeds_cell_and_the_same_one_is_kept_once(tmp_path):
+    write_run(tmp_path / "old/seed0", "attention_coord_32x24", 0, [True] * 8 + [False] * 2)
+    write_report([tmp_path / "old"], tmp_path / "first", ["9.1"], log=print)
+    store = tmp_path / "first" / RECORDS_FILE
+    shutil.copytree(tmp_path / "old", tmp_path / "copy")  # the same evaluation elsewhere
+    write_report([store, tmp_path / "copy"], tmp_path / "same", ["9.1"], log=print)
+    assert len(read_store(tmp_path / "same" / RECORDS_FILE)) == 1
+    write_run(tmp_path / "rerun/seed0", "attention_coord_32x24", 0, [True] * 5 + [False] * 5)
+    write_report([store, tmp_path / "rerun"], tmp_path / "new", ["9.1"], log=print)
+    assert _coord_cell((tmp_path / "new" / TABLE).read_text()).startswith("50.0 +/- 0.0 (n 1)")
+    kept = read_store(tmp_path / "new" / RECORDS_FILE)
+    assert [sum(r.outcomes) for r in kept] == [5, 8]  # the fresh one first, the old one kept
+    write_report([tmp_path / "new" / RECORDS_FILE], tmp_path / "later", ["9.1"], log=print)
+    assert _coord_cell((tmp_path / "later" / TABLE).read_text()).startswith("50.0 +/- 0.0 (n 1)")
+
+
+def test_a_bad_records_file_is_one_error_line(tmp_path, capsys):
+    out = ["--out", str(tmp_path / "o")]
+    assert main(["report", str(tmp_path / "none.jsonl"), *out]) == 2
+    assert "no records file at" in capsys.readouterr().err
+    (tmp_path / "bad.jsonl").write_text('{"path": "x"}\n')
+    assert main(["report", str(tmp_path / "bad.jsonl"), *out]) == 2
+    error = capsys.readouterr().err.strip().splitlines()
+    assert len(error) == 1 and "bad.jsonl:1 is not a record written by report" in error[0]
+    assert not (tmp_path / "o").exists()
