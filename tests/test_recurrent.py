@@ -75,6 +75,30 @@ def test_the_recurrent_head_steps_like_its_sequence_and_ignores_later_padding():
     assert torch.allclose(padded[:, :5], whole, atol=1e-6)
 
 
+@pytest.mark.parametrize(
+    "make",
+    [lambda: SoftAttentionNet("context", 16), lambda: RecurrentBaseline("crop")],
+    ids=["soft_context", "recurrent_crop"],
+)
+def test_padded_frames_neither_shape_the_real_steps_nor_batch_norms_statistics(make):
+    def trained_on(padding: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        torch.manual_seed(0)
+        model = make().train()
+        frames = torch.randn(2, 3, 5, *shape)
+        frames[1, 1:] = padding  # the second sequence is one frame long
+        run = model.run if isinstance(model, RecurrentBaseline) else model
+        actions = run(frames, None, mask)[0]
+        stats = [m.running_mean.clone() for m in model.modules() if hasattr(m, "running_mean")]
+        return actions[mask], stats
+
+    shape = (96, 128) if isinstance(make(), SoftAttentionNet) else (24, 32)
+    mask = torch.tensor([[True, True, True], [True, False, False]])
+    zeros, zero_stats = trained_on(torch.zeros(2, 5, *shape))
+    noise, noise_stats = trained_on(100 * torch.randn(2, 5, *shape))
+    assert torch.equal(zeros, noise) and zero_stats
+    assert all(torch.equal(a, b) for a, b in zip(zero_stats, noise_stats, strict=True))
+
+
 def test_an_unknown_attention_mode_is_refused():
     with pytest.raises(ValueError, match="'hard' is not one of context, mask"):
         SoftAttentionNet("hard", 16)

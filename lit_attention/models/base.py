@@ -299,13 +299,14 @@ class SequencePolicy(BasePolicy):
     _state: RecurrentState = None  # the episode so far; reset() clears it
 
     def run(
-        self, inputs: torch.Tensor, state: RecurrentState
+        self, inputs: torch.Tensor, state: RecurrentState, mask: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, RecurrentState]:
-        """Actions ``(B, T, 6)`` for network inputs ``(B, T, ...)`` from ``state``."""
+        """Actions ``(B, T, 6)`` for network inputs ``(B, T, ...)`` from ``state``; ``mask (B,
+        T)`` marks a padded batch's real steps (``None``: all are real)."""
         raise NotImplementedError  # pragma: no cover
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
-        return self.run(batch[keys.INPUT], None)[0]
+        return self.run(batch[keys.INPUT], None, batch.get(keys.MASK))[0]
 
     def predictions(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """The real (unpadded) steps only: masked MSE over the sequences."""

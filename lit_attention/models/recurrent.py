@@ -25,6 +25,7 @@ from lit_attention.nn.recurrent import (
     RECURRENT_CROP_HIDDEN,
     RECURRENT_FULL_HIDDEN,
     RecurrentHead,
+    per_frame,
 )
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
@@ -81,9 +82,7 @@ class RecurrentBaseline(SequencePolicy):
         self.recurrent = RecurrentHead(features, hidden)
 
     def run(
-        self, inputs: torch.Tensor, state: RecurrentState
+        self, inputs: torch.Tensor, state: RecurrentState, mask: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, RecurrentState]:
-        features = inputs
-        if self.encoder is not None:
-            features = self.encoder(inputs.flatten(0, 1)).unflatten(0, inputs.shape[:2])
+        features = inputs if self.encoder is None else per_frame(self.encoder, inputs, mask)
         return self.recurrent(features, state)

@@ -76,9 +76,9 @@ class SoftAttentionPolicy(SequencePolicy):
         self.attention_threshold = MASK_REGION if mode == "mask" else None
 
     def run(
-        self, inputs: torch.Tensor, state: RecurrentState
+        self, inputs: torch.Tensor, state: RecurrentState, mask: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, RecurrentState]:
-        actions, self.last_attention, state = self.net(inputs, state)
+        actions, self.last_attention, state = self.net(inputs, state, mask)
         return actions, state
 
     def reset(self) -> None:

@@ -3,7 +3,8 @@
 Every network here maps a sequence of per-frame inputs ``(B, T, ...)`` to actions
 ``(B, T, 6)`` and can also advance one step at a time from a carried state, which is how a
 policy runs in closed loop. Padding at the end of a sequence never reaches the real steps
-before it: the recurrences only look back.
+before it: the recurrences only look back, and the frame-level CNNs see only the real frames
+(:func:`per_frame`).
 
 - :class:`RecurrentHead` (the recurrent baselines, thesis section 7.3.1): an LSTM over the
   frame features, and the MLP ``64 -> 64 -> 6`` on the features concatenated with the
@@ -27,6 +28,18 @@ RECURRENT_CROP_HIDDEN = 16
 
 AttentionMode = Literal["context", "mask"]
 LSTMState = tuple[torch.Tensor, torch.Tensor]
+
+
+def per_frame(module: nn.Module, frames: torch.Tensor, mask: torch.Tensor | None = None):
+    """``module`` on every frame of ``(B, T, ...)``: ``(B, T, ...)`` out. With ``mask (B, T)``
+    it sees the real frames only, so that padding neither enters batch norm's statistics nor
+    costs a forward pass; the padded steps' outputs are zeros."""
+    if mask is None:
+        return module(frames.flatten(0, 1)).unflatten(0, frames.shape[:2])
+    real = module(frames[mask])
+    out = real.new_zeros((*frames.shape[:2], *real.shape[1:]))
+    out[mask] = real
+    return out
 
 
 class RecurrentHead(nn.Module):

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from lit_attention.nn.backbone import MLPHead
-from lit_attention.nn.recurrent import AttentionMode, LSTMState
+from lit_attention.nn.recurrent import AttentionMode, LSTMState, per_frame
 
 SOFT_CONV_CHANNELS = (64, 64)  # conv 5 s2 (64) -> 7 s2 (64) -> 5 s2 (d), no padding (original)
 
@@ -74,9 +74,10 @@ class AdditiveAttention(nn.Module):
 class SoftAttentionNet(nn.Module):
     """Soft Context (``mode="context"``) or Soft Mask (``mode="mask"``) attention.
 
-    ``forward(images (B, T, C, H, W), state=None) -> (actions (B, T, 6), weights (B, T, H',
-    W'), state)``: the CNN runs on all ``B * T`` frames at once, then the attention and the
-    LSTM step through time. ``state`` carries ``(h, c)`` between calls (``None``: zeros).
+    ``forward(images (B, T, C, H, W), state=None, mask=None) -> (actions (B, T, 6), weights
+    (B, T, H', W'), state)``: the CNN runs on all ``B * T`` frames at once (with ``mask (B,
+    T)``, on the real ones only), then the attention and the LSTM step through time.
+    ``state`` carries ``(h, c)`` between calls (``None``: zeros).
     """
 
     def __init__(
@@ -108,11 +109,11 @@ class SoftAttentionNet(nn.Module):
         return zeros, zeros.clone()
 
     def forward(
-        self, images: torch.Tensor, state: LSTMState | None = None
+        self, images: torch.Tensor, state: LSTMState | None = None, mask: torch.Tensor | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, LSTMState]:
         batch, steps = images.shape[:2]
-        maps = self.cnn(images.flatten(0, 1))  # (B*T, d, H', W')
-        values = maps.flatten(2).transpose(1, 2).unflatten(0, (batch, steps))  # (B, T, L, d)
+        maps = per_frame(self.cnn, images, mask)  # (B, T, d, H', W')
+        values = maps.flatten(3).transpose(2, 3)  # (B, T, L, d)
         h, c = self.initial_state(batch, images.device) if state is None else state
         latents, weights = [], []
         for t in range(steps):
