@@ -110,6 +110,33 @@ def test_closed_loop_selection_is_a_row_beside_the_crop_it_selects_for(tmp_path)
     assert lines[lines.index(row) + 1].startswith("| *thesis* | 80.67 | 86.67 |")  # the crop's
 
 
+def test_a_run_kept_on_rollouts_by_the_override_goes_to_its_models_closed_loop_row(tmp_path):
+    override = yaml.safe_load(Path("configs/overrides/select_on_rollouts.yaml").read_text())
+    write_run(tmp_path / "val", "full_128x96", 0, [True] * 4 + [False] * 6)
+    write_run(tmp_path / "rollouts", "full_128x96", 0, [True] * 7 + [False] * 3)
+    config = yaml.safe_load((tmp_path / "rollouts/config.yaml").read_text())
+    config["trainer"]["callbacks"] = override["trainer"]["callbacks"]
+    (tmp_path / "rollouts/config.yaml").write_text(yaml.safe_dump(config))
+    write_report([tmp_path], tmp_path / "out", ["9.1"])
+    lines = (tmp_path / "out" / "table_9_1.md").read_text().splitlines()
+    assert any(line.startswith("| Full image 128x96 | 40.0 +/- 0.0 (n 1)") for line in lines)
+    label = "| Full image 128x96, kept on validation rollouts |"
+    row = next(line for line in lines if line.startswith(label))
+    assert row.startswith(f"{label} 70.0 +/- 0.0 (n 1) 7/10")
+    assert lines[lines.index(row) + 1].startswith("| *thesis* | 46.33 | 61.67 |")  # its model's
+    assert not any("Coord 64x48, kept on validation rollouts" in line for line in lines)  # unrun
+
+
+def test_a_fits_own_config_with_the_override_names_the_closed_loop_row(tmp_path, capsys):
+    configs = ["configs/attention_coord_64x48.yaml", "configs/overrides/select_on_rollouts.yaml"]
+    with pytest.raises(SystemExit):  # LightningCLI exits after printing
+        main(["fit", *(a for c in configs for a in ("--config", c)), "--print_config"])
+    write_run(tmp_path / "run", "unused", 0, [True])
+    (tmp_path / "run/config.yaml").write_text(capsys.readouterr().out)  # as a fit saves it
+    (record,), _ = load_records([tmp_path])
+    assert record.model == "attention_coord_64x48_rollout_select"
+
+
 def test_results_pair_by_their_episodes_starts_not_by_where_their_data_lay(tmp_path):
     """Copies of one dataset on two machines give the same test episodes: they pair. Other
     starts under the same path do not."""

@@ -19,9 +19,11 @@ from pathlib import Path
 import yaml
 
 from lit_attention.checkpoints import init_kwargs, read_checkpoint
+from lit_attention.eval.thesis_tables import ROLLOUT_SELECTED
 
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
 RANDOMISED = "random"  # the distractor mode of the thesis's "with distractors" (chapter 9)
+ROLLOUT_METRICS = "val_rollout/"  # what the rollout callback logs on the validation episodes
 
 
 MISSING = object()
@@ -180,8 +182,11 @@ def _run_description(path: Path, result: dict) -> dict | None:
     if not name:
         return None
     data = (config.get("data") or {}).get("init_args") or {}
+    model = str(name).split("+")[0]  # a grid cell's name: config+override
+    if _kept_on_rollouts(config) and not model.endswith(ROLLOUT_SELECTED):
+        model += ROLLOUT_SELECTED  # the model's closed-loop selection row
     return {
-        "model": str(name).split("+")[0],  # a grid cell's name: config+override
+        "model": model,
         "seed": config.get("seed_everything"),
         "protocol": "bc",
         "train_fraction": data.get("train_fraction", 0.8),
@@ -191,6 +196,18 @@ def _run_description(path: Path, result: dict) -> dict | None:
         },
         "model_class": (config.get("model") or {}).get("class_path"),
     }
+
+
+def _kept_on_rollouts(config: dict) -> bool:
+    """Whether the run kept its checkpoint on a closed-loop figure (``val_rollout/...``, as
+    ``configs/overrides/select_on_rollouts.yaml`` does), not on ``val/loss``."""
+    callbacks = (config.get("trainer") or {}).get("callbacks") or []
+    monitors = [
+        str((c.get("init_args") or {}).get("monitor") or "")
+        for c in callbacks
+        if isinstance(c, dict) and str(c.get("class_path", "")).endswith("ModelCheckpoint")
+    ]
+    return any(m.startswith(ROLLOUT_METRICS) for m in monitors)
 
 
 def _dagger_definition(rounds: Path) -> tuple[str, int | None, dict]:

@@ -162,10 +162,10 @@ def render_table(
         "|---|" + "---|" * len(spec.columns),
     ]
     for row in spec.rows:
-        cells = [
-            format_cell(cell_records(records, row, c, protocol, spec.metric), spec.metric)
-            for c in spec.columns
-        ]
+        runs = [cell_records(records, row, c, protocol, spec.metric) for c in spec.columns]
+        if row.optional and not any(runs):
+            continue
+        cells = [format_cell(cell_runs, spec.metric) for cell_runs in runs]
         lines.append(f"| {row.label} | " + " | ".join(cells) + " |")
         lines.append("| *thesis* | " + " | ".join(_thesis_cell(v) for v in row.thesis) + " |")
     paired = paired_lines(spec, records, protocol)

@@ -23,6 +23,13 @@ class Column:
     train_fraction: float = 0.8
 
 
+ROLLOUT_SELECTED = "_rollout_select"
+"""The suffix of a model's closed-loop selection row: its runs kept the checkpoint with the
+best validation-episode success instead of the best ``val/loss``
+(``configs/overrides/select_on_rollouts.yaml``); the thesis's figure beside it is the one of
+the model it selected on ``val/loss``."""
+
+
 @dataclass(frozen=True)
 class Row:
     model: str
@@ -30,6 +37,7 @@ class Row:
     thesis: tuple[float | None, ...]  # one per column; None where the thesis has none
     where: tuple[tuple[str, object], ...] = ()  # model arguments a run must have been given
     model_class: str | None = None  # match runs of this class, whatever their name, not model
+    optional: bool = False  # beyond the thesis: drawn only where some run fills it
 
 
 @dataclass(frozen=True)
@@ -51,24 +59,31 @@ def _scene_columns(randomised_training: bool, randomised_test: bool) -> tuple[Co
 
 def _chapter_9(key: str, title: str, training: bool, test: bool, figures: dict) -> TableSpec:
     rows = tuple(
-        Row(model, label, figures[SELECTED_ON_ROLLOUTS.get(model, model)])
+        Row(
+            model,
+            label,
+            figures[model.removesuffix(ROLLOUT_SELECTED)],
+            optional=model.endswith(ROLLOUT_SELECTED),
+        )  # fmt: skip
         for model, label in CHAPTER_9_ROWS
     )
     return TableSpec(key, title, _scene_columns(training, test), rows, "full_128x96")
 
 
-CHAPTER_9_ROWS = (
+CHAPTER_9_MODELS = (
     ("relative_baseline", "Relative baseline"),
     ("full_128x96", "Full image 128x96"),
     ("attention_coord_64x48", "Attention Coord 64x48"),
     ("attention_coord_32x24", "Attention Coord 32x24"),
     ("keypoint_controller", "Spatial keypoint controller"),
-    ("attention_coord_32x24_rollout_select", "Attention Coord 32x24, kept on validation rollouts"),
 )
-SELECTED_ON_ROLLOUTS = {"attention_coord_32x24_rollout_select": "attention_coord_32x24"}
-"""Configs that train a row's model but keep the checkpoint with the best validation-episode
-success (closed-loop selection) instead of the best ``val/loss``: the thesis's figure beside
-them is the one of the model it selected on ``val/loss``."""
+KEPT_ON_ROLLOUTS = ("full_128x96", "attention_coord_64x48", "attention_coord_32x24")
+"""The models whose closed-loop selection rows (beyond the thesis) the chapter 9 tables hold."""
+CHAPTER_9_ROWS = CHAPTER_9_MODELS + tuple(
+    (model + ROLLOUT_SELECTED, f"{label}, kept on validation rollouts")
+    for model, label in CHAPTER_9_MODELS
+    if model in KEPT_ON_ROLLOUTS
+)
 # Thesis tables 9.1-9.4, Scenes 1-5, for the rows above.
 TABLE_9_1 = {
     "relative_baseline": (99.0, 100.0, 100.0, 99.67, 91.33),
