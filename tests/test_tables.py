@@ -417,6 +417,10 @@ def test_a_dagger_round_0_evaluation_is_a_fit_on_the_base_dataset(tmp_path):
     (record,), skipped = load_records([tmp_path])
     assert (record.model, record.seed, record.protocol) == ("attention_coord_64x48", 1, "bc")
     assert record.path.parent.name == "round_0" and [p.parent.name for p in skipped] == ["round_1"]
+    override = yaml.safe_load(Path("configs/overrides/select_on_rollouts.yaml").read_text())
+    (run / "rounds/round_0/config.yaml").write_text(yaml.safe_dump(override))
+    (record,), _ = load_records([tmp_path])  # the rounds kept their checkpoints on rollouts
+    assert record.model == "attention_coord_64x48_rollout_select"
 
 
 def test_figures_are_drawn_for_the_filled_columns_and_linked(tmp_path):

@@ -211,11 +211,16 @@ def _kept_on_rollouts(config: dict) -> bool:
 
 
 def _dagger_definition(rounds: Path) -> tuple[str, int | None, dict]:
-    """A DAgger run's model (its first config's name), seed and definition."""
+    """A DAgger run's model (its first config's name, with the closed-loop suffix where its
+    round fits kept their checkpoints on rollouts), seed and definition."""
     definition = json.loads(rounds.read_text())["definition"]
     args = definition["fit_args"]
     seed = int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
-    return Path(definition["configs"][0]).stem, seed, definition
+    model = Path(definition["configs"][0]).stem
+    fit_config = rounds.parent / "rounds" / "round_0" / "config.yaml"  # as every round's
+    if fit_config.is_file() and _kept_on_rollouts(yaml.safe_load(fit_config.read_text()) or {}):
+        model += ROLLOUT_SELECTED
+    return model, seed, definition
 
 
 INHERITED = ("stn",)
