@@ -72,7 +72,7 @@ def evaluate_checkpoint(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
         policy=stored_policy_class(checkpoint), task=task.to_dict(),
-        training=_training(checkpoint, dataset), parameters=_parameters(policy),
+        training=_training(checkpoint, dataset, ckpt), parameters=_parameters(policy),
         inference_ms=_inference_ms(policy, dataset), training_seconds=_training_seconds(checkpoint),
     )  # fmt: skip
     if out is not None:  # None: a fit without a run folder, which writes nothing
@@ -100,7 +100,7 @@ def checkpoint_result(ckpt: str | Path, out: Path | None) -> dict:
         "checkpoint": str(ckpt),
         "data": checkpoint.get("datamodule_hyper_parameters", {}).get("root"),
         "figures": checkpoint_figures(checkpoint),
-        "training": _training(checkpoint),
+        "training": _training(checkpoint, ckpt=ckpt),
         "training_seconds": _training_seconds(checkpoint),
     }
     if out is not None:
@@ -108,9 +108,12 @@ def checkpoint_result(ckpt: str | Path, out: Path | None) -> dict:
     return summary
 
 
-def _training(checkpoint: dict, evaluated: Dataset | None = None) -> dict | None:
-    """What the model was trained on, for the reports: its dataset's generator options and
-    training fraction (``None`` when the training dataset is not here to ask)."""
+def _training(
+    checkpoint: dict, evaluated: Dataset | None = None, ckpt: str | Path | None = None
+) -> dict | None:
+    """What the model was trained on, for the reports: its dataset's generator options,
+    training fraction and the figure its checkpoint ``ckpt`` was kept on (``None`` when the
+    training dataset is not here to ask)."""
     hparams = checkpoint.get("datamodule_hyper_parameters", {})
     root = hparams.get("root")
     if root is None:
@@ -124,7 +127,22 @@ def _training(checkpoint: dict, evaluated: Dataset | None = None) -> dict | None
         "data": str(root),
         "train_fraction": hparams.get("train_fraction"),
         "generator": dataset.manifest["generator"],
+        "kept_on": None if ckpt is None else kept_on(checkpoint, ckpt),
     }
+
+
+def kept_on(checkpoint: dict, ckpt: str | Path) -> str | None:
+    """The figure whose best value chose this checkpoint file (``val/loss``, or a closed-loop
+    one such as ``val_rollout/success_rate``); ``None`` for one no monitor chose (``last``)."""
+    for name, state in checkpoint.get("callbacks", {}).items():
+        if not (name.startswith("ModelCheckpoint") and isinstance(state, dict)):
+            continue
+        if (
+            state.get("monitor")
+            and Path(state.get("best_model_path") or "").name == Path(ckpt).name
+        ):
+            return str(state["monitor"])
+    return None
 
 
 def _parameters(policy) -> int:

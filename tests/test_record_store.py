@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 from lit_attention.cli import main
@@ -51,8 +52,38 @@ def test_a_bad_records_file_is_one_error_line(tmp_path, capsys):
     out = ["--out", str(tmp_path / "o")]
     assert main(["report", str(tmp_path / "none.jsonl"), *out]) == 2
     assert "no records file at" in capsys.readouterr().err
+    (tmp_path / "binary.jsonl").write_bytes(b"\xff\xfe")
+    assert main(["report", str(tmp_path / "binary.jsonl"), *out]) == 2
+    assert "binary.jsonl is not a records.jsonl written by report" in capsys.readouterr().err
     (tmp_path / "bad.jsonl").write_text('{"path": "x"}\n')
     assert main(["report", str(tmp_path / "bad.jsonl"), *out]) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and "bad.jsonl:1 is not a record written by report" in error[0]
     assert not (tmp_path / "o").exists()
+
+
+def test_a_result_read_again_replaces_its_stored_record_in_every_table(tmp_path):
+    path = write_run(tmp_path / "run/seed0", "attention_coord_32x24", 0, [True] * 2 + [False] * 8)
+    result = json.loads(path.read_text())
+    path.write_text(json.dumps(result | {"training_seconds": 600.0}))
+    write_report([tmp_path / "run"], tmp_path / "first", ["9.1", "9.6"], log=print)
+    store = tmp_path / "first" / RECORDS_FILE
+    rerun = result | {"episodes": [{"success": w} for w in [True] * 3 + [False] * 7]}
+    path.write_text(json.dumps(rerun | {"training_seconds": 1200.0}))  # rerun in the same folder
+    write_report([store, tmp_path / "run"], tmp_path / "again", ["9.1", "9.6"], log=print)
+    assert [sum(r.outcomes) for r in read_store(tmp_path / "again" / RECORDS_FILE)] == [3]
+    assert _coord_cell((tmp_path / "again" / TABLE).read_text()).startswith("30.0 +/- 0.0 (n 1)")
+    costs = (tmp_path / "again" / "table_9_6.md").read_text()
+    assert "| Attention Coord 32x24 | 1 | 20.0 |" in costs
+
+
+def test_a_result_no_table_holds_is_named_in_the_index(tmp_path):
+    write_run(tmp_path / "r/a", "attention_coord_32x24", 0, [True])
+    write_run(tmp_path / "r/b", "attention_coord_32x24", 0, [False])  # the same cell and seed
+    write_run(tmp_path / "r/c", "my_new_model", 0, [True])
+    write_report([tmp_path / "r"], tmp_path / "out", ["9.1"], log=print)
+    index = (tmp_path / "out" / "index.md").read_text()
+    assert "Read but in no table's cell" in index
+    assert f"`{tmp_path / 'r/b/result.json'}` (attention_coord_32x24, seed 0)" in index
+    assert f"`{tmp_path / 'r/c/result.json'}` (my_new_model, seed 0)" in index
+    assert "r/a/result.json" not in index

@@ -16,6 +16,7 @@ from lit_attention.nn.recurrent import (
     RECURRENT_CROP_HIDDEN,
     RECURRENT_FULL_HIDDEN,
     RecurrentHead,
+    per_frame,
 )
 from lit_attention.nn.soft_attention import SOFT_CONTEXT_HIDDEN, SOFT_MASK_HIDDEN, SoftAttentionNet
 
@@ -97,6 +98,16 @@ def test_padded_frames_neither_shape_the_real_steps_nor_batch_norms_statistics(m
     noise, noise_stats = trained_on(100 * torch.randn(2, 5, *shape))
     assert torch.equal(zeros, noise) and zero_stats
     assert all(torch.equal(a, b) for a, b in zip(zero_stats, noise_stats, strict=True))
+
+
+def test_a_mask_of_real_steps_only_is_the_unmasked_pass():
+    torch.manual_seed(0)
+    encoder = ConvEncoder(5, 32, 24).train()
+    frames = torch.randn(2, 3, 5, 24, 32)
+    whole = per_frame(encoder, frames)
+    assert torch.equal(per_frame(encoder, frames, torch.ones(2, 3, dtype=torch.bool)), whole)
+    masked = per_frame(encoder, frames, torch.tensor([[True] * 3, [True, False, False]]))
+    assert masked.shape == whole.shape and not masked[1, 1:].any()
 
 
 def test_an_unknown_attention_mode_is_refused():

@@ -374,6 +374,7 @@ def test_a_fit_writes_a_result_the_report_reads(tiny_dataset, tmp_path):
     (result,) = (tmp_path / "runs").glob("*/*/result.json")
     written = json.loads(result.read_text())
     assert written["training"]["generator"]["scene"] == "scene1"
+    assert written["training"]["kept_on"] == "val/loss"  # the figure that chose the checkpoint
     assert written["parameters"] > 100_000 and 0 < written["inference_ms"] < 1000
     assert 0 < written["training_seconds"] < 600  # the fit clock of the kept checkpoint
     (record,), _ = load_records([tmp_path / "runs"])

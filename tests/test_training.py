@@ -204,6 +204,12 @@ def test_checkpoint_selects_on_validation_rollouts_every_third_epoch(tiny_datase
     events.Reload()
     steps = [event.step for event in events.Scalars("val_rollout/success_rate")]
     assert len(steps) == 1  # logged once, after epoch 2: no stale values on other epochs
+    result = json.loads((log_dir / "result.json").read_text())
+    assert result["training"]["kept_on"] == "val_rollout/success_rate"
+    from lit_attention.eval.records import load_records
+
+    (record,), _ = load_records([log_dir])
+    assert record.model == "attention_v2_32x24_rollout_select"  # its closed-loop row
 
 
 @pytest.mark.slow

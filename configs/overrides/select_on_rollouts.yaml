@@ -7,7 +7,10 @@
 #   lit-attention fit --config configs/attention_coord_32x24.yaml \
 #       --config configs/overrides/select_on_rollouts.yaml
 # or `lit-attention reproduce --config ... --override configs/overrides/select_on_rollouts.yaml`.
-# The final evaluation after fit uses the dataset's test trajectories as usual.
+# The final evaluation after fit uses the dataset's test trajectories as usual. It sets 80
+# epochs, the schedule measured for the crops and the full image; after a config with its own
+# longer one (the recurrent and soft attention configs, keypoint_controller,
+# meta_stn_retrained) pass --trainer.max_epochs after it.
 trainer:
   max_epochs: 80
   callbacks:

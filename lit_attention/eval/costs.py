@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from lit_attention.eval.records import Record
-from lit_attention.eval.thesis_tables import COSTS
+from lit_attention.eval.thesis_tables import COSTS, ROLLOUT_SELECTED
 
 MISSING = "-"  # as in the other tables
 
@@ -28,8 +28,12 @@ def render_costs(records: list[Record]) -> str:
     ]
     models = sorted({r.model for r in records} | set(COSTS))
     for model in models:
-        runs = {r.path.parent: r for r in records if r.model == model}.values()  # one per run
-        label, *thesis = COSTS.get(model, (model, None, None, None))
+        first: dict[tuple, Record] = {}  # one per run: its first record, as the other tables
+        for r in records:
+            if r.model == model:
+                first.setdefault((r.path.parent, r.seed, r.training_protocol), r)
+        runs = list(first.values())
+        label, *thesis = COSTS.get(model, (_label(model), None, None, None))
         lines.append(
             f"| {label} | {len(runs)} | {_mean((r.training_seconds for r in runs), 1 / 60, 1)} | "
             f"{_mean((r.inference_ms for r in runs), 1, 2)} | "
@@ -38,6 +42,14 @@ def render_costs(records: list[Record]) -> str:
             + " |"
         )
     return "\n".join(lines) + "\n"
+
+
+def _label(model: str) -> str:
+    """A model's label: a closed-loop selection row is named after its model's."""
+    base = model.removesuffix(ROLLOUT_SELECTED)
+    if base != model and base in COSTS:
+        return f"{COSTS[base][0]}, kept on validation rollouts"
+    return model
 
 
 def _mean(values, scale: float, digits: int) -> str:

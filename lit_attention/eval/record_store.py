@@ -7,8 +7,10 @@ every episode's trajectory, about 100 KB; a record holds what the tables read, a
 
 A record read from a ``result.json`` comes before the stored ones, so that where a stored
 record and a fresh one are of the same cell and seed the fresh one fills the cell (a table
-keeps the first record of a seed). A stored record equal to a fresh one in all but its path
-is the same evaluation and is kept once.
+keeps the first record of a seed). A stored record of the same evaluation as a fresh one
+(equal in all but its path), or of the same file read again (its path, seed, scene and test
+episodes: a rerun in the same folder, or a result read anew by a newer ``report``), gives way
+to the fresh one.
 """
 
 from __future__ import annotations
@@ -42,7 +44,11 @@ def record_from_line(line: str, source: Path, number: int) -> Record:
         fields = json.loads(line)
         fields["path"] = Path(fields["path"])
         for name in _TUPLES:
+            if not isinstance(fields[name], list):
+                raise TypeError(f"{name} is not a list")
             fields[name] = tuple(fields[name])
+        if not all(isinstance(o, bool) for o in fields["outcomes"]):
+            raise TypeError("outcomes are not all true or false")
         return Record(**fields)
     except (ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{source}:{number} is not a record written by report ({error})") from None
@@ -52,7 +58,10 @@ def read_store(path: Path) -> list[Record]:
     """Every record of a store file, in its order."""
     if not path.is_file():
         raise ValueError(f"no records file at {path}: name a {RECORDS_FILE} written by report")
-    lines = path.read_text().splitlines()
+    try:
+        lines = path.read_text().splitlines()
+    except UnicodeDecodeError:
+        raise ValueError(f"{path} is not a {RECORDS_FILE} written by report (not text)") from None
     return [record_from_line(line, path, n) for n, line in enumerate(lines, 1) if line.strip()]
 
 
@@ -66,12 +75,19 @@ def _content(record: Record) -> str:
     return record_line(dataclasses.replace(record, path=Path()))
 
 
+def _source(record: Record) -> tuple:
+    """What identifies the file a record was read from, wherever it was read."""
+    return (str(record.path), record.seed, record.scene, record.trajectories)
+
+
 def merge_records(fresh: list[Record], stored: list[Record]) -> list[Record]:
-    """The fresh records, then each stored one that is not the same evaluation as a record
-    already kept."""
+    """The fresh records, then each stored one that is neither the same evaluation as a record
+    already kept nor read from the same file as a fresh one."""
     kept, contents = list(fresh), {_content(r) for r in fresh}
+    sources = {_source(r) for r in fresh}
     for record in stored:
-        if (content := _content(record)) not in contents:
+        content = _content(record)
+        if content not in contents and _source(record) not in sources:
             kept.append(record)
             contents.add(content)
     return kept

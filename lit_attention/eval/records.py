@@ -108,6 +108,7 @@ def read_record(path: Path, data_root: Path | None = None) -> Record | None:
     training = result.get("training") or _training_from_manifest(path, result, run, data_root)
     if run is None or training is None:
         return None
+    run["model"] = _selection_row(run["model"], training, run.get("kept_on_rollouts", False))
     generator = training["generator"]
     tested = result.get("test_distractors", "dataset")
     test_distractors = generator["distractors"] if tested == "dataset" else tested
@@ -164,7 +165,8 @@ def _run_description(path: Path, result: dict) -> dict | None:
         model, seed, definition = _dagger_definition(rounds)
         variant = ["dagger"] + (["warm start"] if definition.get("warm_start") else [])
         variant += [f"beta {definition['beta']:g}"] if definition.get("beta") else []
-        return {"model": model, "seed": seed, "protocol": ", ".join(variant)}
+        return {"model": model, "seed": seed, "protocol": ", ".join(variant),
+                "kept_on_rollouts": _dagger_kept_on_rollouts(rounds)}  # fmt: skip
     config_path = path.parent / "config.yaml"
     dagger_rounds = path.parent.parent.parent / "rounds.json"
     if path.parent.parent.name == "rounds" and dagger_rounds.is_file():
@@ -173,7 +175,8 @@ def _run_description(path: Path, result: dict) -> dict | None:
         if path.parent.name != "round_0":
             return None
         model, seed, _ = _dagger_definition(dagger_rounds)
-        return {"model": model, "seed": seed, "protocol": "bc"}
+        return {"model": model, "seed": seed, "protocol": "bc",
+                "kept_on_rollouts": _dagger_kept_on_rollouts(dagger_rounds)}  # fmt: skip
     if not config_path.is_file():
         return None
     config = yaml.safe_load(config_path.read_text())
@@ -183,10 +186,9 @@ def _run_description(path: Path, result: dict) -> dict | None:
         return None
     data = (config.get("data") or {}).get("init_args") or {}
     model = str(name).split("+")[0]  # a grid cell's name: config+override
-    if _kept_on_rollouts(config) and not model.endswith(ROLLOUT_SELECTED):
-        model += ROLLOUT_SELECTED  # the model's closed-loop selection row
     return {
         "model": model,
+        "kept_on_rollouts": _kept_on_rollouts(config) or model.endswith(ROLLOUT_SELECTED),
         "seed": config.get("seed_everything"),
         "protocol": "bc",
         "train_fraction": data.get("train_fraction", 0.8),
@@ -196,6 +198,19 @@ def _run_description(path: Path, result: dict) -> dict | None:
         },
         "model_class": (config.get("model") or {}).get("class_path"),
     }
+
+
+def _selection_row(model: str, training: dict, configured: bool) -> str:
+    """The model's row by how its checkpoint was kept: the closed-loop row for a checkpoint
+    kept on a rollout figure, as its result says (``training.kept_on``, written since
+    evaluations record it) or else as the run's config says."""
+    model = model.removesuffix(ROLLOUT_SELECTED)
+    rollouts = (
+        str(training["kept_on"] or "").startswith(ROLLOUT_METRICS)
+        if "kept_on" in training
+        else configured
+    )
+    return model + ROLLOUT_SELECTED if rollouts else model
 
 
 def _kept_on_rollouts(config: dict) -> bool:
@@ -211,16 +226,18 @@ def _kept_on_rollouts(config: dict) -> bool:
 
 
 def _dagger_definition(rounds: Path) -> tuple[str, int | None, dict]:
-    """A DAgger run's model (its first config's name, with the closed-loop suffix where its
-    round fits kept their checkpoints on rollouts), seed and definition."""
+    """A DAgger run's model (its first config's name), seed and definition."""
     definition = json.loads(rounds.read_text())["definition"]
     args = definition["fit_args"]
     seed = int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
-    model = Path(definition["configs"][0]).stem
-    fit_config = rounds.parent / "rounds" / "round_0" / "config.yaml"  # as every round's
-    if fit_config.is_file() and _kept_on_rollouts(yaml.safe_load(fit_config.read_text()) or {}):
-        model += ROLLOUT_SELECTED
-    return model, seed, definition
+    return Path(definition["configs"][0]).stem, seed, definition
+
+
+def _dagger_kept_on_rollouts(rounds: Path) -> bool:
+    """Whether a DAgger run's round fits kept their checkpoints on rollouts (its round 0's
+    config, as every round's), for results that do not say."""
+    fit_config = rounds.parent / "rounds" / "round_0" / "config.yaml"
+    return fit_config.is_file() and _kept_on_rollouts(yaml.safe_load(fit_config.read_text()) or {})
 
 
 INHERITED = ("stn",)

@@ -317,4 +317,16 @@ def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:
     if skipped:
         lines += ["", "Not read (no run description or training dataset found):", ""]
         lines += [f"- `{path}`" for path in skipped]
+    unplaced = _in_no_cell([TABLES[k] for k in keys if k in TABLES], records)
+    if unplaced:
+        lines += ["", "Read but in no table's cell (no row of their model in these tables, or "
+                  "another result of the same cell and seed came first):", ""]  # fmt: skip
+        lines += [f"- `{r.path}` ({r.model}, seed {r.seed})" for r in unplaced]
     return "\n".join(lines) + "\n"
+
+
+def _in_no_cell(specs: list[TableSpec], records: list[Record]) -> list[Record]:
+    placed = {id(run) for spec in specs for protocol in protocols(records)
+              for row in spec.rows for column in spec.columns
+              for run in cell_records(records, row, column, protocol, spec.metric)}  # fmt: skip
+    return [r for r in records if id(r) not in placed]

@@ -278,12 +278,6 @@ COSTS = {  # thesis table 9.6: training time (min), inference time (ms), paramet
     "full_128x96_coord": ("Full image + Coord 128x96", 8, 5, "269K"),
     "attention_coord_64x48": ("Attention Coord 64x48", 3, 3, "151K"),
     "attention_coord_32x24": ("Attention Coord 32x24", 2, 4, "128K"),
-    "attention_coord_32x24_rollout_select": (
-        "Attention Coord 32x24, kept on validation rollouts",
-        None,
-        None,
-        None,
-    ),
     "attention_tile_32x24": ("Attention Tile 32x24", 2, 9, "126K"),
     "dsae": ("DSAE (64 features)", 37, 6, "1.063M"),
     "keypoint_controller": ("Spatial keypoint controller", 40, 9, "1.076M"),

@@ -34,7 +34,7 @@ def per_frame(module: nn.Module, frames: torch.Tensor, mask: torch.Tensor | None
     """``module`` on every frame of ``(B, T, ...)``: ``(B, T, ...)`` out. With ``mask (B, T)``
     it sees the real frames only, so that padding neither enters batch norm's statistics nor
     costs a forward pass; the padded steps' outputs are zeros."""
-    if mask is None:
+    if mask is None or bool(mask.all()):
         return module(frames.flatten(0, 1)).unflatten(0, frames.shape[:2])
     real = module(frames[mask])
     out = real.new_zeros((*frames.shape[:2], *real.shape[1:]))
