@@ -1,5 +1,6 @@
 """Behaviour pinned across refactors: the first two epochs' val/loss of three families on the
-tiny dataset (seed 0, fp32), measured before the package was restructured."""
+tiny dataset (seed 0, fp32), measured before the package was restructured; a deliberate change
+of behaviour re-pins its family, saying why."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ ROOT = Path(__file__).resolve().parents[1]
 PINNED = {
     "attention_coord_32x24": [0.17396846413612366, 0.16346676647663116],
     "keypoint_controller": [0.14588412642478943, 0.1340324878692627],
-    "soft_context": [0.16531863808631897, 0.16495315730571747],
+    # re-pinned when padded frames left batch norm's statistics (nn.recurrent.per_frame)
+    "soft_context": [0.16535277664661407, 0.16500143706798553],
 }
 
 
