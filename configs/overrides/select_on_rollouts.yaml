@@ -8,9 +8,9 @@
 #       --config configs/overrides/select_on_rollouts.yaml
 # or `lit-attention reproduce --config ... --override configs/overrides/select_on_rollouts.yaml`.
 # The final evaluation after fit uses the dataset's test trajectories as usual. It sets 80
-# epochs, the schedule measured for the crops and the full image; after a config with its own
-# longer one (the recurrent and soft attention configs, keypoint_controller,
-# meta_stn_retrained) pass --trainer.max_epochs after it.
+# epochs, the schedule first measured with the 32x24 crop; after a config with a longer one of
+# its own (the recurrent and soft attention configs, keypoint_controller, meta_stn_retrained)
+# pass --trainer.max_epochs after it.
 trainer:
   max_epochs: 80
   callbacks:
