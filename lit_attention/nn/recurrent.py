@@ -30,7 +30,9 @@ AttentionMode = Literal["context", "mask"]
 LSTMState = tuple[torch.Tensor, torch.Tensor]
 
 
-def per_frame(module: nn.Module, frames: torch.Tensor, mask: torch.Tensor | None = None):
+def per_frame(
+    module: nn.Module, frames: torch.Tensor, mask: torch.Tensor | None = None
+) -> torch.Tensor:
     """``module`` on every frame of ``(B, T, ...)``: ``(B, T, ...)`` out. With ``mask (B, T)``
     it sees the real frames only, so that padding neither enters batch norm's statistics nor
     costs a forward pass; the padded steps' outputs are zeros."""
