@@ -61,6 +61,38 @@ def test_stepping_one_frame_at_a_time_equals_the_sequence_pass(mode):
     assert attention.shape == (2, 4, 8, 12)
 
 
+def _indexing_loop(net: SoftAttentionNet, images: torch.Tensor) -> torch.Tensor:
+    """The soft attention equations written plainly, one ``values[:, t]`` per step."""
+    values = net.cnn(images.flatten(0, 1)).unflatten(0, images.shape[:2]).flatten(3)
+    values = values.transpose(2, 3)  # (B, T, L, d)
+    h, c = net.initial_state(images.shape[0], images.device)
+    latents = []
+    for t in range(images.shape[1]):
+        scores = net.attention(values[:, t], h)
+        weight = torch.softmax(scores, -1) if net.mode == "context" else torch.sigmoid(scores)
+        latent = weight[..., None] * values[:, t]
+        latent = latent.sum(1) if net.mode == "context" else latent.flatten(1)
+        h, c = net.lstm(latent, (h, c))
+        latents.append(latent)
+    return net.head(torch.stack(latents, 1).flatten(0, 1)).unflatten(0, images.shape[:2])
+
+
+@pytest.mark.parametrize("mode", ["context", "mask"])
+def test_the_sequence_pass_and_its_gradients_are_the_indexing_loops_to_the_bit(mode):
+    torch.manual_seed(0)
+    net = SoftAttentionNet(mode, 16, channels_last=False)
+    images = torch.randn(2, 4, 5, 96, 128)
+    grads = []
+    for forward in (lambda: net(images)[0], lambda: _indexing_loop(net, images)):
+        net.zero_grad()
+        actions = forward()
+        actions.square().mean().backward()
+        grads.append((actions.detach(), [p.grad.clone() for p in net.parameters()]))
+    (ours, our_grads), (loop, loop_grads) = grads
+    assert torch.equal(ours, loop)
+    assert all(torch.equal(a, b) for a, b in zip(our_grads, loop_grads, strict=True))
+
+
 def test_the_recurrent_head_steps_like_its_sequence_and_ignores_later_padding():
     torch.manual_seed(0)
     head = RecurrentHead(6, 16)

@@ -116,14 +116,16 @@ class SoftAttentionNet(nn.Module):
         values = maps.flatten(3).transpose(2, 3)  # (B, T, L, d)
         h, c = self.initial_state(batch, images.device) if state is None else state
         latents, weights = [], []
-        for t in range(steps):
-            scores = self.attention(values[:, t], h.to(values.dtype)).float()
+        # unbind, not values[:, t]: each indexing's backward would write a zero gradient the
+        # size of all T frames (26% of a Soft Context training step on one CPU thread)
+        for frame in values.unbind(1):  # (B, L, d)
+            scores = self.attention(frame, h.to(values.dtype)).float()
             if self.mode == "context":
                 weight = torch.softmax(scores, dim=-1)
-                latent = (weight[..., None] * values[:, t].float()).sum(dim=1)
+                latent = (weight[..., None] * frame.float()).sum(dim=1)
             else:
                 weight = torch.sigmoid(scores)
-                latent = (weight[..., None] * values[:, t].float()).flatten(1)
+                latent = (weight[..., None] * frame.float()).flatten(1)
             h, c = self.lstm(latent.to(values.dtype), (h, c))
             latents.append(latent)
             weights.append(weight)
