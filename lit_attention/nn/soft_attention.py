@@ -117,7 +117,7 @@ class SoftAttentionNet(nn.Module):
         h, c = self.initial_state(batch, images.device) if state is None else state
         latents, weights = [], []
         # unbind, not values[:, t]: each indexing's backward would write a zero gradient the
-        # size of all T frames (26% of a Soft Context training step on one CPU thread)
+        # size of all T frames (27% of a Soft Context training step on one CPU thread)
         for frame in values.unbind(1):  # (B, L, d)
             scores = self.attention(frame, h.to(values.dtype)).float()
             if self.mode == "context":
