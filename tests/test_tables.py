@@ -249,16 +249,54 @@ def test_a_readme_without_the_markers_is_refused_before_anything_is_written(tmp_
     assert not out.exists() and readme.read_text() == "# no markers\n"
 
 
+META_STN = "lit_attention.models.meta_stn.MetaSTNPolicy"
+RETRAINED_STN = "lit_attention.models.meta_stn.RetrainedSTNPolicy"
+
+
+def _with_model(path: Path, class_path: str, init_args: dict) -> None:
+    """Give a run's config.yaml the model section a fit's own config has."""
+    config = yaml.safe_load((path.parent / "config.yaml").read_text())
+    config["model"] = {"class_path": class_path, "init_args": init_args}
+    (path.parent / "config.yaml").write_text(yaml.safe_dump(config))
+
+
+def _meta_stn(scale: float, localisation: str = "cnn", guide: int | None = None) -> dict:
+    return {"scale": scale, "sampler": "linearised", "localisation": localisation,
+            "guide_keypoint": guide, "anneal": False}  # fmt: skip
+
+
 def test_table_8_1_tells_the_scales_of_one_config_apart(tmp_path):
     for folder, scale, wins in (("half", 0.5, [True, True]), ("quarter", 0.25, [True, False])):
-        path = write_run(tmp_path / folder, "meta_stn", 0, wins)
-        config = yaml.safe_load((path.parent / "config.yaml").read_text())
-        config["model"] = {"init_args": {"scale": scale, "sampler": "linearised"}}
-        (path.parent / "config.yaml").write_text(yaml.safe_dump(config))
+        _with_model(write_run(tmp_path / folder, "meta_stn", 0, wins), META_STN, _meta_stn(scale))
     write_report([tmp_path], tmp_path / "out", ["8.1"])
     lines = (tmp_path / "out" / "table_8_1.md").read_text().splitlines()
-    assert "| MetaSTN, scale 0.5, linearised | 100.0 +/- 0.0 (n 1) 2/2 [34, 100] |" in lines
-    assert "| MetaSTN, scale 0.25, linearised | 50.0 +/- 0.0 (n 1) 1/2 [9, 91] |" in lines
+    half, quarter = "100.0 +/- 0.0 (n 1) 2/2 [34, 100]", "50.0 +/- 0.0 (n 1) 1/2 [9, 91]"
+    assert f"| MetaSTN, scale 0.5, linearised, meta-learned (a) | {half} |" in lines
+    assert f"| MetaSTN, scale 0.25, linearised, meta-learned (a) | {quarter} |" in lines
+
+
+def test_table_8_1_finds_a_variant_by_its_settings_and_its_retraining_by_its_transformer(
+    tmp_path,
+):
+    guided = _meta_stn(0.5, "dsae", guide=2)
+    meta = write_run(tmp_path / "meta", "meta_stn_guided_on_other_data", 0, [True, False])
+    _with_model(meta, META_STN, guided)
+    plain = write_run(tmp_path / "plain", "meta_stn_dsae", 0, [False, False])
+    _with_model(plain, META_STN, _meta_stn(0.5, "dsae"))
+    retrained = write_run(tmp_path / "retrained", "meta_stn_retrained", 0, [True, True])
+    _with_model(retrained, RETRAINED_STN, {"lr": 1e-4, "stn": guided})
+    write_report([tmp_path], tmp_path / "out", ["8.1"])
+    lines = (tmp_path / "out" / "table_8_1.md").read_text().splitlines()
+    rows = [line.strip("| ").split(" | ") for line in lines if line.startswith("| MetaSTN")]
+    cells = {label: cell for label, cell in rows}
+    name = "MetaSTN + DSAE + guided init, scale 0.5, linearised"
+    assert cells[f"{name}, meta-learned (a)"] == "50.0 +/- 0.0 (n 1) 1/2 [9, 91]"
+    assert cells[f"{name}, retrained (b)"] == "100.0 +/- 0.0 (n 1) 2/2 [34, 100]"
+    assert cells["MetaSTN + DSAE features, scale 0.5, linearised, meta-learned (a)"].startswith(
+        "0.0 +/- 0.0 (n 1) 0/2"
+    )
+    assert cells["MetaSTN, scale 0.5, linearised, meta-learned (a)"] == "-"
+    assert cells[f"{name.replace('0.5', '0.25')}, retrained (b)"] == "-"
 
 
 def test_table_9_5_tells_the_retrained_transformers_scales_apart(tmp_path):

@@ -14,6 +14,7 @@ from lit_attention.eval.records import Record
 from lit_attention.eval.thesis_tables import TableSpec
 
 THRESHOLDS_CM = np.arange(0.5, 30.01, 0.5)
+LEGEND_WIDTH = 34  # characters a legend line holds inside a 4-inch panel at small size
 
 
 def _figure(panels: int):
@@ -39,9 +40,10 @@ def threshold_figure(spec: TableSpec, cells: dict, title: str, out: Path) -> Pat
             if runs:
                 curves = [[100 * np.mean(np.array(r.final_distances) * 100 < t)
                            for t in THRESHOLDS_CM] for r in runs]  # fmt: skip
-                axis.plot(
-                    THRESHOLDS_CM, np.mean(curves, axis=0), label=f"{row.label} (n {len(runs)})"
+                label = textwrap.fill(
+                    f"{row.label} (n {len(runs)})", LEGEND_WIDTH, break_on_hyphens=False
                 )
+                axis.plot(THRESHOLDS_CM, np.mean(curves, axis=0), label=label)
         axis.set(title=column.label, xlabel="threshold (cm)", ylabel="success (%)", ylim=(0, 100))
         axis.legend(fontsize="small")
     figure.suptitle(textwrap.fill(title, 40 * len(columns)), fontsize="small")

@@ -23,10 +23,12 @@ from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.eval.costs import render_costs
 from lit_attention.eval.headline import HEADLINE
 from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
+from lit_attention.eval.records import MISSING as NO_ARGUMENT
 from lit_attention.eval.records import Record
 from lit_attention.eval.report import mcnemar_p, wilson_interval
 from lit_attention.eval.thesis_tables import (
     COSTS_TABLE,
+    GIVEN,
     REPORT_TABLES,
     TABLES,
     THESIS_PROTOCOL,
@@ -58,8 +60,14 @@ def _of_row(record: Record, row: Row) -> bool:
 
 
 def _given(record: Record, row: Row) -> bool:
-    """Whether the run's model was configured with the row's arguments."""
-    return all(record.hyperparameter(name) == value for name, value in row.where)
+    """Whether the run's model was configured with the row's arguments (``GIVEN``: any value
+    but ``None``)."""
+    return all(
+        record.hyperparameter(name) not in (None, NO_ARGUMENT)
+        if value is GIVEN
+        else record.hyperparameter(name) == value
+        for name, value in row.where
+    )
 
 
 def cell_records(

@@ -206,36 +206,66 @@ TABLE_7_1 = TableSpec(
 )
 
 
+META_STN_CLASS = "lit_attention.models.meta_stn.MetaSTNPolicy"
+RETRAINED_STN_CLASS = "lit_attention.models.meta_stn.RetrainedSTNPolicy"
+GIVEN = object()
+"""A ``Row.where`` value: the argument was given any value but ``None``."""
 META_STN_VARIANTS = {  # configs/meta_stn.yaml and the configs/meta/ files after it
-    "meta_stn": "MetaSTN",
-    "meta_stn_dsae": "MetaSTN + DSAE features",
-    "meta_stn_dsae_guided": "MetaSTN + DSAE + guided init",
-    "meta_stn_dsae_anneal": "MetaSTN + DSAE + scale annealing",
+    "meta_stn": ("MetaSTN", {"localisation": "cnn", "anneal": False}),
+    "meta_stn_dsae": (
+        "MetaSTN + DSAE features",
+        {"localisation": "dsae", "guide_keypoint": None, "anneal": False},
+    ),
+    "meta_stn_dsae_guided": (
+        "MetaSTN + DSAE + guided init",
+        {"localisation": "dsae", "guide_keypoint": GIVEN, "anneal": False},
+    ),
+    "meta_stn_dsae_anneal": (
+        "MetaSTN + DSAE + scale annealing",
+        {"localisation": "dsae", "guide_keypoint": None, "anneal": True},
+    ),
 }
-TABLE_8_1_FIGURES = (  # (config, scale, sampler, thesis (a): after meta-learning)
-    ("meta_stn", 0.5, "linearised", 27.0),
-    ("meta_stn_dsae", 0.5, "linearised", 49.67),
-    ("meta_stn_dsae_guided", 0.5, "linearised", 68.67),
-    ("meta_stn_dsae_anneal", 0.5, "linearised", 29.0),
-    ("meta_stn", 0.25, "linearised", 11.67),
-    ("meta_stn_dsae", 0.25, "linearised", 21.67),
-    ("meta_stn_dsae_guided", 0.25, "bilinear", 27.33),
-    ("meta_stn_dsae_guided", 0.25, "linearised", 35.0),
-    ("meta_stn_dsae_anneal", 0.25, "bilinear", 9.33),
-    ("meta_stn_dsae_anneal", 0.25, "linearised", 15.0),
+"""Each variant's label and the MetaSTN arguments that tell it apart, whatever a run was
+called (a run of ``configs/meta/dsae_guided.yaml`` on other data may carry another name)."""
+TABLE_8_1_FIGURES = (  # (config, scale, sampler, thesis (a) after meta-learning, (b) retrained)
+    ("meta_stn", 0.5, "linearised", 27.0, 28.33),
+    ("meta_stn_dsae", 0.5, "linearised", 49.67, 47.33),
+    ("meta_stn_dsae_guided", 0.5, "linearised", 68.67, 66.0),
+    ("meta_stn_dsae_anneal", 0.5, "linearised", 29.0, 44.0),
+    ("meta_stn", 0.25, "linearised", 11.67, 12.33),
+    ("meta_stn_dsae", 0.25, "linearised", 21.67, 32.0),
+    ("meta_stn_dsae_guided", 0.25, "bilinear", 27.33, 44.0),
+    ("meta_stn_dsae_guided", 0.25, "linearised", 35.0, 55.33),
+    ("meta_stn_dsae_anneal", 0.25, "bilinear", 9.33, 34.33),
+    ("meta_stn_dsae_anneal", 0.25, "linearised", 15.0, 32.67),
 )
+
+
+def _meta_stn_row(model: str, scale: float, sampler: str, thesis: float, retrained: bool) -> Row:
+    """A table 8.1 row: the MetaSTN just after meta-learning (a), or the retraining stage on
+    such a MetaSTN's transformer (b), whose MetaSTN arguments it records under ``stn``."""
+    label, settings = META_STN_VARIANTS[model]
+    where = {**settings, "scale": scale, "sampler": sampler}
+    if not retrained:
+        return Row(model, f"{label}, scale {scale:g}, {sampler}, meta-learned (a)",
+                   (thesis,), tuple(where.items()), META_STN_CLASS)  # fmt: skip
+    return Row("meta_stn_retrained", f"{label}, scale {scale:g}, {sampler}, retrained (b)",
+               (thesis,), tuple((f"stn.{k}", v) for k, v in where.items()),
+               RETRAINED_STN_CLASS)  # fmt: skip
+
+
 TABLE_8_1 = TableSpec(
     "8.1",
-    "Table 8.1: MetaSTN controllers just after meta-learning (the thesis's (a) figures), "
-    "success rate (%) on Scene 1",
+    "Table 8.1: MetaSTN controllers just after meta-learning (a) and retrained on their "
+    "transformer (b), success rate (%) on Scene 1",
     SCENE_1,
     tuple(
-        Row(model, f"{META_STN_VARIANTS[model]}, scale {scale:g}, {sampler}", (thesis,),
-            (("scale", scale), ("sampler", sampler)))
-        for model, scale, sampler, thesis in TABLE_8_1_FIGURES
+        _meta_stn_row(model, scale, sampler, figures[stage], retrained=bool(stage))
+        for model, scale, sampler, *figures in TABLE_8_1_FIGURES
+        for stage in (0, 1)
     ),
     None,
-)  # fmt: skip
+)
 
 DISC_COLUMNS = (
     Column("trained w/o, tested w/o", DISC_SCENE, False, False),
