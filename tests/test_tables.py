@@ -303,7 +303,8 @@ def test_table_9_5_tells_the_retrained_transformers_scales_apart(tmp_path):
     disc = _generator("disc_insertion", "none")
     for folder, scale, wins in (("half", 0.5, [True, True]), ("quarter", 0.25, [False, True])):
         path = write_run(tmp_path / folder, "meta_stn_retrained", 0, wins, disc)
-        stn = {"scale": scale, "localisation": "dsae", "guide_keypoint": 3}  # from its checkpoint
+        _with_model(path, RETRAINED_STN, {"lr": 1e-4, "stn": None})
+        stn = {**_meta_stn(scale, "dsae", guide=3), "sampler": "bilinear"}  # from its checkpoint
         if folder == "half":  # a resumed fit: hparams.yaml holds what it inherited
             (path.parent / "hparams.yaml").write_text(yaml.safe_dump({"lr": 1e-4, "stn": stn}))
             continue

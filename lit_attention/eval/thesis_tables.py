@@ -241,17 +241,22 @@ TABLE_8_1_FIGURES = (  # (config, scale, sampler, thesis (a) after meta-learning
 )
 
 
+def _retrained_where(settings: dict) -> tuple[tuple[str, object], ...]:
+    """A retrained run's ``Row.where`` for MetaSTN settings: its checkpoint records the
+    MetaSTN's arguments under ``stn``."""
+    return tuple((f"stn.{name}", value) for name, value in settings.items())
+
+
 def _meta_stn_row(model: str, scale: float, sampler: str, thesis: float, retrained: bool) -> Row:
     """A table 8.1 row: the MetaSTN just after meta-learning (a), or the retraining stage on
-    such a MetaSTN's transformer (b), whose MetaSTN arguments it records under ``stn``."""
+    such a MetaSTN's transformer (b)."""
     label, settings = META_STN_VARIANTS[model]
     where = {**settings, "scale": scale, "sampler": sampler}
     if not retrained:
         return Row(model, f"{label}, scale {scale:g}, {sampler}, meta-learned (a)",
                    (thesis,), tuple(where.items()), META_STN_CLASS)  # fmt: skip
     return Row("meta_stn_retrained", f"{label}, scale {scale:g}, {sampler}, retrained (b)",
-               (thesis,), tuple((f"stn.{k}", v) for k, v in where.items()),
-               RETRAINED_STN_CLASS)  # fmt: skip
+               (thesis,), _retrained_where(where), RETRAINED_STN_CLASS)  # fmt: skip
 
 
 TABLE_8_1 = TableSpec(
@@ -273,6 +278,16 @@ DISC_COLUMNS = (
     Column("trained w/, tested w/o", DISC_SCENE, True, False),
     Column("trained w/, tested w/", DISC_SCENE, True, True),
 )
+
+
+def _retrained_guided_row(scale: float, thesis: tuple[float, ...]) -> Row:
+    """A table 9.5 row: the retraining stage on a MetaSTN + DSAE + guided init of ``scale``
+    (either sampler)."""
+    settings = {**META_STN_VARIANTS["meta_stn_dsae_guided"][1], "scale": scale}
+    return Row("meta_stn_retrained", f"MetaSTN + DSAE + guided, scale {scale:g}, retrained (R)",
+               thesis, _retrained_where(settings), RETRAINED_STN_CLASS)  # fmt: skip
+
+
 TABLE_9_5 = TableSpec(
     "9.5",
     "Table 9.5: disc insertion, success rate (%) trained and tested with and without random "
@@ -286,18 +301,8 @@ TABLE_9_5 = TableSpec(
         Row("soft_context", "Recurrent weighted context vectors", (86.0, 72.33, 88.33, 83.67)),
         # The thesis's row label is lost in its text; its figures sit where table 9.1 has
         # "+ DSAE + Guide (64x48) R", so it is read as that row.
-        Row(
-            "meta_stn_retrained",
-            "MetaSTN + DSAE + guided, scale 0.5, retrained (R)",
-            (76.67, 62.67, 82.0, 82.0),
-            (("stn.scale", 0.5), ("stn.localisation", "dsae")),
-        ),
-        Row(
-            "meta_stn_retrained",
-            "MetaSTN + DSAE + guided, scale 0.25, retrained (R)",
-            (53.0, 42.33, 61.67, 61.0),
-            (("stn.scale", 0.25), ("stn.localisation", "dsae")),
-        ),
+        _retrained_guided_row(0.5, (76.67, 62.67, 82.0, 82.0)),
+        _retrained_guided_row(0.25, (53.0, 42.33, 61.67, 61.0)),
     ),
     "full_128x96",
 )
