@@ -372,6 +372,28 @@ def test_settings_choose_the_column_and_drift_correction_its_own_table(tmp_path)
     assert "0.0 +/- 0.0 (n 1) 0/2" in dart
 
 
+def test_a_reaching_scene_emptied_of_its_distractors_is_in_no_chapter_9_column(tmp_path):
+    random = _generator(distractors="random")
+    write_run(tmp_path / "a", "full_128x96", 0, [True, True], random, "none", "result_none.json")
+    write_run(tmp_path / "a", "full_128x96", 0, [False, True], random, "scene", "result_scene.json")
+    write_run(tmp_path / "b", "full_128x96", 1, [True, True], _generator(distractors="none"))
+    write_report([tmp_path], tmp_path / "out", ["9.1", "9.4"])
+    assert "| Full image 128x96 | - |" in (tmp_path / "out" / "table_9_1.md").read_text()
+    table_9_4 = (tmp_path / "out" / "table_9_4.md").read_text()
+    assert "| Full image 128x96 | 50.0 +/- 0.0 (n 1) 1/2" in table_9_4  # the scene's own
+
+
+def test_a_class_matched_row_keeps_closed_loop_selection_apart(tmp_path):
+    guided = _meta_stn(0.5, "dsae", guide=2)
+    for folder, name, wins in (("a", "meta_stn_x_rollout_select", [True, True]),
+                               ("b", "meta_stn_x", [True, False])):  # fmt: skip
+        _with_model(write_run(tmp_path / folder, name, 0, wins), META_STN, guided)
+    write_report([tmp_path], tmp_path / "out", ["8.1"])
+    text = (tmp_path / "out" / "table_8_1.md").read_text()
+    assert "| MetaSTN + DSAE + guided init, scale 0.5, linearised, meta-learned (a) | 50.0" in text
+    assert "meta_stn_x_rollout_select" in (tmp_path / "out" / "index.md").read_text()
+
+
 def test_an_older_result_is_read_through_its_training_datasets_manifest(tmp_path):
     write_run(tmp_path / "grid/runs/x", "full_128x96", 3, [True], with_training=False)
     (records, skipped) = load_records([tmp_path / "grid/runs"])
@@ -402,6 +424,32 @@ def test_bad_report_input_is_one_error_line(tmp_path, capsys):
         and error[0].endswith("9.5, 9.6")
     )
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize(
+    ("broken", "text"),
+    [
+        ("result.json", "{not json"),
+        ("result.json", json.dumps({"episodes": [{"success": True}], "test_seed": None})),
+        ("config.yaml", "trainer: [unclosed"),
+    ],
+)
+def test_a_broken_result_or_config_is_one_error_line_naming_it(tmp_path, capsys, broken, text):
+    path = write_run(tmp_path / "r", "full_128x96", 0, [True], with_training=False)
+    (path.parent / broken).write_text(text)
+    assert main(["report", str(tmp_path / "r"), "--out", str(tmp_path / "o")]) == 2
+    (error,) = capsys.readouterr().err.strip().splitlines()
+    assert error.startswith("error: ") and str(path) in error
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_stored_record_of_the_wrong_types_is_refused_naming_its_line(tmp_path, capsys):
+    write_report([write_run(tmp_path / "r", "full_128x96", 0, [True])], tmp_path / "o", ["9.1"])
+    store = tmp_path / "o" / "records.jsonl"
+    store.write_text(store.read_text().replace('"seed": 0', '"seed": "0"'))
+    assert main(["report", str(store), "--out", str(tmp_path / "o2")]) == 2
+    (error,) = capsys.readouterr().err.strip().splitlines()
+    assert f"{store}:1 is not a record written by report (seed '0' is not an integer)" in error
 
 
 @pytest.mark.slow
@@ -437,6 +485,31 @@ def test_a_dagger_run_is_a_table_of_its_own(tmp_path):
     dagger = text.split("## Table 9.1")[-1]
     assert dagger.startswith(": trained without distractors, tested without (DAgger from DART 0.4")
     assert "| Attention Coord 32x24 | 75.0 +/- 0.0 (n 1) 3/4" in dagger
+
+
+@pytest.mark.parametrize(
+    ("fit_args", "round_0_config", "seed"),
+    [
+        (["--seed_everything=3"], None, 3),  # the = form, before round 0 wrote its config
+        ([], {"seed_everything": 0, "model": {"class_path": "x.Y", "init_args": {"a": 1}}}, 0),
+    ],
+)
+def test_a_dagger_runs_seed_and_model_are_the_ones_its_fits_trained_with(
+    tmp_path, fit_args, round_0_config, seed
+):
+    run = tmp_path / "dagger"
+    (run / "rounds/round_0").mkdir(parents=True)
+    definition = {"configs": ["configs/full_128x96.yaml"], "fit_args": fit_args}
+    (run / "rounds.json").write_text(json.dumps({"definition": definition, "rounds": []}))
+    if round_0_config:
+        (run / "rounds/round_0/config.yaml").write_text(yaml.safe_dump(round_0_config))
+    result = {"data": "data/d", "test_seed": None, "rounds": [], "episodes": [{"success": True}],
+              "training": {"train_fraction": 0.8, "generator": _generator()}}  # fmt: skip
+    (run / "result.json").write_text(json.dumps(result))
+    (record,), _ = load_records([tmp_path])
+    assert record.seed == seed
+    if round_0_config:
+        assert (record.model_class, record.hyperparameters) == ("x.Y", {"a": 1})
 
 
 def test_a_dagger_round_0_evaluation_is_a_fit_on_the_base_dataset(tmp_path):

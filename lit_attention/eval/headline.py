@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lit_attention.eval.thesis_tables import DISC_SCENE, THESIS_PROTOCOL, Column
+from lit_attention.eval.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column
 
 DART_04 = ("bc", 0.4, "fixed", 1)
 DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1)

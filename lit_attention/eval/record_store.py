@@ -49,9 +49,21 @@ def record_from_line(line: str, source: Path, number: int) -> Record:
             fields[name] = tuple(fields[name])
         if not all(isinstance(o, bool) for o in fields["outcomes"]):
             raise TypeError("outcomes are not all true or false")
+        if not all(_is_number(d) for d in fields["final_distances"]):
+            raise TypeError("final_distances are not all numbers")
+        if fields["seed"] is not None and not _is_integer(fields["seed"]):
+            raise TypeError(f"seed {fields['seed']!r} is not an integer")
         return Record(**fields)
     except (ValueError, KeyError, TypeError) as error:
         raise ValueError(f"{source}:{number} is not a record written by report ({error})") from None
+
+
+def _is_integer(value: object) -> bool:
+    return isinstance(value, int) and not isinstance(value, bool)
+
+
+def _is_number(value: object) -> bool:
+    return _is_integer(value) or isinstance(value, float)
 
 
 def read_store(path: Path) -> list[Record]:

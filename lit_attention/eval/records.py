@@ -19,10 +19,9 @@ from pathlib import Path
 import yaml
 
 from lit_attention.checkpoints import init_kwargs, read_checkpoint
-from lit_attention.eval.thesis_tables import ROLLOUT_SELECTED
+from lit_attention.eval.table_spec import ROLLOUT_SELECTED
 
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
-RANDOMISED = "random"  # the distractor mode of the thesis's "with distractors" (chapter 9)
 ROLLOUT_METRICS = "val_rollout/"  # what the rollout callback logs on the validation episodes
 
 
@@ -72,14 +71,6 @@ class Record:
         return (self.protocol, self.expert_noise, self.target_placement, self.supersample)
 
     @property
-    def randomised_training(self) -> bool:
-        return self.train_distractors == RANDOMISED
-
-    @property
-    def randomised_test(self) -> bool:
-        return self.test_distractors == RANDOMISED
-
-    @property
     def success_rate(self) -> float:
         """Of the test episodes; NaN for a run without closed-loop evaluation."""
         return sum(self.outcomes) / len(self.outcomes) if self.outcomes else math.nan
@@ -100,7 +91,16 @@ def find_results(paths: list[Path]) -> list[Path]:
 
 def read_record(path: Path, data_root: Path | None = None) -> Record | None:
     """The record of one result file, or ``None`` when it is not an evaluation (a sweep's
-    study file, a result without episodes) or its training cannot be told."""
+    study file, a result without episodes) or its training cannot be told; a file that is
+    none of these (a broken result or config beside it) is refused in one line naming it."""
+    try:
+        return _read_record(path, data_root)
+    except (KeyError, TypeError, ValueError, yaml.YAMLError) as error:
+        reason = " ".join(f"{type(error).__name__}: {error}".split())  # one line, YAML's too
+        raise ValueError(f"{path} is not a result report can read ({reason})") from None
+
+
+def _read_record(path: Path, data_root: Path | None) -> Record | None:
     result = json.loads(path.read_text())
     if not isinstance(result, dict) or not ({"episodes", "figures"} & set(result)):
         return None
@@ -162,11 +162,10 @@ def _run_description(path: Path, result: dict) -> dict | None:
     ``rounds.json`` (DAgger)."""
     rounds = path.parent / "rounds.json"
     if "rounds" in result and rounds.is_file():
-        model, seed, definition = _dagger_definition(rounds)
+        run, definition = _dagger_description(rounds)
         variant = ["dagger"] + (["warm start"] if definition.get("warm_start") else [])
         variant += [f"beta {definition['beta']:g}"] if definition.get("beta") else []
-        return {"model": model, "seed": seed, "protocol": ", ".join(variant),
-                "kept_on_rollouts": _dagger_kept_on_rollouts(rounds)}  # fmt: skip
+        return {**run, "protocol": ", ".join(variant)}
     config_path = path.parent / "config.yaml"
     dagger_rounds = path.parent.parent.parent / "rounds.json"
     if path.parent.parent.name == "rounds" and dagger_rounds.is_file():
@@ -174,9 +173,7 @@ def _run_description(path: Path, result: dict) -> dict | None:
         # ``fit`` does it; a later round's data is an aggregated version, no protocol of ours.
         if path.parent.name != "round_0":
             return None
-        model, seed, _ = _dagger_definition(dagger_rounds)
-        return {"model": model, "seed": seed, "protocol": "bc",
-                "kept_on_rollouts": _dagger_kept_on_rollouts(dagger_rounds)}  # fmt: skip
+        return {**_dagger_description(dagger_rounds)[0], "protocol": "bc"}
     if not config_path.is_file():
         return None
     config = yaml.safe_load(config_path.read_text())
@@ -225,19 +222,32 @@ def _kept_on_rollouts(config: dict) -> bool:
     return any(m.startswith(ROLLOUT_METRICS) for m in monitors)
 
 
-def _dagger_definition(rounds: Path) -> tuple[str, int | None, dict]:
-    """A DAgger run's model (its first config's name), seed and definition."""
+def _dagger_description(rounds: Path) -> tuple[dict, dict]:
+    """A DAgger run's model (its first config's name) and, from its round 0 fit's resolved
+    config, the seed it trained with, the model's class and arguments and whether its fits
+    kept their checkpoints on rollouts; then its definition."""
     definition = json.loads(rounds.read_text())["definition"]
-    args = definition["fit_args"]
-    seed = int(args[args.index("--seed_everything") + 1]) if "--seed_everything" in args else None
-    return Path(definition["configs"][0]).stem, seed, definition
-
-
-def _dagger_kept_on_rollouts(rounds: Path) -> bool:
-    """Whether a DAgger run's round fits kept their checkpoints on rollouts (its round 0's
-    config, as every round's), for results that do not say."""
     fit_config = rounds.parent / "rounds" / "round_0" / "config.yaml"
-    return fit_config.is_file() and _kept_on_rollouts(yaml.safe_load(fit_config.read_text()) or {})
+    config = (yaml.safe_load(fit_config.read_text()) or {}) if fit_config.is_file() else {}
+    model = config.get("model") or {}
+    run = {
+        "model": Path(definition["configs"][0]).stem,
+        "seed": config.get("seed_everything", _seed_argument(definition["fit_args"])),
+        "kept_on_rollouts": _kept_on_rollouts(config),
+        "hyperparameters": model.get("init_args") or {},
+        "model_class": model.get("class_path"),
+    }
+    return run, definition
+
+
+def _seed_argument(args: list[str]) -> int | None:
+    """``--seed_everything N`` or ``--seed_everything=N`` among fit arguments."""
+    for index, arg in enumerate(args):
+        if arg == "--seed_everything" and index + 1 < len(args):
+            return int(args[index + 1])
+        if arg.startswith("--seed_everything="):
+            return int(arg.split("=", 1)[1])
+    return None
 
 
 INHERITED = ("stn",)

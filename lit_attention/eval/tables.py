@@ -26,16 +26,15 @@ from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
 from lit_attention.eval.records import MISSING as NO_ARGUMENT
 from lit_attention.eval.records import Record
 from lit_attention.eval.report import mcnemar_p, wilson_interval
-from lit_attention.eval.thesis_tables import (
-    COSTS_TABLE,
+from lit_attention.eval.table_spec import (
     GIVEN,
-    REPORT_TABLES,
-    TABLES,
+    ROLLOUT_SELECTED,
     THESIS_PROTOCOL,
     Column,
     Row,
     TableSpec,
 )
+from lit_attention.eval.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLES
 
 MISSING = "-"
 PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
@@ -54,8 +53,12 @@ def _measures(record: Record, metric: str | None) -> bool:
 def _of_row(record: Record, row: Row) -> bool:
     """Whether the run is of the row's model: its config's name, or its class for a row that
     names one (a DSAE run is one whatever it was called)."""
-    if row.model_class is not None:
-        return record.model_class == row.model_class
+    if row.model_class is not None:  # and kept on the same figure as the row's runs
+        rollouts = row.model.endswith(ROLLOUT_SELECTED)
+        return (
+            record.model_class == row.model_class
+            and record.model.endswith(ROLLOUT_SELECTED) == rollouts
+        )
     return record.model == row.model
 
 
@@ -82,8 +85,8 @@ def cell_records(
             and _measures(record, metric)
             and _given(record, row)
             and record.scene == column.scene
-            and record.randomised_training == column.randomised_training
-            and record.randomised_test == column.randomised_test
+            and record.train_distractors == column.training_distractors
+            and record.test_distractors == column.test_distractors
             and abs(record.train_fraction - column.train_fraction) < 1e-9
             and record.training_protocol == protocol
         ):

@@ -1,53 +1,20 @@
 """The thesis's result tables as specifications: which runs fill each cell, and the thesis's
-own figure beside it (success rates in %, the means of its three replications).
-
-A row is a model config's name (``configs/<name>.yaml``); a column fixes the scene, whether
-training and test episodes had random distractors (chapter 9's "with distractors"; without
-means the scene's own fixed ones, none for the disc task) and the training fraction.
+own figure beside it (success rates in %, the means of its three replications). The terms a
+specification is written in are :mod:`lit_attention.eval.table_spec`'s.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from lit_attention.eval.table_spec import (
+    DISC_SCENE,
+    GIVEN,
+    ROLLOUT_SELECTED,
+    Column,
+    Row,
+    TableSpec,
+)
 
 SCENES = ("scene1", "scene2", "scene3", "scene4", "scene5")
-DISC_SCENE = "disc_insertion"
-
-
-@dataclass(frozen=True)
-class Column:
-    label: str
-    scene: str
-    randomised_training: bool = False
-    randomised_test: bool = False
-    train_fraction: float = 0.8
-
-
-ROLLOUT_SELECTED = "_rollout_select"
-"""The suffix of a model's closed-loop selection row: its runs kept the checkpoint with the
-best validation-episode success instead of the best ``val/loss``
-(``configs/overrides/select_on_rollouts.yaml``); the thesis's figure beside it is the one of
-the model it selected on ``val/loss``."""
-
-
-@dataclass(frozen=True)
-class Row:
-    model: str
-    label: str
-    thesis: tuple[float | None, ...]  # one per column; None where the thesis has none
-    where: tuple[tuple[str, object], ...] = ()  # model arguments a run must have been given
-    model_class: str | None = None  # match runs of this class, whatever their name, not model
-    optional: bool = False  # beyond the thesis: drawn only where some run fills it
-
-
-@dataclass(frozen=True)
-class TableSpec:
-    key: str
-    title: str
-    columns: tuple[Column, ...]
-    rows: tuple[Row, ...]
-    reference: str | None  # the row every other is compared with (paired tests)
-    metric: str | None = None  # a validation figure instead of the test success rate
 
 
 def _scene_columns(randomised_training: bool, randomised_test: bool) -> tuple[Column, ...]:
@@ -208,8 +175,6 @@ TABLE_7_1 = TableSpec(
 
 META_STN_CLASS = "lit_attention.models.meta_stn.MetaSTNPolicy"
 RETRAINED_STN_CLASS = "lit_attention.models.meta_stn.RetrainedSTNPolicy"
-GIVEN = object()
-"""A ``Row.where`` value: the argument was given any value but ``None``."""
 META_STN_VARIANTS = {  # configs/meta_stn.yaml and the configs/meta/ files after it
     "meta_stn": ("MetaSTN", {"localisation": "cnn", "anneal": False}),
     "meta_stn_dsae": (
@@ -348,6 +313,3 @@ TABLES: dict[str, TableSpec] = {
 COSTS_TABLE = "9.6"  # parameters and times, one row per model: rendered apart from TABLES
 REPORT_TABLES = (*TABLES, COSTS_TABLE)
 """Every table `report --table` can name."""
-
-
-THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1)  # behavioural cloning on the thesis's demonstrations
