@@ -144,6 +144,8 @@ def dagger(args: argparse.Namespace) -> int:
         fit_args=tuple(args.extra),
     )  # fmt: skip
     config.validate()  # before Lightning is imported: bad input fails at once
+    if args.workers < 1:  # else only the first validation episodes, after round 0, refuse it
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
     try:
         run_dagger(config, args.out, workers=args.workers)
     except lightning_errors() as error:
@@ -200,7 +202,11 @@ def user_errors() -> tuple[type[BaseException], ...]:
 
 
 def lightning_errors() -> tuple[type[BaseException], ...]:
+    """:func:`user_errors`, and those of a fit run in the command's process (``dagger``,
+    ``sweep``): a bad config, and a loss or weight that became NaN or infinite."""
     from jsonargparse import ArgumentError
     from lightning.fabric.utilities.exceptions import MisconfigurationException
 
-    return (*user_errors(), ArgumentError, MisconfigurationException)
+    from callbacks.guard import NonFiniteError
+
+    return (*user_errors(), ArgumentError, MisconfigurationException, NonFiniteError)

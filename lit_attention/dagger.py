@@ -185,31 +185,31 @@ def _dataset_version(
 def _train_round(
     config: DaggerConfig, round_: int, data: Path, out: Path, warm_from: str | None
 ) -> dict:
-    """Fit round ``round_`` on ``data`` (resuming its ``last.ckpt`` when one exists)."""
+    """Fit round ``round_`` on ``data`` (resuming its ``last.ckpt`` when one exists, reusing
+    its fit when that finished before a kill)."""
     cli = build_fit(_fit_args(config, data, round_, out))
     trainer, model, datamodule = cli.trainer, cli.model, cli.datamodule
     last = Path(trainer.log_dir) / "checkpoints" / "last.ckpt"
     resume = last if last.is_file() else None
     if warm_from is not None and resume is None:
         model.load_state_dict(read_checkpoint(warm_from)["state_dict"])
-    trainer.fit(model, datamodule=datamodule, ckpt_path=resume)
-    best = trainer.checkpoint_callback
-    if best is None or not best.best_model_path:
+    fit = cli.fit_once(resume)
+    if not fit["best"] or fit["best_score"] is None:
         raise DaggerError("a DAgger config needs a ModelCheckpoint with a monitor")
     # val/loss of the kept checkpoint, without the training-time rollouts
     trainer.callbacks[:] = [c for c in trainer.callbacks if not isinstance(c, RolloutEvaluation)]
     (metrics,) = trainer.validate(
-        model, datamodule=datamodule, ckpt_path=best.best_model_path, verbose=False
+        model, datamodule=datamodule, ckpt_path=fit["best"], verbose=False
     )
     dataset = datamodule.open()
     return {
         "round": round_,
         "data": str(data),
-        "checkpoint": best.best_model_path,
-        "monitor": best.monitor,
-        "best_score": float(best.best_model_score),
+        "checkpoint": fit["best"],
+        "monitor": fit["monitor"],
+        "best_score": fit["best_score"],
         "val_loss": float(metrics["val/loss"]),
-        "epochs": trainer.current_epoch,
+        "epochs": fit["epochs"],
         "expert_labels": len(dataset),
         "training_frames": len(datamodule.split("train")),
         "added_demos": dataset.num_demos - dataset.base_demos,
@@ -259,6 +259,9 @@ def _final_test(state: dict, out: Path, workers: int, log: Callable[[str], None]
     if path.is_file():
         summary = json.loads(path.read_text())
         if summary.get("checkpoint") == state["rounds"][-1]["checkpoint"]:
+            if "rounds" not in summary:  # killed between the evaluation's write and ours
+                summary["rounds"] = state["rounds"]
+                atomic_write_json(path, summary)
             log(f"test trajectories: done already ({path})")
             return summary
     last = state["rounds"][-1]
@@ -267,7 +270,7 @@ def _final_test(state: dict, out: Path, workers: int, log: Callable[[str], None]
         progress=episode_bar("test trajectories", leave=False),
     )  # fmt: skip
     summary["rounds"] = state["rounds"]
-    atomic_write_json(path, summary)
+    atomic_write_json(path, summary)  # again, with the rounds (and its films beside it)
     log(
         f"test trajectories after round {last['round']}: success "
         f"{summary['success_rate']:.3f} ({summary['episodes_count']} episodes), mean final "

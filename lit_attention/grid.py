@@ -82,6 +82,8 @@ def run_grid(
     for path in [e.config for e in experiments] + [e.override for e in experiments]:
         if path is not None and not path.is_file():
             raise ValueError(f"config {path} does not exist")
+    _refuse_repeats([e.name for e in experiments], "run folder", "configs of the same file name")
+    _refuse_repeats([str(seed) for seed in seeds], "seed", "--seeds names it twice")
     cells = [(experiment, seed) for experiment in experiments for seed in seeds]
 
     def run_cell(index: int) -> Path:
@@ -103,6 +105,14 @@ def run_grid(
         if worker_only:
             return []
     return _tabulate(experiments, seeds, settings, out, log)
+
+
+def _refuse_repeats(names: list[str], what: str, where: str) -> None:
+    """Two cells of one folder would be one run counted twice."""
+    repeated = sorted({name for name in names if names.count(name) > 1})
+    if repeated:
+        raise ValueError(f"two cells of the grid would share the {what} {repeated[0]!r} "
+                         f"({where})")  # fmt: skip
 
 
 def _result_name(setting: str) -> str:
@@ -183,7 +193,11 @@ def _grid_study(definition: dict, url: str, heartbeat: int):
     except Exception as error:  # SQLAlchemy's errors: an unreachable or refused server
         raise SweepError(f"cannot reach the grid storage {url}: "
                          f"{str(error).splitlines()[0]}") from None  # fmt: skip
-    held = {t.user_attrs.get("cell") for t in study.get_trials(deepcopy=False)}
+    from optuna.trial import TrialState
+
+    # A failed trial holds no cell: a cell whose run raised is queued again by the next run.
+    states = (TrialState.WAITING, TrialState.RUNNING, TrialState.COMPLETE)
+    held = {t.user_attrs.get("cell") for t in study.get_trials(deepcopy=False, states=states)}
     for cell, run in enumerate(definition["cells"]):
         if cell not in held:
             study.enqueue_trial({"cell": cell}, user_attrs={"cell": cell, "run": run})
@@ -222,43 +236,55 @@ def _beating(storage, trial_id: int, seconds: int) -> Iterator[None]:
 
 def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log) -> Path:
     """The finished run folder of one seed, training (or resuming) it if needed."""
+    from lit_attention.training import result_line
+
     run_dir = out / experiment.name / f"seed{seed}"
     partial = run_dir.with_name(run_dir.name + ".partial")
     if (run_dir / RESULT).is_file():
         log(f"{label}: done already ({run_dir / RESULT})")
         return run_dir
+    if (partial / RESULT).is_file():  # tested before a kill: only the rename was left
+        log(f"{label}: tested already ({partial / RESULT})")
+    else:
+        _fit_and_test(experiment, seed, out, extra, label, partial, log)
+    _repoint(partial / RESULT, partial, run_dir)  # before the rename: a kill between is safe
+    if run_dir.exists():
+        shutil.rmtree(run_dir)
+    os.replace(partial, run_dir)  # the paths printed from here on are the final ones
+    summary = json.loads((run_dir / RESULT).read_text())
+    log(f"{label}: " + result_line(summary, summary["checkpoint"], run_dir / RESULT))
+    return run_dir
+
+
+def _fit_and_test(experiment: Experiment, seed: int, out: Path, extra, label: str,
+                  partial: Path, log) -> None:  # fmt: skip
+    """Train one seed in ``partial`` (resuming its ``last.ckpt``, reusing a finished fit)
+    and test its best checkpoint into ``partial/result.json``."""
+    from lit_attention.training import FIT_FINISHED, build_fit, run_folder_args
+
     last = partial / "checkpoints" / "last.ckpt"
     resume = last if last.is_file() else None
     if partial.exists() and resume is None:
         shutil.rmtree(partial)  # killed before its first epoch: nothing worth keeping
-    log(f"{label}: {f'resuming from {last}' if resume else 'training'} ...")
-    from lit_attention.training import build_fit, result_line, run_folder_args
-
+    if (partial / FIT_FINISHED).is_file():
+        log(f"{label}: fit finished already; testing its best checkpoint ...")
+    else:
+        log(f"{label}: {f'resuming from {last}' if resume else 'training'} ...")
     args = [
         *experiment.config_args(), "--seed_everything", str(seed),
         *run_folder_args(out, experiment.name, partial.name), *extra,
     ]  # fmt: skip
     try:
         cli = build_fit(args)
-        cli.trainer.fit(cli.model, datamodule=cli.datamodule, ckpt_path=resume)
-        best = cli.best_checkpoint()
+        best = cli.fit_once(resume)["best"]
         if not best or cli.rollouts() is None:
             raise ExperimentError("a grid's config needs a ModelCheckpoint with a monitor and "
                                   "a RolloutEvaluation callback")  # fmt: skip
-        summary = cli.test_best(partial / RESULT)
+        cli.test_best(partial / RESULT, best)
     except Exception as error:  # any failure of one run stops the grid with its name
         reason = config_error_line(error)
         where = f"; see {partial}" if partial.exists() else ""  # a bad config writes nothing
         raise ExperimentError(f"training {label} failed ({reason}){where}") from error
-    if run_dir.exists():
-        shutil.rmtree(run_dir)
-    os.replace(partial, run_dir)  # the paths printed from here on are the final ones
-    _repoint(run_dir / RESULT, partial, run_dir)
-    log(
-        f"{label}: "
-        + result_line(summary, run_dir / Path(best).relative_to(partial), run_dir / RESULT)
-    )
-    return run_dir
 
 
 def _repoint(result_path: Path, old: Path, new: Path) -> None:

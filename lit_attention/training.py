@@ -10,6 +10,7 @@ way so that every fit is configured, checked and evaluated by the same code.
 
 from __future__ import annotations
 
+import json
 import logging
 import sys
 import warnings
@@ -25,11 +26,14 @@ from callbacks.guard import NonFiniteError, NonFiniteGuard
 from callbacks.rollout import TAG as ROLLOUT_TAG
 from callbacks.rollout import RolloutEvaluation
 from lit_attention.config_errors import LIGHTNING_COMMANDS, UsageError
+from lit_attention.data.writing import atomic_write_json
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
 
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 BASE_CONFIG = CONFIG_DIR / "base.yaml"
 """Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
+FIT_FINISHED = "fit_finished.json"
+"""In a run's folder once its fit has finished: what :meth:`LitAttentionCLI.fit_once` kept."""
 
 
 def class_paths(node) -> Iterator[str]:
@@ -176,16 +180,40 @@ class LitAttentionCLI(LightningCLI):
         """The fitted trainer's best checkpoint ("" when none was kept)."""
         return getattr(self.trainer.checkpoint_callback, "best_model_path", "")
 
-    def test_best(self, out: Path | None) -> dict:
-        """The best checkpoint on all the dataset's test trajectories, closed loop, with the
-        rollout callback's dataset and workers; ``result.json`` goes to ``out`` (not None)."""
+    def fit_once(self, resume: Path | None) -> dict:
+        """Fit, from ``resume`` (a ``last.ckpt``) where given, unless the run's folder records
+        that its fit finished; what the fit kept: the best checkpoint (``best``), its
+        ``monitor`` and ``best_score``, the ``epochs``. Resuming the ``last.ckpt`` of a
+        finished fit would train on (Lightning keeps no ``should_stop`` in a checkpoint: the
+        epoch early stopping ended on, resumed, trains one more, and more if it improves), so
+        a run killed after its fit, while it was tested, reuses the fit instead."""
+        folder = run_folder(self.trainer)
+        marker = Path(folder) / FIT_FINISHED if folder else None
+        if marker is not None and marker.is_file():
+            return json.loads(marker.read_text())
+        self.trainer.fit(self.model, datamodule=self.datamodule, ckpt_path=resume)
+        callback = self.trainer.checkpoint_callback
+        score = getattr(callback, "best_model_score", None)
+        finished = {
+            "best": self.best_checkpoint(),
+            "monitor": getattr(callback, "monitor", None),
+            "best_score": None if score is None else float(score),
+            "epochs": self.trainer.current_epoch,
+        }
+        if marker is not None and finished["best"] and not self.trainer.interrupted:
+            atomic_write_json(marker, finished)
+        return finished
+
+    def test_best(self, out: Path | None, checkpoint: str | None = None) -> dict:
+        """The best checkpoint (or ``checkpoint``) on all the dataset's test trajectories,
+        closed loop, with the rollout callback's dataset and workers; ``result.json`` goes to
+        ``out`` (not None)."""
         from lit_attention.evaluation import evaluate_checkpoint
 
         rollout = self.rollouts()
         assert rollout is not None, "test_best needs a RolloutEvaluation callback"
-        return evaluate_checkpoint(
-            self.best_checkpoint(), data=rollout.data_root, workers=rollout.workers, out=out
-        )
+        best = checkpoint or self.best_checkpoint()
+        return evaluate_checkpoint(best, data=rollout.data_root, workers=rollout.workers, out=out)
 
 
 def result_line(summary: dict, best: str | Path, out: Path | None) -> str:

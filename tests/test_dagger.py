@@ -186,6 +186,7 @@ def _dagger_cli(*args: str) -> subprocess.CompletedProcess:
         (["--rounds", "1", "--episodes", "2", "--beta", "1.5"], "--beta must be in 0..1"),
         (["--rounds", "1", "--episodes", "2", "--seed", "7"], "--seed 7"),
         (["--rounds", "1", "--episodes", "2", "--seed", "2019"], "test seed"),
+        (["--rounds", "1", "--episodes", "2", "--workers", "0"], "--workers must be at least 1"),
     ],
 )
 def test_bad_dagger_input_is_one_error_line(args, fragment, tiny_dataset, tmp_path):
@@ -195,6 +196,22 @@ def test_bad_dagger_input_is_one_error_line(args, fragment, tiny_dataset, tmp_pa
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and fragment in errors[0], result.stderr
     assert not (tmp_path / "out" / ROUNDS).exists()
+
+
+def test_a_round_whose_loss_became_nan_is_one_error_line(tmp_path, capsys, monkeypatch):
+    import lit_attention.dagger as dagger
+    from callbacks.guard import NonFiniteError
+    from lit_attention.cli import main
+
+    def diverged(*args, **kwargs):
+        raise NonFiniteError("the training loss became nan at step 3")
+
+    monkeypatch.setattr(dagger, "run_dagger", diverged)
+    args = ["dagger", "--config", str(CONFIG), "--rounds", "1", "--episodes", "2", "--out",
+            str(tmp_path / "out")]  # fmt: skip
+    assert main(args) == 2
+    (error,) = capsys.readouterr().err.strip().splitlines()
+    assert error == "error: the training loss became nan at step 3"
 
 
 @pytest.mark.slow

@@ -94,3 +94,28 @@ def test_an_unreachable_storage_is_one_error_line(tmp_path, capsys):
     assert main(args) == 2
     error = capsys.readouterr().err.strip().splitlines()
     assert len(error) == 1 and error[0].startswith("error: cannot reach the grid storage")
+
+
+def test_a_cell_whose_run_failed_is_run_again_by_the_next_command(tmp_path):
+    from lit_attention.grid import _work_shared
+
+    url = f"sqlite:///{tmp_path / 'grid.db'}"
+    definition = {"cells": ["a seed 0", "a seed 1", "a seed 2"], "settings": ["dataset"],
+                  "extra": [], "out": str(tmp_path)}  # fmt: skip
+    ran: list[int] = []
+
+    def run_cell(cell: int, failing: int | None = None) -> Path:
+        ran.append(cell)
+        if cell == failing:
+            raise RuntimeError("disk full")
+        folder = tmp_path / f"cell{cell}"
+        folder.mkdir()
+        (folder / "result.json").write_text(json.dumps({"success_rate": 0.5}))
+        return folder
+
+    with pytest.raises(RuntimeError, match="disk full"):
+        _work_shared(definition, lambda cell: run_cell(cell, failing=1), url, 1, print)
+    assert ran == [0, 1]
+    ran.clear()
+    _work_shared(definition, run_cell, url, 1, print)  # the same command again
+    assert sorted(ran) == [1, 2]

@@ -240,17 +240,40 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert Path(result["checkpoint"]).is_file()  # repointed at the renamed folder
     assert main(args) == 0  # finished runs are not trained again
     assert capsys.readouterr().out.count("done already") == 2
-    # A run killed after its first epoch resumes from last.ckpt; one killed before restarts.
+    # A run killed while it was tested reuses its finished fit (resuming last.ckpt would
+    # train on); one killed before its first epoch restarts.
     killed, early = out / name / "seed1.partial", out / name / "seed0.partial"
     (out / name / "seed1").rename(killed)
     (killed / "result.json").unlink()
+    trained = {p.name: p.stat().st_mtime_ns for p in (killed / "checkpoints").iterdir()}
     (out / name / "seed0").rename(early)
     shutil.rmtree(early / "checkpoints")
+    (early / "result.json").unlink()
     assert main(args) == 0
     printed = capsys.readouterr().out
-    assert f"seed 1: resuming from {killed / 'checkpoints' / 'last.ckpt'}" in printed
+    assert "seed 1: fit finished already; testing its best checkpoint" in printed
+    assert {p.name: p.stat().st_mtime_ns for p in (out / name / "seed1/checkpoints").iterdir()} == (
+        trained
+    )
     assert f"{name} seed 0: training" in printed
     assert sorted(p.name for p in (out / name).iterdir()) == ["seed0", "seed1"]
+    # One killed mid-fit (no record of a finished fit) resumes from last.ckpt.
+    (out / name / "seed1").rename(killed)
+    (killed / "result.json").unlink()
+    (killed / "fit_finished.json").unlink()
+    assert main(args) == 0
+    assert (
+        f"seed 1: resuming from {killed / 'checkpoints' / 'last.ckpt'}" in capsys.readouterr().out
+    )
+    # One killed after its test, before its folder's rename, is only renamed.
+    (out / name / "seed0").rename(early)
+    result = json.loads((early / "result.json").read_text())
+    result["checkpoint"] = result["checkpoint"].replace("/seed0/", "/seed0.partial/")
+    (early / "result.json").write_text(json.dumps(result))
+    assert main(args) == 0
+    assert "seed 0: tested already" in capsys.readouterr().out
+    result = json.loads((out / name / "seed0" / "result.json").read_text())
+    assert Path(result["checkpoint"]).is_file()  # repointed at the renamed folder
     assert list(cwd.iterdir()) == []
 
 
@@ -305,3 +328,36 @@ def test_last_checkpoint_follows_the_last_epoch_not_the_best(tiny_dataset, tmp_p
     (run,) = (tmp_path / "runs" / "full_32x24").iterdir()
     assert torch.load(run / "checkpoints" / "last.ckpt", weights_only=True)["epoch"] == 2
     assert [p.name for p in (run / "checkpoints").glob("best-*.ckpt")] == ["best-epoch=0.ckpt"]
+
+
+def test_a_finished_fit_is_reused_not_resumed(tiny_dataset, tmp_path):
+    """A DAgger round or grid cell killed after its fit (while validated or tested) gets its
+    fit back; resuming its last.ckpt would train on (Lightning keeps no ``should_stop``)."""
+    from lit_attention.training import FIT_FINISHED, build_fit, run_folder_args
+
+    config = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    args = [*config, *run_folder_args(tmp_path / "runs", "run", "v"), "--trainer.max_epochs", "1"]
+    first = build_fit(args).fit_once(None)
+    folder = tmp_path / "runs/run/v"
+    assert json.loads((folder / FIT_FINISHED).read_text()) == first
+    assert Path(first["best"]).is_file() and first["monitor"] == "val/loss"
+    written = {p.name: p.stat().st_mtime_ns for p in (folder / "checkpoints").iterdir()}
+    again = build_fit(args).fit_once(folder / "checkpoints/last.ckpt")
+    assert again == first
+    assert {p.name: p.stat().st_mtime_ns for p in (folder / "checkpoints").iterdir()} == written
+
+
+@pytest.mark.parametrize(
+    ("configs", "seeds", "message"),
+    [
+        (["configs/dsae.yaml", "configs/meta/dsae.yaml"], ["0"], "the run folder 'dsae'"),
+        (["configs/dsae.yaml"], ["0", "1", "0"], "the seed '0' (--seeds names it twice)"),
+    ],
+)
+def test_a_grid_refuses_two_cells_of_one_folder(tmp_path, capsys, configs, seeds, message):
+    args = ["reproduce", *[a for c in configs for a in ("--config", str(ROOT / c))],
+            "--seeds", *seeds, "--out", str(tmp_path / "out")]  # fmt: skip
+    assert main(args) == 2
+    (error,) = capsys.readouterr().err.strip().splitlines()
+    assert error.startswith("error: two cells of the grid would share ") and message in error
+    assert not (tmp_path / "out").exists()
