@@ -28,8 +28,14 @@ from datamodules.samplers import (
 from lit_attention import keys
 from lit_attention.data.cache import Dataset as CacheDataset
 from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.data.generate import GENERATION_DEFAULTS, generate_dataset
+from lit_attention.data.generate import (
+    GENERATION_DEFAULTS,
+    default_demos,
+    default_distractors,
+    generate_dataset,
+)
 from lit_attention.data.splits import TRAIN_BLOCK, split_demos
+from lit_attention.data.writing import atomic_save_npy
 from lit_attention.preprocess import DataRequest, InputSpec, network_inputs
 
 _OPTION_NAMES = {"width": "image_width", "height": "image_height"}
@@ -124,7 +130,9 @@ class DemonstrationDataModule(L.LightningDataModule):
             expert_noise=expert_noise, task_kind=task_kind, target_placement=target_placement,
         )  # fmt: skip
         self.required = {k: v for k, v in options.items() if v is not None}
-        self.generation = replace(GENERATION_DEFAULTS, **self.required)
+        kind = task_kind or GENERATION_DEFAULTS.task_kind  # its own defaults, as `generate`'s
+        kind_defaults = {"demos": default_demos(kind), "distractors": default_distractors(kind)}
+        self.generation = replace(GENERATION_DEFAULTS, **{**kind_defaults, **self.required})
         self.workers = workers
         self.batch_by_demo = batch_by_demo
         self.run_length = run_length
@@ -232,20 +240,15 @@ class DemonstrationDataModule(L.LightningDataModule):
     def _features(self, inputs: torch.Tensor, request: DataRequest) -> torch.Tensor:
         """Frozen features of every frame, read from the cache or computed and cached."""
         path = self.root / "features" / f"{request.feature_key}.npy"
-        if path.is_file():
-            cached = np.load(path, allow_pickle=False)
-            if len(cached) == len(inputs):
-                return torch.from_numpy(cached)
+        cached = _cached_features(path)
+        if cached is not None and len(cached) == len(inputs):
+            return torch.from_numpy(cached)
         chunks = [
             request.frozen_features(inputs[i : i + FEATURE_BATCH]).cpu()
             for i in range(0, len(inputs), FEATURE_BATCH)
         ]
         features = torch.cat(chunks).float()
-        path.parent.mkdir(exist_ok=True)
-        tmp = path.with_name(f".{path.name}.tmp")
-        with open(tmp, "wb") as handle:
-            np.save(handle, features.numpy(), allow_pickle=False)
-        tmp.replace(path)
+        atomic_save_npy(path, features.numpy())
         return features
 
     def state_dict(self) -> dict:
@@ -280,3 +283,12 @@ def _input_pixels(pixels: np.ndarray, images: np.ndarray, spec: InputSpec) -> np
     """Target pixels of the stored images in the pixels of a full-image network input."""
     scale = np.array([spec.width / images.shape[2], spec.height / images.shape[1]])
     return (np.asarray(pixels, dtype=np.float64) * scale).astype(np.float32)
+
+
+def _cached_features(path: Path) -> np.ndarray | None:
+    """The features cached at ``path``; ``None`` for none, or for a file that does not read
+    as an array (computed again and replaced)."""
+    try:
+        return np.load(path, allow_pickle=False)
+    except (OSError, ValueError, EOFError):
+        return None

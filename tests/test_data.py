@@ -75,6 +75,17 @@ def test_a_datamodule_generates_its_missing_dataset_as_generate_would(tmp_path, 
     assert datamodule.open().manifest == open_dataset(tiny_dataset).manifest
 
 
+def test_a_datamodule_takes_a_task_kinds_own_generation_defaults(tmp_path):
+    from datamodules.demonstrations import DemonstrationDataModule
+    from lit_attention.data.generate import default_demos, default_distractors
+
+    disc = DemonstrationDataModule(root=str(tmp_path / "d"), task_kind="disc-insertion")
+    assert (disc.generation.demos, disc.generation.distractors) == (
+        default_demos("disc-insertion"), default_distractors("disc-insertion"),
+    ) == (39, "none")  # fmt: skip
+    assert disc.required == {"task_kind": "disc-insertion"}  # only what was asked is checked
+
+
 def test_other_seed_differs(tmp_path, tiny_dataset):
     other = generate_dataset(replace(TINY, seed=1), tmp_path / "other")
     assert _file_bytes(other)["images.npy"] != _file_bytes(tiny_dataset)["images.npy"]
@@ -212,6 +223,19 @@ def test_bad_inputs_exit_nonzero_with_one_line(tmp_path, tiny_dataset):
     _assert_one_line_error(_cli("inspect", str(tmp_path / "missing")), "no dataset")
     assert _file_bytes(tiny_dataset) == before
     assert not (tmp_path / "x").exists() and not partial_path(tmp_path / "x").exists()
+
+
+def test_a_dataset_published_by_a_second_process_is_left_in_place(tmp_path, tiny_dataset):
+    """Two processes generating one missing dataset: the later publish finds it published."""
+    from lit_attention.data.cache import publish
+
+    root = tmp_path / "copy"
+    partial = tmp_path / "copy.partial"
+    subprocess.run(["cp", "-r", str(tiny_dataset), str(partial)], check=True)
+    publish(partial, root)  # the first process
+    publish(partial, root)  # the second: its partial folder went with the first
+    assert open_dataset(root).manifest == open_dataset(tiny_dataset).manifest
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["copy"]
 
 
 def test_overwrite_replaces_dataset(tmp_path):

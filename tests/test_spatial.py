@@ -272,6 +272,12 @@ def test_keypoint_features_are_cached_per_dsae_and_match_act(tiny_dsae, tiny_dat
     with torch.no_grad():
         expected = policy.head(features[3:4])[0].double().numpy()
     assert np.allclose(policy.act(obs), expected, atol=1e-5)
+    cache.write_bytes(cache.read_bytes()[:40])  # cut short, as a disk gone full would leave it
+    again = DemonstrationDataModule(root=str(tiny_dataset))
+    again.use(policy.data_request())
+    again.setup("fit")  # computed again, not a crash
+    assert torch.equal(again.split("train").tensors[keys.INPUT], features)
+    assert [p.name for p in cache.parent.iterdir()] == [cache.name]  # no temporary file left
     shutil.rmtree(tiny_dataset / "features")
 
 

@@ -89,7 +89,12 @@ def write_arrays(directory: Path, arrays: dict[str, np.ndarray]) -> dict[str, di
 
 
 def publish(partial: Path, root: Path) -> None:
-    """Move a finished ``partial`` directory to ``root``, replacing an old dataset only now."""
+    """Move a finished ``partial`` directory to ``root``, replacing an old dataset only now.
+    A ``partial`` already gone with ``root`` there was published by a second process that
+    generated the same dataset at the same time (two workers of a grid, say): nothing to do,
+    and the dataset is not moved aside for nothing."""
+    if not partial.is_dir() and root.is_dir():
+        return
     if root.exists():
         old = root.with_name(root.name + ".old")
         if old.exists():

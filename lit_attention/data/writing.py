@@ -57,6 +57,12 @@ def atomic_save_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
     _atomic_write(path, lambda handle: np.savez(handle, **arrays), sync=False)
 
 
+def atomic_save_npy(path: Path, array: np.ndarray) -> None:
+    """Save one array to ``.npy`` atomically, under a temporary name of its own (two runs may
+    cache the same features at once)."""
+    _atomic_write(path, lambda handle: np.save(handle, array, allow_pickle=False), sync=False)
+
+
 def write_png(path: str | Path, image_rgb: np.ndarray) -> None:
     """Encode and write an RGB image atomically."""
     ok, encoded = cv2.imencode(".png", np.ascontiguousarray(image_rgb[:, :, ::-1]))
