@@ -201,6 +201,12 @@ def test_guided_initialisation_then_annealed_meta_steps(tiny_dsae, tiny_dataset,
     with torch.no_grad():
         pixels = keypoint_pixels(policy.net.locate.encoder(images[:, :3]), 128, 96)[:, 1]
     assert torch.allclose(policy.guide_targets(images), pixels / torch.tensor([64, 48]) - 1)
+    encoder = policy.train().net.locate.encoder  # as during the fit: the same targets
+    statistics = {name: value.clone() for name, value in encoder.state_dict().items()}
+    assert torch.allclose(policy.guide_targets(images), pixels / torch.tensor([64, 48]) - 1)
+    assert encoder.training and all(
+        torch.equal(value, encoder.state_dict()[name]) for name, value in statistics.items()
+    )  # batch norm's running statistics untouched
     with pytest.raises(ValueError, match="guide_keypoint 7 is not a keypoint of the DSAE"):
         MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae), guide_keypoint=7)
     with pytest.raises(ValueError, match="guide_keypoint needs localisation: dsae"):

@@ -147,9 +147,14 @@ class MetaSTNPolicy(BasePolicy):
 
     # --- the network --------------------------------------------------------------------
     def guide_targets(self, images: torch.Tensor) -> torch.Tensor:
-        """The guide keypoint of the pretrained DSAE as window centres ``(B, 2)``."""
+        """The guide keypoint of the pretrained DSAE as window centres ``(B, 2)``, from the
+        encoder in eval mode, as the keypoint was chosen (batch norm's running statistics, not
+        the batch's, and left as they are)."""
+        encoder = self.net.locate.encoder
+        training = encoder.training
         with torch.no_grad():
-            latent = self.net.locate.encoder(images[:, :3])
+            latent = encoder.eval()(images[:, :3])
+        encoder.train(training)
         pixels = keypoint_pixels(latent, *BASE_SIZE)[:, self.guide_keypoint]
         return pixels_to_grid(pixels, pixels.new_tensor(BASE_SIZE))
 
