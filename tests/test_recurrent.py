@@ -218,3 +218,17 @@ def test_a_recurrent_policy_refuses_frame_batches():
         SequenceDataModule(batch_by_demo=True)
     with pytest.raises(ValueError, match="run_length does not apply"):
         SequenceDataModule(run_length=8)
+
+
+def test_the_epochs_train_loss_weighs_real_frames_as_val_loss_does(monkeypatch):
+    model = RecurrentBaseline("relative")
+    losses = iter([torch.tensor(1.0), torch.tensor(0.0)])  # a batch's mean over its real frames
+    monkeypatch.setattr(model, "compute_loss", lambda batch: {"loss": next(losses)})
+    logged: dict[str, torch.Tensor] = {}
+    monkeypatch.setattr(model, "log", lambda name, value, **kwargs: logged.update({name: value}))
+    model.on_train_epoch_start()
+    for real in ([[True] * 3, [True, True, False]], [[True, False, False], [False] * 3]):
+        mask = torch.tensor(real)
+        model.training_step({keys.ACTION: torch.zeros(2, 3, 6), keys.MASK: mask}, 0)
+    model.on_train_epoch_end()
+    assert float(logged["train/loss"]) == pytest.approx(5 / 6)  # 5 frames at 1, 1 at 0

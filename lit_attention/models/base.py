@@ -142,7 +142,7 @@ class BasePolicy(L.LightningModule):
         losses = self.compute_loss(batch)
         # Sum the epoch's losses here and log once per epoch: per-step `self.log` calls cost
         # about 8% of a small model's CPU training step (bench/train.py).
-        size = len(batch[keys.ACTION])
+        size = len(self.real_samples(batch, batch[keys.ACTION]))  # frames, as val/loss weighs
         for name, value in losses.items():
             self._train_sums[name] = self._train_sums.get(name, 0.0) + value.detach() * size
         self._train_count += size
