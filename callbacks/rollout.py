@@ -136,7 +136,8 @@ class RolloutEvaluation(L.Callback):
             episode_bar("validation rollouts", leave=False)(len(self.specs)) if shown else None
         )
         results = self.runner.run(pl_module, self.specs, advance)
-        summary = summarise(results, self.runner.task.success_distance)
+        task = self.runner.task
+        summary = summarise(results, task.success_distance, task.judged_by_distance)
         print(  # only rank 0 gets here
             f"validation rollouts epoch {trainer.current_epoch}: success "
             f"{summary['success_rate']:.2f}, final distance "

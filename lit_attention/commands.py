@@ -89,13 +89,13 @@ def evaluate(args: argparse.Namespace) -> int:
         films = [f"{stem}_film_{i:02d}{ext}" for i in range(count) for ext in (".gif", ".png")]
         print(f"wrote {count} films: {', '.join(films)}")
     bands = summary["success_by_start_yaw"]
-    phases = summary["failures_by_phase"]
+    phases = summary["failures_by_phase"]  # None where the rule is not a distance
     print(
         "by |start yaw| (rad): " + ", ".join(
             f"{band} {stats['success_rate'] or 0:.2f} ({stats['episodes']})"
             for band, stats in bands.items()
-        ) + f"; failures: far {phases['far']}, slow-down {phases['slow_down']}, "
-        f"hover {phases['hover']}"
+        ) + ("" if phases is None else f"; failures: far {phases['far']}, slow-down "
+             f"{phases['slow_down']}, hover {phases['hover']}")
     )  # fmt: skip
     if summary.get("failures_by_reason"):  # the environment's own reasons (disc insertion)
         reasons = summary["failures_by_reason"].items()

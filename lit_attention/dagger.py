@@ -227,7 +227,7 @@ def _validation_rollouts(checkpoint: str, data: Path, config: DaggerConfig, work
         workers,
         episode_bar("validation episodes", leave=False)(len(episodes)),
     )
-    summary = summarise(results, dataset.task.success_distance)
+    summary = summarise(results, dataset.task.success_distance, dataset.task.judged_by_distance)
     return {
         "val_success_rate": summary["success_rate"],
         "val_final_distance": summary["mean_final_distance"],

@@ -67,7 +67,7 @@ def evaluate_checkpoint(
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     advance = progress(len(episodes)) if progress else None
     results = evaluate_policy(policy, task, episodes, workers, advance)
-    summary = summarise(results, task.success_distance)
+    summary = summarise(results, task.success_distance, task.judged_by_distance)
     summary.update(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,

@@ -72,6 +72,8 @@ def test_a_crop_policy_trains_and_rolls_out_on_disc_insertion(tiny_disc, tmp_pat
     failed = [e for e in summary["episodes"] if not e["success"]]
     assert all(e["failure"] in reasons for e in failed)  # each failure says why
     assert sum(summary["failures_by_reason"].values()) == len(failed)
+    # the rule is the disc's place on the peg: no distance threshold, no approach phases
+    assert summary["success_threshold_m"] is None and summary["failures_by_phase"] is None
 
 
 TABLE_9_5_FAMILIES = {  # thesis table 9.5's other rows: config files and what they need

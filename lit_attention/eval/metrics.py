@@ -92,9 +92,16 @@ def failure_phases(
     return phases
 
 
-def summarise(results: list[EpisodeResult], success_distance: float = SUCCESS_DISTANCE) -> dict:
+def summarise(
+    results: list[EpisodeResult],
+    success_distance: float = SUCCESS_DISTANCE,
+    by_distance: bool = True,
+) -> dict:
     """The ``result.json`` payload: rates, distances, the threshold curve and every episode
-    (``success_distance``: the task's rule, reported and used to sort the failures)."""
+    (``success_distance``: the task's rule, reported and used to sort the failures). For a
+    task not judged by the final distance (``by_distance`` false: the disc task) the curve is
+    still over the distance to the end point, but no threshold of it is the rule, so
+    ``success_threshold_m`` and the approach's ``failures_by_phase`` are ``None``."""
     if not results:
         raise ValueError("no episodes to summarise")
     final = np.array([r.final_distance for r in results])
@@ -103,11 +110,11 @@ def summarise(results: list[EpisodeResult], success_distance: float = SUCCESS_DI
         "mean_final_distance": float(final.mean()),
         "std_final_distance": float(final.std()),
         "mean_min_distance": float(np.mean([r.min_distance for r in results])),
-        "success_threshold_m": success_distance,
+        "success_threshold_m": success_distance if by_distance else None,
         "episodes_count": len(results),
         "threshold_curve": threshold_curve(final),
         "success_by_start_yaw": success_by_start_yaw(results),
-        "failures_by_phase": failure_phases(results, success_distance),
+        "failures_by_phase": failure_phases(results, success_distance) if by_distance else None,
         "failures_by_reason": dict(Counter(r.failure for r in results if r.failure)),
         "episodes": [r.to_dict() for r in results],
     }

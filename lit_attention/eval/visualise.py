@@ -140,7 +140,8 @@ def threshold_figure(summary: dict):
     thresholds = [float(t) * 100 for t in curve]
     figure, axis = plt.subplots(figsize=(5, 3.5))
     axis.plot(thresholds, [100 * v for v in curve.values()])
-    axis.axvline(summary["success_threshold_m"] * 100, color="grey", linestyle=":")
+    if summary["success_threshold_m"] is not None:  # the task's own rule, where it is one
+        axis.axvline(summary["success_threshold_m"] * 100, color="grey", linestyle=":")
     axis.set_xlabel("distance threshold (cm)")
     axis.set_ylabel("success rate (%)")
     axis.set_ylim(0, 100)

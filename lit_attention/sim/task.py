@@ -52,6 +52,13 @@ class Task:
     kind: str = REACHING
     target_placement: str = "fixed"
 
+    @property
+    def judged_by_distance(self) -> bool:
+        """Whether success is the final distance to the target point under
+        ``success_distance`` (reaching); the disc task judges the disc's place on the peg
+        (``success_distance`` its xy tolerance to the axis), not a distance to the end point."""
+        return self.kind == REACHING
+
     def __post_init__(self) -> None:
         if self.kind not in TASK_KINDS:
             raise ValueError(f"unknown task {self.kind!r}; choose one of {', '.join(TASK_KINDS)}")
