@@ -232,7 +232,7 @@ class RolloutRunner:
         """Chunks in flight when a worker died go again on a fresh pool, once."""
         for chunk in broken:
             chunk.attempts += 1
-        if failed := [c for c in broken if c.attempts > 1]:
+        if failed := sorted((c for c in broken if c.attempts > 1), key=lambda c: c.start):
             raise RolloutError(
                 "a rollout worker died twice (killed, out of memory, or a crash in the "
                 f"simulator or policy) while running episodes {', '.join(c.span for c in failed)}"
