@@ -63,6 +63,18 @@ def tiny_agent(tiny_dataset, tiny_dsae, tmp_path_factory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def tiny_image_agent(tiny_dataset, tmp_path_factory) -> Path:
+    """A PPO cropping agent on the 128x96 image, trained for one rollout."""
+    from lit_attention.data.splits import split_demos
+    from lit_attention.rl.agent import train_crop_agent
+
+    train, val, _ = split_demos(10, 0.8)
+    out = tmp_path_factory.mktemp("image_agent")
+    train_crop_agent(tiny_dataset, (train, val), "ppo", 128, out, inner_epochs=1)
+    return out / "agent.zip"
+
+
+@pytest.fixture(scope="session")
 def tiny_stn(tmp_path_factory) -> Path:
     """An untrained MetaSTN checkpoint (for its retraining stage)."""
     from lit_attention.models.base import POLICY_CLASS_KEY

@@ -50,9 +50,10 @@ def test_a_walk_keeps_the_window_inside_and_ends_with_the_validation_loss(tiny_d
 
 def _rl_crop_args(algo: str, data, dsae, out, timesteps: int, every: int) -> list[str]:
     """A few hundred steps of rl-crop on the tiny dataset's DSAE keypoints."""
+    buffer = ["--buffer-size", "1000"] if algo == "sac" else []  # PPO has no replay buffer
     return ["rl-crop", "--algo", algo, "--data", str(data), "--out", str(out),
             "--dsae-checkpoint", str(dsae), "--timesteps", str(timesteps), "--every", str(every),
-            "--inner-epochs", "1", "--buffer-size", "1000"]  # fmt: skip
+            "--inner-epochs", "1", *buffer]  # fmt: skip
 
 
 @pytest.mark.parametrize("algo", ["ppo", "sac"])
@@ -166,3 +167,31 @@ def test_an_agent_on_other_observations_is_refused(tiny_agent):
         AgentCropPolicy(str(tiny_agent), "ppo")  # a keypoint agent without its DSAE
     with pytest.raises(ValueError, match="unknown agent algorithm 'dqn'"):
         AgentCropPolicy(str(tiny_agent), "dqn")
+
+
+def test_a_crop_controller_on_an_image_agent_walks_and_rebuilds_from_its_checkpoint(
+    tiny_dataset, tiny_image_agent
+):
+    """stable-baselines3 trains an image agent on channels-first images; the controller must
+    accept that agent and rebuild the same network from its recorded architecture."""
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.models.agent_crop import AgentCropPolicy
+
+    policy = AgentCropPolicy(str(tiny_image_agent), "ppo").eval()
+    assert policy.hparams["agent_network"] == {"algo": "ppo", "feature_width": None}
+    rebuilt = AgentCropPolicy(None, "ppo", agent_network=policy.hparams["agent_network"])
+    rebuilt.load_state_dict(policy.state_dict())
+    images = np.asarray(open_dataset(tiny_dataset).arrays[keys.IMAGE][:6])
+    walked = policy.window_centres(images, None)
+    np.testing.assert_array_equal(rebuilt.eval().window_centres(images, None), walked)
+    assert walked.shape == (6, 2) and np.all(np.isfinite(walked))
+
+
+def test_an_agent_of_another_algorithm_or_a_ppo_buffer_is_refused(tiny_dataset, tiny_agent):
+    from lit_attention.models.agent_crop import AgentCropPolicy
+    from lit_attention.rl.agent import train_crop_agent
+
+    with pytest.raises(ValueError, match="is not a sac agent"):
+        AgentCropPolicy(str(tiny_agent), "sac")  # tiny_agent is PPO's
+    with pytest.raises(ValueError, match="buffer_size 1000 is not allowed with ppo"):
+        train_crop_agent(tiny_dataset, _splits(), "ppo", 128, "unused", buffer_size=1000)

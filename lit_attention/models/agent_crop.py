@@ -23,7 +23,7 @@ from lit_attention.nn.frozen import dsae_latents, frozen_dsae
 from lit_attention.nn.stn import grid_to_pixels
 from lit_attention.policy import Gaze
 from lit_attention.preprocess import BASE_SIZE, resize_images, window_boxes
-from lit_attention.rl.crop_env import agent_observation, agent_spaces, move_centre, walk
+from lit_attention.rl.crop_env import agent_observation, move_centre, walk
 
 AGENT_ALGORITHMS = ("sac", "ppo")
 
@@ -35,7 +35,13 @@ def load_agent(path: str, algo: str) -> torch.nn.Module:
 
     if algo not in AGENT_ALGORITHMS:
         raise ValueError(f"unknown agent algorithm {algo!r}; choose one of sac, ppo")
-    agent = ALGORITHMS[algo].load(path, device="cpu").policy
+    try:
+        agent = ALGORITHMS[algo].load(path, device="cpu").policy
+    except AttributeError as error:  # another algorithm's policy has other parts
+        raise ValueError(
+            f"the agent {path} is not a {algo} agent ({error}); pass the algo it was trained "
+            "with (sac or ppo)"
+        ) from error
     agent.requires_grad_(False)
     return agent.eval()
 
@@ -49,7 +55,7 @@ def frozen_agent(
     network's weights) the network is built without reading ``agent.zip``; otherwise it is
     read from ``path`` and must observe what ``feature_width`` says (the image or that many
     DSAE features)."""
-    from lit_attention.rl.agent import agent_network
+    from lit_attention.rl.agent import agent_network, policy_spaces
 
     if architecture is not None:
         return agent_network(architecture["algo"], architecture["feature_width"]), architecture
@@ -59,7 +65,7 @@ def frozen_agent(
             "--out DIR) and pass --model.agent DIR/agent.zip"
         )
     agent = load_agent(path, algo)
-    wanted, _ = agent_spaces(feature_width)
+    wanted, _ = policy_spaces(feature_width)
     if agent.observation_space != wanted:
         seen = "the image" if feature_width is None else f"{feature_width // 2} keypoints"
         raise ValueError(

@@ -13,8 +13,11 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from gymnasium import spaces
 from stable_baselines3 import PPO, SAC
 from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.preprocessing import is_image_space
+from stable_baselines3.common.vec_env import VecTransposeImage
 
 from lit_attention.nn.frozen import dsae_latents, load_dsae_encoder
 from lit_attention.rl.crop_env import CropEnv, Features, agent_spaces
@@ -33,11 +36,24 @@ def policy_name(feature_width: int | None) -> str:
     return "MlpPolicy" if feature_width is not None else "MultiInputPolicy"
 
 
+def policy_spaces(feature_width: int | None) -> tuple[spaces.Space, spaces.Box]:
+    """The spaces a trained agent's policy network holds: :func:`agent_spaces` with the image
+    channels first, as stable-baselines3's ``VecTransposeImage`` hands the image to the network
+    while it trains (its ``predict`` still takes the environment's channels-last image)."""
+    observation, action = agent_spaces(feature_width)
+    if isinstance(observation, spaces.Dict):
+        observation = spaces.Dict({
+            key: VecTransposeImage.transpose_space(space, key) if is_image_space(space) else space
+            for key, space in observation.spaces.items()
+        })  # fmt: skip
+    return observation, action
+
+
 def agent_network(algo: str, feature_width: int | None) -> torch.nn.Module:
     """An untrained policy network of the architecture ``train_crop_agent`` trains (the
-    algorithm's default policy on :func:`agent_spaces`), for weights that come from elsewhere
+    algorithm's default policy on :func:`policy_spaces`), for weights that come from elsewhere
     (a crop controller's checkpoint); frozen, in eval mode."""
-    observation, action = agent_spaces(feature_width)
+    observation, action = policy_spaces(feature_width)
     network = ALGORITHMS[algo].policy_aliases[policy_name(feature_width)]
     agent = network(observation, action, lr_schedule=lambda _: 0.0)
     return agent.requires_grad_(False).eval()
@@ -139,9 +155,14 @@ def train_crop_agent(
         raise ValueError(
             f"timesteps and the distance interval must be positive, got {timesteps}, {every}"
         )
+    if buffer_size is not None and (algo != "sac" or buffer_size < 1):
+        raise ValueError(
+            f"buffer_size {buffer_size} is not allowed with {algo}: it sets SAC's replay "
+            "buffer, a positive number of transitions (PPO has none)"
+        )
     env = CropEnv(root, splits, features=features, inner_epochs=inner_epochs, seed=seed)
     options = dict(HYPERPARAMETERS[algo])
-    if buffer_size is not None and algo == "sac":
+    if buffer_size is not None:
         options["buffer_size"] = buffer_size
     width = env.frames["train"]["features"].shape[1] if features is not None else None
     out = Path(out)
@@ -152,7 +173,8 @@ def train_crop_agent(
     env.predict = lambda observation: model.predict(observation, deterministic=True)[0]
     log = PixelDistanceLog(env, every, planned_steps(algo, timesteps))
     model.learn(total_timesteps=timesteps, callback=log, tb_log_name=algo, progress_bar=False)
-    model.save(out / "agent.zip")
+    model.save(out / ".agent.tmp.zip")  # whole or not at all
+    (out / ".agent.tmp.zip").replace(out / "agent.zip")
     summary = {
         "algo": algo, "timesteps": model.num_timesteps, "requested_timesteps": timesteps,
         "val_pixel_distance": log.history[-1][1],  # the saved agent's (see PixelDistanceLog)
