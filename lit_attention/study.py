@@ -8,6 +8,8 @@ import os
 import random
 import socket
 import warnings
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -128,9 +130,45 @@ def open_study(
         raise SweepError(
             f"a study named {name!r} already exists with other parameters ("
             + ", ".join(f"{k}: {stored.get(k)!r} there, {definition[k]!r} here" for k in differing)
-            + "); pass another --study name or --out directory"
+            + "); pass another --out directory (with --storage, another --study name too)"
         )
     return study
+
+
+class LastTrialTaken(Exception):
+    """Another worker took the study's last trial while this one asked for its own."""
+
+
+def trained_before(study: optuna.Study, trial: optuna.Trial) -> optuna.trial.FrozenTrial | None:
+    """A finished trial that trained the same arguments: the sampler proposed offsets that
+    round to a window already trained (the GP sampler returns to its optimum often)."""
+    args = trial.user_attrs["fit_args"]
+    for other in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)):
+        if other.user_attrs.get("fit_args") == args and "repeat_of" not in other.user_attrs:
+            return other
+    return None
+
+
+def counted_trials(study: optuna.Study) -> int:
+    """How many trials count toward ``--trials`` (finished, pruned or running), once the
+    running trials whose worker stopped beating (an RDB storage's heartbeat, on any machine)
+    are failed and queued again."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
+        optuna.storages.fail_stale_trials(study)
+    return len(study.get_trials(deepcopy=False, states=COUNTED))
+
+
+@contextmanager
+def quiet_optuna() -> Iterator[None]:
+    """Optuna's own trial lines off: the sweep prints its own, and a diverged trial's error
+    without Optuna's traceback."""
+    verbosity = optuna.logging.get_verbosity()
+    optuna.logging.set_verbosity(optuna.logging.ERROR)
+    try:
+        yield
+    finally:
+        optuna.logging.set_verbosity(verbosity)
 
 
 def fail_dead_trials(study: optuna.Study) -> int:

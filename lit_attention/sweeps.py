@@ -39,11 +39,15 @@ from lit_attention.study import (
     SWEEPS,
     WINDOW_HEIGHTS,
     WINDOW_WIDTHS,
+    LastTrialTaken,
     Space,
     SweepError,
+    counted_trials,
     enqueue_missing,
     fail_dead_trials,
     open_study,
+    quiet_optuna,
+    trained_before,
 )
 
 if TYPE_CHECKING:  # matplotlib is imported only to draw
@@ -76,16 +80,6 @@ class PruneOnValidation(L.Callback):
             self.trial.set_user_attr("pruned_at_epoch", trainer.current_epoch)
 
 
-def trained_before(study: optuna.Study, trial: optuna.Trial) -> optuna.trial.FrozenTrial | None:
-    """A finished trial that trained the same arguments: the sampler proposed offsets that
-    round to a window already trained (the GP sampler returns to its optimum often)."""
-    args = trial.user_attrs["fit_args"]
-    for other in study.get_trials(deepcopy=False, states=(TrialState.COMPLETE, TrialState.PRUNED)):
-        if other.user_attrs.get("fit_args") == args and "repeat_of" not in other.user_attrs:
-            return other
-    return None
-
-
 def train_trial(trial: optuna.Trial, base_args: list[str], out: Path) -> float:
     """Train one trial (its ``fit_args``) through the LightningCLI; its best validation loss."""
     from callbacks.rollout import RolloutEvaluation
@@ -112,51 +106,59 @@ def train_trial(trial: optuna.Trial, base_args: list[str], out: Path) -> float:
     return float(checkpoint.best_model_score)
 
 
-def work(study: optuna.Study, space: Space, base_args: list[str], out: Path, trials: int,
-         log: Callable[[str], None] = print) -> None:  # fmt: skip
-    """Run trials until the study holds ``trials`` of them (finished, pruned or running);
-    enqueued (waiting) trials are taken first."""
-    while len(study.get_trials(deepcopy=False, states=COUNTED)) < trials:
-        trial = study.ask()
+def objective(study: optuna.Study, space: Space, base_args: list[str], out: Path, trials: int,
+              log: Callable[[str], None]) -> Callable[[optuna.Trial], float]:  # fmt: skip
+    """One trial as ``Study.optimize`` runs it (which keeps an RDB storage's heartbeat):
+    trained, or the value of a trial that trained the same arguments."""
+
+    def run(trial: optuna.Trial) -> float:
         trial.set_user_attr("pid", os.getpid())
         trial.set_user_attr("host", socket.gethostname())
         ahead = [t for t in study.get_trials(deepcopy=False, states=COUNTED)
                  if t.number < trial.number]  # fmt: skip
-        if len(ahead) >= trials:  # another worker took the last trial meanwhile
-            study.tell(trial, state=TrialState.FAIL)
-            break
+        if len(ahead) >= trials:
+            raise LastTrialTaken
         trial.set_user_attr("fit_args", space.fit_args(trial))
         if (earlier := trained_before(study, trial)) is not None:  # same run, same result
             for key in ("checkpoint", "epochs", "window"):
                 if key in earlier.user_attrs:
                     trial.set_user_attr(key, earlier.user_attrs[key])
             trial.set_user_attr("repeat_of", earlier.number)
-            if earlier.state == TrialState.PRUNED:
-                study.tell(trial, state=TrialState.PRUNED)
-            else:
-                study.tell(trial, earlier.value)
             log(f"trial {trial.number}: repeats trial {earlier.number} {trial.params}")
-            continue
+            if earlier.state == TrialState.PRUNED:
+                raise optuna.TrialPruned()
+            return earlier.value
         try:
             value = train_trial(trial, base_args, out)
         except optuna.TrialPruned:
-            study.tell(trial, state=TrialState.PRUNED)
             log(f"trial {trial.number}: pruned {trial.params}")
-            continue
+            raise
         except NonFiniteError as error:  # a diverged trial: failed, and another one runs
             trial.set_user_attr("diverged", str(error))
-            study.tell(trial, state=TrialState.FAIL)
             log(f"trial {trial.number}: failed {trial.params}: {error}")
+            raise
+        log(f"trial {trial.number}: val/loss {value:.5f} {trial.params}")
+        return value
+
+    return run
+
+
+def work(study: optuna.Study, space: Space, base_args: list[str], out: Path, trials: int,
+         log: Callable[[str], None] = print) -> None:  # fmt: skip
+    """Run trials until the study holds ``trials`` of them (finished, pruned or running);
+    enqueued (waiting) trials are taken first."""
+    run = objective(study, space, base_args, out, trials, log)
+    while counted_trials(study) < trials:
+        try:
+            with quiet_optuna():
+                study.optimize(run, n_trials=1)
+        except LastTrialTaken:
+            break
+        except NonFiniteError:
             diverged = [t for t in study.get_trials(deepcopy=False, states=(TrialState.FAIL,))
                         if "diverged" in t.user_attrs]  # fmt: skip
             if len(diverged) >= trials:
                 raise SweepError(f"{len(diverged)} trials diverged; see the lines above") from None
-            continue
-        except Exception:
-            study.tell(trial, state=TrialState.FAIL)
-            raise
-        study.tell(trial, value)
-        log(f"trial {trial.number}: val/loss {value:.5f} {trial.params}")
 
 
 def run_sweep(

@@ -159,3 +159,37 @@ def test_a_window_trained_before_is_not_trained_again(tiny_dataset, tmp_path):
     trial = journal_study(out, "window-size-attention_coord_32x24").trials[2]
     assert trial.user_attrs["repeat_of"] == 0
     assert sorted(p.name for p in (out / "trials").iterdir()) == ["trial_0", "trial_1"]
+
+
+def test_a_trial_whose_worker_on_another_machine_went_silent_is_failed_and_trained_again(
+    tiny_dataset, tmp_path
+):
+    """RDB sweeps keep Optuna's heartbeat: each trial beats while it trains, and a running
+    trial that stopped beating (its worker elsewhere gone) is failed and queued again."""
+    import sqlalchemy
+
+    from lit_attention.study import Space, open_study
+
+    url = f"sqlite:///{tmp_path}/study.db"
+    out, fit = tmp_path / "sweep", tiny_fit_args(tiny_dataset, tmp_path)
+    name = "window-size-attention_coord_32x24"
+    definition = {"sweep": "window-size", "config": str(COORD), "fit_args": fit, "trials": 2,
+                  "keypoints": 64}  # fmt: skip
+    study = open_study(Space("window-size", 64), out, url, name, definition, 0)
+    silent = study.ask({"width_offset": optuna.distributions.FloatDistribution(0, 1)})
+    silent.set_user_attr("host", "another-machine")  # not this machine's pid to check
+    study._storage.record_heartbeat(silent._trial_id)
+    engine = sqlalchemy.create_engine(url)
+    with engine.begin() as connection:  # its last beat an hour ago
+        connection.execute(sqlalchemy.text(
+            "UPDATE trial_heartbeats SET heartbeat = datetime(heartbeat, '-1 hour')"
+        ))  # fmt: skip
+    args = ["sweep", "window-size", "--config", str(COORD), "--out", str(out), "--trials", "2",
+            "--storage", url, "--no-evaluate", "--", *fit]  # fmt: skip
+    assert main(args) == 0
+    trials = optuna.load_study(study_name=name, storage=url).trials
+    assert [t.state.name for t in trials] == ["FAIL", "COMPLETE", "COMPLETE"]
+    assert trials[1].system_attrs["failed_trial"] == silent.number  # the retry of the silent one
+    with engine.connect() as connection:  # every trial trained here beat while it trained
+        beaten = connection.execute(sqlalchemy.text("SELECT trial_id FROM trial_heartbeats"))
+        assert {row[0] for row in beaten} == {t._trial_id for t in trials}
