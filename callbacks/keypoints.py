@@ -12,6 +12,7 @@ import torch
 from callbacks.folders import run_folder
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
+from lit_attention.data.splits import TRAIN_BLOCK, split_demos
 from lit_attention.data.writing import write_png
 from lit_attention.eval.visualise import keypoint_tracks
 from lit_attention.preprocess import network_inputs
@@ -27,7 +28,7 @@ class KeypointTracks(L.Callback):
     Args:
         shown: how many keypoints to draw (thesis fig. 6.1: three).
         demo: which demonstration of the dataset to draw (default: the first of the
-            validation split, which the CLI does not know; ``None`` takes demo 80% in).
+            validation split, ``None``).
         data_root: the dataset; the CLI sets the DataModule's root.
     """
 
@@ -46,7 +47,8 @@ class KeypointTracks(L.Callback):
             raise ValueError("KeypointTracks needs data_root, the dataset to draw from")
         dataset = open_dataset(self.data_root, verify=False)
         slices = dataset.demo_slices()
-        index = int(0.8 * len(slices)) if self.demo is None else self.demo
+        first_validation = split_demos(len(slices), TRAIN_BLOCK)[1].start
+        index = first_validation if self.demo is None else self.demo
         if not 0 <= index < len(slices):
             raise ValueError(f"demo {index} is not in the dataset's 0..{len(slices) - 1}")
         self.frames = np.asarray(dataset.arrays[keys.IMAGE][slices[index]])

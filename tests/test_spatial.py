@@ -357,3 +357,25 @@ def test_keypoint_bands_scores_each_distance_band(tiny_dataset, tiny_dsae):
         closest is None or closest <= min(r["by_band"][i] for r in table["keypoints"].values())
         for i, closest in enumerate(table["closest_any"])
     )  # frame by frame, the closest of every keypoint is at least as close as any one
+
+
+@pytest.mark.parametrize("demos", [11, 12, 16, 150])
+def test_the_keypoint_tracks_draw_the_first_validation_demonstration_by_default(demos, monkeypatch):
+    import callbacks.keypoints as module
+    from lit_attention.data.splits import split_demos
+
+    class Dataset:  # demonstration d holds frames of value d
+        arrays = {
+            keys.IMAGE: np.repeat(np.arange(demos), 2),
+            keys.TARGET_PIXEL: np.zeros(2 * demos),
+        }
+
+        def demo_slices(self):
+            return [slice(2 * d, 2 * d + 2) for d in range(demos)]
+
+    monkeypatch.setattr(module, "open_dataset", lambda root, verify: Dataset())
+    monkeypatch.setattr(module, "run_folder", lambda trainer: "unused")
+    tracks = module.KeypointTracks(data_root="unused")
+    tracks.setup(None, None, "fit")
+    (drawn,) = set(tracks.frames.tolist())
+    assert drawn == split_demos(demos, 0.8)[1].start  # 9 of 11, not training demo 8
