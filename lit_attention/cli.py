@@ -284,7 +284,9 @@ def _run_lightning(args: Sequence[str] | None) -> int:
     except errors as error:
         print(f"error: {config_error_line(error)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemExit) as stop:
+        if not interrupted(stop):
+            raise
         print("error: interrupted; continue with --ckpt_path RUN/checkpoints/last.ckpt",
               file=sys.stderr)  # fmt: skip
         return 130
@@ -315,10 +317,18 @@ def main(argv: Sequence[str] | None = None) -> int:
     except commands.user_errors() as error:
         print(f"error: {one_line(error)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
+    except (KeyboardInterrupt, SystemExit) as stop:
+        if not interrupted(stop):
+            raise
         again = "--resume" if args.command == "generate" else "the same command"
         print(f"error: interrupted; rerun with {again} to continue", file=sys.stderr)
         return 130
+
+
+def interrupted(stop: BaseException) -> bool:
+    """Ctrl-C: a KeyboardInterrupt, or the ``sys.exit(1)`` Lightning's fit raises in its place
+    once it has shut down."""
+    return isinstance(stop, KeyboardInterrupt) or isinstance(stop.__context__, KeyboardInterrupt)
 
 
 def _silence_stdout() -> None:

@@ -361,3 +361,27 @@ def test_a_grid_refuses_two_cells_of_one_folder(tmp_path, capsys, configs, seeds
     (error,) = capsys.readouterr().err.strip().splitlines()
     assert error.startswith("error: two cells of the grid would share ") and message in error
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.parametrize("command", ["fit", "reproduce"])
+def test_ctrl_c_during_a_fit_says_how_to_continue(
+    command, tiny_dataset, tmp_path, capsys, monkeypatch
+):
+    """Lightning turns Ctrl-C inside its fit into ``sys.exit(1)``; both entry points still
+    print how to continue and exit 130."""
+    from callbacks.clock import FitClock
+
+    def ctrl_c(*args) -> None:
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(FitClock, "on_train_batch_start", ctrl_c, raising=False)
+    config = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
+    if command == "fit":
+        args = ["fit", *config]
+        hint = "continue with --ckpt_path RUN/checkpoints/last.ckpt"
+    else:
+        args = ["reproduce", "--config", config[1], "--override", config[3], "--seeds", "0",
+                "--out", str(tmp_path / "results")]  # fmt: skip
+        hint = "rerun with the same command to continue"
+    assert main(args) == 130
+    assert capsys.readouterr().err.strip().splitlines()[-1] == f"error: interrupted; {hint}"
