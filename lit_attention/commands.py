@@ -175,8 +175,12 @@ def rl_crop(args: argparse.Namespace) -> int:
 
     if args.observation not in ("image", "keypoints"):
         raise UsageError(f"unknown observation {args.observation!r}; choose image or keypoints")
-    if (args.observation == "keypoints") != (args.dsae_checkpoint is not None):
-        raise UsageError("--observation keypoints needs --dsae-checkpoint, and only it does")
+    if args.observation == "keypoints" and args.dsae_checkpoint is None:
+        raise UsageError("--observation keypoints needs --dsae-checkpoint, the DSAE to observe")
+    if args.observation == "image" and args.dsae_checkpoint is not None:
+        raise UsageError("--observation image takes no --dsae-checkpoint (the agent sees pixels)")
+    if (Path(args.out) / "agent.zip").exists():
+        raise UsageError(f"{args.out} already holds an agent (agent.zip); pass another --out")
     train, val, _ = split_demos(len(open_dataset(args.data).demo_slices()), 0.8)
     features = None if args.dsae_checkpoint is None else dsae_features(args.dsae_checkpoint)
     summary = train_crop_agent(

@@ -86,7 +86,10 @@ def test_rl_crop_prints_each_distance_and_ends_its_history_with_the_saved_agent(
     assert [step for step, _ in result["history"]] == steps  # PPO ends its 128-step rollout
     assert result["timesteps"] == steps[-1] and result["requested_timesteps"] == 130
     assert result["val_pixel_distance"] == result["history"][-1][1]
-    printed = [line for line in capsys.readouterr().out.splitlines() if "rl-crop step" in line]
+    output = capsys.readouterr().out
+    rounded = "rl-crop: ppo trains in whole rollouts of 128 steps, so 130 timesteps become 256"
+    assert (rounded in output) == (algo == "ppo")
+    printed = [line for line in output.splitlines() if "rl-crop step" in line]
     assert printed == [
         f"rl-crop step {step}/{steps[-1]}: validation crop-to-target distance {distance:.1f} px"
         for step, distance in result["history"]
@@ -106,6 +109,36 @@ def test_bad_rl_crop_arguments_are_one_line_errors(tiny_dataset, tmp_path, capsy
     assert "unknown observation 'pixels'" in capsys.readouterr().err
     with pytest.raises(ValueError, match="inner_epochs must be at least 1"):
         CropEnv(tiny_dataset, _splits(), inner_epochs=0)
+    assert main([*args, "--observation", "image", "--dsae-checkpoint", "x.ckpt"]) == 2
+    assert "--observation image takes no --dsae-checkpoint" in capsys.readouterr().err
+
+
+def test_a_replay_buffer_larger_than_memory_is_refused_before_anything_is_written(
+    tiny_dataset, tmp_path, capsys, monkeypatch
+):
+    import lit_attention.rl.agent as agent
+
+    pages = {"SC_PAGE_SIZE": 4096, "SC_PHYS_PAGES": 2**18}  # a machine of 1 GiB
+    monkeypatch.setattr(agent.os, "sysconf", pages.__getitem__)
+    out = tmp_path / "sac"
+    args = ["rl-crop", "--algo", "sac", "--observation", "image", "--data", str(tiny_dataset),
+            "--out", str(out), "--timesteps", "8"]  # fmt: skip
+    assert main(args) == 2  # the default 1e6 transitions of the image: 68.7 GiB
+    error = capsys.readouterr().err.strip()
+    assert error == (
+        "error: SAC's replay buffer of 1000000 transitions of the image needs 68.7 GiB, more "
+        "than this machine's 1.0 GiB; pass --buffer-size 7280 or fewer"
+    )
+    assert not out.exists()
+
+
+def test_rl_crop_refuses_an_out_that_holds_an_agent(tiny_dataset, tiny_agent, capsys):
+    before = tiny_agent.read_bytes()
+    args = ["rl-crop", "--algo", "ppo", "--observation", "image", "--data", str(tiny_dataset),
+            "--out", str(tiny_agent.parent)]  # fmt: skip
+    assert main(args) == 2
+    assert "already holds an agent (agent.zip); pass another --out" in capsys.readouterr().err
+    assert tiny_agent.read_bytes() == before
 
 
 def _agent_policy(tiny_agent, tiny_dsae):

@@ -8,6 +8,7 @@ and saves the agent.
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Callable
 from pathlib import Path
 
@@ -57,6 +58,23 @@ def agent_network(algo: str, feature_width: int | None) -> torch.nn.Module:
     network = ALGORITHMS[algo].policy_aliases[policy_name(feature_width)]
     agent = network(observation, action, lr_schedule=lambda _: 0.0)
     return agent.requires_grad_(False).eval()
+
+
+def check_replay_memory(buffer_size: int, feature_width: int | None) -> None:
+    """Refuse a SAC replay buffer larger than this machine's memory (stable-baselines3 would
+    only warn, then fail to allocate it): it holds every transition's observation twice."""
+    observation, _ = agent_spaces(feature_width)
+    parts = observation.spaces.values() if isinstance(observation, spaces.Dict) else [observation]
+    per_transition = 2 * sum(int(np.prod(part.shape)) * part.dtype.itemsize for part in parts)
+    memory = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    if buffer_size * per_transition > memory:
+        seen = "the image" if feature_width is None else f"{feature_width} features"
+        fits = memory // (2 * per_transition)  # half the memory
+        raise ValueError(
+            f"SAC's replay buffer of {buffer_size} transitions of {seen} needs "
+            f"{buffer_size * per_transition / 2**30:.1f} GiB, more than this machine's "
+            f"{memory / 2**30:.1f} GiB; pass --buffer-size {fits} or fewer"
+        )
 
 
 def print_line(line: str) -> None:
@@ -152,9 +170,7 @@ def train_crop_agent(
     if algo not in ALGORITHMS:
         raise ValueError(f"unknown algorithm {algo!r}; choose from {sorted(ALGORITHMS)}")
     if timesteps < 1 or every < 1:
-        raise ValueError(
-            f"timesteps and the distance interval must be positive, got {timesteps}, {every}"
-        )
+        raise ValueError(f"--timesteps and --every must be positive, got {timesteps} and {every}")
     if buffer_size is not None and (algo != "sac" or buffer_size < 1):
         raise ValueError(
             f"buffer_size {buffer_size} is not allowed with {algo}: it sets SAC's replay "
@@ -165,6 +181,8 @@ def train_crop_agent(
     if buffer_size is not None:
         options["buffer_size"] = buffer_size
     width = env.frames["train"]["features"].shape[1] if features is not None else None
+    if algo == "sac":
+        check_replay_memory(options["buffer_size"], width)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     model = ALGORITHMS[algo](
@@ -172,6 +190,9 @@ def train_crop_agent(
     )
     env.predict = lambda observation: model.predict(observation, deterministic=True)[0]
     log = PixelDistanceLog(env, every, planned_steps(algo, timesteps))
+    if log.planned != timesteps:
+        print_line(f"rl-crop: {algo} trains in whole rollouts of {options['n_steps']} steps, "
+                   f"so {timesteps} timesteps become {log.planned}")  # fmt: skip
     model.learn(total_timesteps=timesteps, callback=log, tb_log_name=algo, progress_bar=False)
     model.save(out / ".agent.tmp.zip")  # whole or not at all
     (out / ".agent.tmp.zip").replace(out / "agent.zip")
