@@ -111,6 +111,11 @@ class RolloutEvaluation(L.Callback):
         if self.data_root is None:
             raise ValueError("RolloutEvaluation needs data_root, the dataset to roll out in")
         dataset = open_dataset(self.data_root, verify=False)
+        if stage == "fit" and not dataset.test_trajectories:  # refused now, not after training
+            raise ValueError(
+                f"the dataset {self.data_root} stores no test trajectories, which a fit's best "
+                "checkpoint is evaluated on; generate it with --test-trajectories N (N >= 1)"
+            )
         self.specs = validation_episodes(dataset, self.episodes, self.seed)
         if trainer.is_global_zero and self.runner is None:
             self.runner = RolloutRunner(dataset.task, self.workers, self.episode_timeout)

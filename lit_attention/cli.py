@@ -168,7 +168,7 @@ def build_parser() -> argparse.ArgumentParser:
         "results", nargs="+",
         help="result.json files, folders holding them, or a report's records.jsonl",
     )  # fmt: skip
-    report.add_argument("--out", default="docs/results", help="the tables' Markdown goes here")
+    report.add_argument("--out", default="report", help="the tables, figures and records go here")
     report.add_argument(
         "--table", action="append", dest="tables",
         help=f"a table to render (repeatable; default all: {', '.join(REPORT_TABLES)})",

@@ -385,3 +385,25 @@ def test_ctrl_c_during_a_fit_says_how_to_continue(
         hint = "rerun with the same command to continue"
     assert main(args) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == f"error: interrupted; {hint}"
+
+
+def test_a_dataset_without_test_trajectories_is_refused_before_training(tmp_path, capsys):
+    from dataclasses import replace
+
+    from lit_attention.data.generate import generate_dataset
+    from tests.conftest import TINY
+
+    data = generate_dataset(replace(TINY, test_trajectories=0), tmp_path / "no_tests")
+    config = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", data, tmp_path)
+    assert main(["fit", *config]) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert error == (
+        f"error: the dataset {data} stores no test trajectories, which a fit's best checkpoint "
+        "is evaluated on; generate it with --test-trajectories N (N >= 1)"
+    )
+    assert not list(tmp_path.rglob("*.ckpt"))  # nothing was trained
+    from lit_attention.data.cache import open_dataset
+    from lit_attention.eval.episodes import test_episodes
+
+    with pytest.raises(ValueError, match="stores no test trajectories .* --test-seed S to draw"):
+        test_episodes(open_dataset(data))  # what evaluate --data says of it

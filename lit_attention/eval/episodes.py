@@ -87,6 +87,11 @@ def test_episodes(
             f"choose one of {', '.join(TEST_DISTRACTORS)}"
         )
     stored = dataset.test_trajectories
+    if trajectories is None and not stored:
+        raise ValueError(
+            f"the dataset {dataset.root} stores no test trajectories (generated with "
+            "--test-trajectories 0); pass --trajectories N --test-seed S to draw fresh ones"
+        )
     count = len(stored) if trajectories is None else trajectories
     if count < 1:
         raise ValueError(f"trajectories must be at least 1, got {count}")
