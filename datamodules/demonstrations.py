@@ -34,8 +34,9 @@ from lit_attention.data.generate import (
     default_distractors,
     generate_dataset,
 )
-from lit_attention.data.splits import TRAIN_BLOCK, split_demos
+from lit_attention.data.splits import TRAIN_BLOCK, minimum_demos, split_demos
 from lit_attention.data.writing import atomic_save_npy
+from lit_attention.eval.progress import demo_bar
 from lit_attention.preprocess import DataRequest, InputSpec, network_inputs
 
 _OPTION_NAMES = {"width": "image_width", "height": "image_height"}
@@ -152,11 +153,20 @@ class DemonstrationDataModule(L.LightningDataModule):
             return
         try:
             self.generation.validate()
+            if self.generation.demos < minimum_demos():  # refused before it is generated
+                raise ValueError(
+                    f"--data.demos {self.generation.demos} is too few to split 80/10/10 (at "
+                    f"least {minimum_demos()} are needed)"
+                )
         except ValueError as error:
             raise DatasetError(
                 f"no dataset at {self.root} and cannot generate one: {error}"
             ) from None
-        generate_dataset(self.generation, self.root, workers=self.workers, resume=True)
+        desc = f"generate {self.root}"
+        with demo_bar(desc, self.generation.demos) as progress:
+            generate_dataset(
+                self.generation, self.root, workers=self.workers, resume=True, progress=progress
+            )
 
     def open(self) -> CacheDataset:
         """The dataset at ``root``, checked against the generation options."""

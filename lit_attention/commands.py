@@ -19,7 +19,7 @@ from lit_attention.eval.rollout import RolloutError
 
 
 def generate(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
+    from lit_attention.eval.progress import demo_bar
 
     config = GenerationConfig(
         task_kind=args.task,
@@ -36,19 +36,11 @@ def generate(args: argparse.Namespace) -> int:
         target_placement=args.target_placement,
     )
     config.validate()  # before the bar: a bad value ends in one line
-    name = config.task.scene
-    bar = tqdm(total=config.demos, unit="demo", desc=f"generate {name}", disable=args.quiet)
-
-    def progress(done: int, total: int) -> None:
-        bar.n = done
-        bar.refresh()
-
-    try:
+    desc = f"generate {config.task.scene}"
+    with demo_bar(desc, config.demos, disable=args.quiet) as progress:
         root = generate_dataset(
             config, args.out, args.workers, args.overwrite, args.resume, progress=progress
         )
-    finally:
-        bar.close()
     dataset = open_dataset(root, verify=False)
     print(f"wrote {len(dataset)} samples from {dataset.num_demos} demos to {root}")
     return 0
@@ -70,9 +62,11 @@ def inspect(args: argparse.Namespace) -> int:
 
 
 def evaluate(args: argparse.Namespace) -> int:
+    from lit_attention.data.writing import check_writable
     from lit_attention.eval.progress import episode_bar
     from lit_attention.evaluation import evaluate_checkpoint
 
+    check_writable(args.out, "--out")
     summary = evaluate_checkpoint(
         args.ckpt, data=args.data, trajectories=args.trajectories,
         test_distractors=args.test_distractors, test_seed=args.test_seed,

@@ -34,6 +34,7 @@ from lit_attention.config_errors import config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import test_episodes
+from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.report import aggregate, load_results, markdown_table
 from lit_attention.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
 
@@ -310,5 +311,5 @@ def _evaluate_setting(run_dir: Path, setting: str, filename: str) -> None:
         return
     evaluate_checkpoint(
         main["checkpoint"], data=main["data"], test_distractors=setting,
-        out=run_dir / filename,
+        out=run_dir / filename, progress=episode_bar(f"test trajectories, {setting}", leave=False),
     )  # fmt: skip

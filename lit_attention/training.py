@@ -208,12 +208,17 @@ class LitAttentionCLI(LightningCLI):
         """The best checkpoint (or ``checkpoint``) on all the dataset's test trajectories,
         closed loop, with the rollout callback's dataset and workers; ``result.json`` goes to
         ``out`` (not None)."""
+        from lit_attention.eval.progress import episode_bar
         from lit_attention.evaluation import evaluate_checkpoint
 
         rollout = self.rollouts()
         assert rollout is not None, "test_best needs a RolloutEvaluation callback"
         best = checkpoint or self.best_checkpoint()
-        return evaluate_checkpoint(best, data=rollout.data_root, workers=rollout.workers, out=out)
+        shown = self.trainer.progress_bar_callback is not None  # --trainer.enable_progress_bar
+        bar = episode_bar("test trajectories", disable=not shown, leave=False)
+        return evaluate_checkpoint(
+            best, data=rollout.data_root, workers=rollout.workers, out=out, progress=bar
+        )
 
 
 def result_line(summary: dict, best: str | Path, out: Path | None) -> str:

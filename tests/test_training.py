@@ -105,6 +105,23 @@ def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys)
     assert result["test_seed"] == (5 if "--test-seed" in extra else None)
 
 
+def test_evaluate_refuses_an_out_it_cannot_write_before_rolling_out(
+    trained_run, tmp_path, capsys, monkeypatch
+):
+    import lit_attention.evaluation as evaluation
+
+    monkeypatch.setattr(evaluation, "evaluate_checkpoint", None)  # never reached
+    (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
+    (tmp_path / "a_file").write_text("")
+    for out, message in [
+        (tmp_path, f"--out {tmp_path} is a folder; name the file to write"),
+        (tmp_path / "a_file" / "r.json", f"--out {tmp_path / 'a_file' / 'r.json'} cannot be "
+         f"written: {tmp_path / 'a_file'} is not a writable folder"),
+    ]:  # fmt: skip
+        assert main(["evaluate", "--ckpt", str(ckpt), "--out", str(out), "--quiet"]) == 2
+        assert capsys.readouterr().err.strip() == f"error: {message}"
+
+
 def test_evaluate_films_the_first_episodes(trained_run, tmp_path, capsys):
     from PIL import Image
 
@@ -407,3 +424,14 @@ def test_a_dataset_without_test_trajectories_is_refused_before_training(tmp_path
 
     with pytest.raises(ValueError, match="stores no test trajectories .* --test-seed S to draw"):
         test_episodes(open_dataset(data))  # what evaluate --data says of it
+
+
+def test_too_few_demonstrations_are_refused_before_a_dataset_is_generated(tmp_path, capsys):
+    root = tmp_path / "new"
+    args = ["fit", "--config", str(ROOT / "configs/quickstart.yaml"), "--data.root", str(root),
+            "--data.demos", "4", "--trainer.max_epochs", "1"]  # fmt: skip
+    assert main(args) == 2
+    error = capsys.readouterr().err.strip().splitlines()[-1]
+    assert error.startswith(f"error: no dataset at {root} and cannot generate one: --data.demos 4")
+    assert "is too few to split 80/10/10 (at least" in error
+    assert not root.exists()

@@ -15,6 +15,17 @@ import numpy as np
 
 
 # --- atomic writes ------------------------------------------------------------------------
+def check_writable(path: str | Path, option: str) -> None:
+    """Refuse, before any work, an output file that cannot be written: a folder, or one
+    below a file or an unwritable folder."""
+    path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"{option} {path} is a folder; name the file to write")
+    parent = next(folder for folder in path.absolute().parents if folder.exists())
+    if not parent.is_dir() or not os.access(parent, os.W_OK):
+        raise ValueError(f"{option} {path} cannot be written: {parent} is not a writable folder")
+
+
 def _new_file_mode() -> int:
     """The mode ``open()`` would give a new file (0666 less the umask), for the temporary file."""
     umask = os.umask(0)

@@ -1,9 +1,11 @@
-"""Progress bars over episodes, started once the episodes are known."""
+"""Progress bars over episodes, started once the episodes are known, and over a dataset's
+demonstrations as they are generated."""
 
 from __future__ import annotations
 
 import sys
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 
 LOG_INTERVAL_S = 30.0
 """How often a bar redraws when stderr is a file (a log), not a terminal."""
@@ -32,3 +34,21 @@ def episode_bar(desc: str, disable: bool = False, leave: bool = True) -> StartBa
         return advance
 
     return start
+
+
+@contextmanager
+def demo_bar(desc: str, total: int, disable: bool = False) -> Iterator[Callable[[int, int], None]]:
+    """A tqdm bar over demonstrations, advanced by ``generate_dataset``'s ``progress(done,
+    total)``; closed on leaving, however the generation ended."""
+    from tqdm import tqdm
+
+    bar = tqdm(total=total, unit="demo", desc=desc, disable=disable)
+
+    def progress(done: int, total: int) -> None:
+        bar.n = done
+        bar.refresh()
+
+    try:
+        yield progress
+    finally:
+        bar.close()
