@@ -52,6 +52,8 @@ def inspect(args: argparse.Namespace) -> int:
     from lit_attention.data.inspect import format_summary, preview_montage, summarise
     from lit_attention.data.writing import write_png
 
+    if args.preview and args.preview_demos < 1:
+        raise UsageError(f"--preview-demos must be at least 1, got {args.preview_demos}")
     dataset = open_dataset(args.root, verify=not args.no_verify)
     summary = summarise(dataset)
     print(json.dumps(summary, indent=2) if args.json else format_summary(summary))
@@ -105,8 +107,9 @@ def reproduce(args: argparse.Namespace) -> int:
             raise UsageError(
                 f"unknown test distractors {setting!r}; choose one of {', '.join(TEST_DISTRACTORS)}"
             )
-    if (args.worker or args.heartbeat is not None) and not args.storage:
-        raise UsageError("--worker and --heartbeat share a grid through --storage URL; pass one")
+    for flag, given in (("--worker", args.worker), ("--heartbeat", args.heartbeat is not None)):
+        if given and not args.storage:
+            raise UsageError(f"{flag} shares a grid through --storage URL; pass one")
     heartbeat = HEARTBEAT_SECONDS if args.heartbeat is None else args.heartbeat
     if heartbeat < 1:
         raise UsageError(f"--heartbeat must be at least 1 second, got {heartbeat}")

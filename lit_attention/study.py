@@ -4,6 +4,7 @@ and killed workers share it (grid points queued once, trials of dead workers fai
 
 from __future__ import annotations
 
+import json
 import os
 import random
 import socket
@@ -15,6 +16,8 @@ from pathlib import Path
 
 import optuna
 from optuna.trial import TrialState
+
+from lit_attention.data.writing import atomic_write_json
 
 SWEEPS = ("window-size", "feature-index")
 
@@ -31,6 +34,8 @@ RANDOM_TRIALS = 5  # random trials before the Gaussian process (original code: 5
 WINDOW_TRIALS = 64  # original code: 64 trials
 
 
+STUDY_MARKER = "study.json"
+"""Names the study whose sweep a folder holds."""
 COUNTED = (TrialState.COMPLETE, TrialState.PRUNED, TrialState.RUNNING)  # toward --trials
 
 
@@ -53,6 +58,10 @@ class Space:
 
     kind: str
     keypoints: int = 64
+
+    def __post_init__(self) -> None:
+        if self.keypoints < 1:
+            raise SweepError(f"--keypoints must be at least 1, got {self.keypoints}")
 
     def fit_args(self, trial: optuna.Trial) -> list[str]:
         if self.kind == "window-size":
@@ -96,6 +105,16 @@ def enqueue_missing(study: optuna.Study, grid: list[dict], trials: int) -> int:
     return len(missing)
 
 
+def claim_folder(out: Path, name: str) -> None:
+    """Mark ``out`` as the study ``name``'s; refuse a folder another study's sweep holds (trial
+    numbers start at 0 in every study, so two would share ``trials/trial_N`` and the summary)."""
+    marker = out / STUDY_MARKER
+    if marker.is_file() and (held := json.loads(marker.read_text())["study"]) != name:
+        raise SweepError(f"{out} holds the sweep {held!r}, not {name!r}; pass another --out")
+    if not marker.is_file():
+        atomic_write_json(marker, {"study": name})
+
+
 def open_study(
     space: Space, out: Path, storage: str | None, name: str, definition: dict, seed: int
 ) -> optuna.Study:
@@ -123,8 +142,8 @@ def open_study(
             raise SweepError(f"cannot reach the study storage {storage}: "
                              f"{str(error).splitlines()[0]}") from None  # fmt: skip
     stored = study.user_attrs.get("definition")
-    if stored is None:
-        study.set_user_attr("definition", definition)
+    if stored is None or (stored != definition and not study.get_trials(states=COUNTED)):
+        study.set_user_attr("definition", definition)  # new, or nothing trained to keep apart
     elif stored != definition:
         differing = sorted(k for k in definition if stored.get(k) != definition[k])
         raise SweepError(

@@ -221,6 +221,12 @@ def test_bad_inputs_exit_nonzero_with_one_line(tmp_path, tiny_dataset):
         _cli("generate", "--distractors", "many", "--out", str(tmp_path / "x")), "many"
     )
     _assert_one_line_error(_cli("inspect", str(tmp_path / "missing")), "no dataset")
+    _assert_one_line_error(
+        _cli("generate", "--seed", "-1", "--out", str(tmp_path / "x")),
+        "argument --seed: seed '-1' must be a whole number >= 0",
+    )
+    preview = ["--preview", str(tmp_path / "p.png"), "--preview-demos", "0"]
+    _assert_one_line_error(_cli("inspect", str(tiny_dataset), *preview), "--preview-demos", "0")
     assert _file_bytes(tiny_dataset) == before
     assert not (tmp_path / "x").exists() and not partial_path(tmp_path / "x").exists()
 

@@ -83,7 +83,11 @@ def test_two_workers_share_a_grid_and_one_killed_leaves_its_cell_to_the_other(
 def test_sharing_options_need_a_storage(tmp_path, capsys):
     args = ["reproduce", "--config", str(COORD), "--out", str(tmp_path / "r"), "--worker"]
     assert main(args) == 2
-    assert "--worker and --heartbeat share a grid through --storage URL" in capsys.readouterr().err
+    assert (
+        "error: --worker shares a grid through --storage URL; pass one" in capsys.readouterr().err
+    )
+    assert main([*args[:-1], "--heartbeat", "5"]) == 2
+    assert "error: --heartbeat shares a grid through --storage URL" in capsys.readouterr().err
     assert not (tmp_path / "r").exists()
 
 

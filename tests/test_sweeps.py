@@ -109,6 +109,9 @@ def test_bad_sweep_input_is_one_line(tiny_dataset, tmp_path, capsys):
     unreachable = f"sqlite:///{tmp_path}/missing/dir/study.db"
     assert main([*base, "--out", str(tmp_path / "b"), "--storage", unreachable, "--", *fit]) == 2
     assert "cannot reach the study storage" in capsys.readouterr().err
+    keypoints = [*base, "--out", str(tmp_path / "k"), "--keypoints", "0", "--", *fit]
+    assert main(keypoints) == 2
+    assert "error: --keypoints must be at least 1, got 0" in capsys.readouterr().err
     assert main(["sweep", "size", "--config", str(COORD), "--out", str(tmp_path / "c")]) == 2
     assert (
         "unknown sweep 'size'; choose one of window-size, feature-index" in capsys.readouterr().err
@@ -193,3 +196,24 @@ def test_a_trial_whose_worker_on_another_machine_went_silent_is_failed_and_train
     with engine.connect() as connection:  # every trial trained here beat while it trained
         beaten = connection.execute(sqlalchemy.text("SELECT trial_id FROM trial_heartbeats"))
         assert {row[0] for row in beaten} == {t._trial_id for t in trials}
+
+
+def test_a_sweep_that_trained_nothing_is_redefined_and_a_folder_holds_one_sweep(
+    tiny_dataset, tmp_path, capsys
+):
+    out, fit = tmp_path / "sweep", tiny_fit_args(tiny_dataset, tmp_path)
+    base = ["sweep", "window-size", "--out", str(out), "--trials", "1", "--no-evaluate"]
+    coord = [*base, "--config", str(COORD)]
+    assert main([*coord, "--", *fit, "--trainer.max_epochs", "many"]) == 2  # its trial fails
+    capsys.readouterr()
+    assert main([*coord, "--", *fit]) == 0  # the corrected command, in the same folder
+    study = journal_study(out, "window-size-attention_coord_32x24")
+    assert [t.state.name for t in study.trials] == ["FAIL", "COMPLETE"]
+    other = [*base, "--config", str(ROOT / "configs/attention_coord_64x48.yaml"), "--", *fit]
+    before = (out / "sweep.json").read_bytes()
+    assert main(other) == 2
+    assert capsys.readouterr().err.strip().splitlines()[-1] == (
+        f"error: {out} holds the sweep 'window-size-attention_coord_32x24', not "
+        "'window-size-attention_coord_64x48'; pass another --out"
+    )
+    assert (out / "sweep.json").read_bytes() == before

@@ -424,6 +424,8 @@ def test_bad_report_input_is_one_error_line(tmp_path, capsys):
         and error[0].endswith("9.5, 9.6")
     )
     assert not (tmp_path / "o").exists()
+    assert main(["report", str(tmp_path / "r"), "--table", "6.3", *out]) == 0  # table 6.2's
+    assert (tmp_path / "o" / "table_6_2.md").is_file()
 
 
 @pytest.mark.parametrize(

@@ -34,7 +34,7 @@ from lit_attention.eval.table_spec import (
     Row,
     TableSpec,
 )
-from lit_attention.eval.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLES
+from lit_attention.eval.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLE_ALIASES, TABLES
 
 MISSING = "-"
 PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
@@ -253,7 +253,7 @@ def write_report(
     ``out``: a Markdown file per table, the headline, an index and the store of every record
     read (:mod:`.record_store`); with ``readme``, the headline also replaces that file's
     :data:`HEADLINE_BLOCK`. Returns the files written."""
-    keys = tables or list(REPORT_TABLES)
+    keys = list(dict.fromkeys(TABLE_ALIASES.get(k, k) for k in tables or REPORT_TABLES))
     unknown = [k for k in keys if k not in REPORT_TABLES]
     if unknown:
         raise ValueError(f"unknown table {unknown[0]!r}; choose from {', '.join(REPORT_TABLES)}")

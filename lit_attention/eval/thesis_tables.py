@@ -312,4 +312,5 @@ TABLES: dict[str, TableSpec] = {
 }  # fmt: skip
 COSTS_TABLE = "9.6"  # parameters and times, one row per model: rendered apart from TABLES
 REPORT_TABLES = (*TABLES, COSTS_TABLE)
+TABLE_ALIASES = {"6.3": "6.2"}  # table 6.2's spec renders the thesis's tables 6.2 and 6.3
 """Every table `report --table` can name."""
