@@ -48,19 +48,9 @@ class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
         return super()._get_help_string(action)
 
 
-def seed_value(text: str) -> int:
-    """A seed: a whole number of at least 0 (numpy's generators take no other)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = -1
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"seed {text!r} must be a whole number >= 0")
-    return value
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = OneLineErrors(prog="lit-attention", description=__doc__.splitlines()[0])
+    seed = commands.seed_value
     subcommands = parser.add_subparsers(dest="command", required=True)
 
     gen = subcommands.add_parser("generate", help="record expert demonstrations into a dataset")
@@ -89,8 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument(
         "--test-trajectories", type=int, default=d.test_trajectories, help="held-out test episodes"
     )
-    gen.add_argument("--seed", type=seed_value, default=d.seed, help="seed of the demonstrations")
-    gen.add_argument("--test-seed", type=seed_value, default=d.test_seed, help="seed of the tests")
+    gen.add_argument("--seed", type=seed, default=d.seed, help="seed of the demonstrations")
+    gen.add_argument("--test-seed", type=seed, default=d.test_seed, help="seed of the tests")
     gen.add_argument("--width", type=int, default=d.width, help="image width in pixels")
     gen.add_argument("--height", type=int, default=d.height, help="image height in pixels")
     gen.add_argument(
@@ -126,7 +116,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--trajectories", type=int, help="number of test trajectories (default: all)")
     ev.add_argument("--test-distractors", default="dataset", help=", ".join(TEST_DISTRACTORS))
     ev.add_argument(
-        "--test-seed", type=seed_value,
+        "--test-seed", type=seed,
         help="draw fresh test trajectories from this seed (not the dataset's demonstration seed)",
     )  # fmt: skip
     ev.add_argument("--workers", type=int, default=1, help="rollout processes")
@@ -148,9 +138,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--override", action="append",
         help="an override config applied after each config, one grid row each (repeatable)",
     )  # fmt: skip
-    rep.add_argument(
-        "--seeds", type=seed_value, nargs="+", default=[0, 1, 2], help="training seeds"
-    )
+    rep.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2], help="training seeds")
     rep.add_argument(
         "--test-distractors", nargs="+", default=["dataset"],
         help=f"evaluate every best checkpoint under each of {', '.join(TEST_DISTRACTORS)} "
@@ -215,7 +203,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="start each round from the previous round's weights (default: from scratch)",
     )  # fmt: skip
     dg.add_argument(
-        "--seed", type=seed_value, default=DAGGER_SEED,
+        "--seed", type=seed, default=DAGGER_SEED,
         help="seed of the rollouts' start offsets (not the dataset's seeds nor the validation "
         "episodes' 7; default %(default)s)",
     )  # fmt: skip
@@ -249,7 +237,7 @@ def build_parser() -> argparse.ArgumentParser:
     sw.add_argument(
         "--keypoints", type=int, default=64, help="the DSAE's keypoints (feature-index)"
     )
-    sw.add_argument("--seed", type=seed_value, default=0, help="sampler seed")
+    sw.add_argument("--seed", type=seed, default=0, help="sampler seed")
     sw.add_argument("--no-evaluate", action="store_true", help="skip the best trial's rollouts")
     sw.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     sw.set_defaults(func=commands.sweep, extra=[])  # `fit` arguments after `--` (see main)
@@ -265,7 +253,7 @@ def build_parser() -> argparse.ArgumentParser:
     rl.add_argument("--dsae-checkpoint", help="the DSAE whose keypoints the agent observes")
     rl.add_argument("--inner-epochs", type=int, default=3, help="CoordConv epochs per reward")
     rl.add_argument("--every", type=int, default=25_000, help="steps between validation walks")
-    rl.add_argument("--seed", type=seed_value, default=0, help="agent and inner-network seed")
+    rl.add_argument("--seed", type=seed, default=0, help="agent and inner-network seed")
     rl.add_argument("--buffer-size", type=int, help="SAC replay buffer (default: 1e6)")
     rl.set_defaults(func=commands.rl_crop)
 

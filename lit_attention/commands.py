@@ -18,6 +18,17 @@ from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.rollout import RolloutError
 
 
+def seed_value(text: str) -> int:
+    """A seed: a whole number of at least 0 (numpy's generators take no other)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed {text!r} must be a whole number >= 0")
+    return value
+
+
 def generate(args: argparse.Namespace) -> int:
     from lit_attention.eval.progress import demo_bar
 
