@@ -41,7 +41,13 @@ def read_checkpoint(path: str | Path, option: str = "checkpoint") -> dict[str, A
                 f"{path} holds objects other than tensors and plain data; refused, since "
                 "unpickling them could run arbitrary code"
             ) from None
-        raise _unreadable(path, error) from None
+        # torch's own advice here (load with weights_only=False) is what this refuses to do
+        detail = [line for line in str(error).split("WeightsUnpickler error:")[-1].splitlines()
+                  if line.strip()]  # fmt: skip
+        raise CheckpointError(
+            f"{path} is not a readable checkpoint (not a file torch.save wrote: "
+            f"{detail[0].strip() if detail else type(error).__name__})"
+        ) from None
     except (RuntimeError, EOFError, OSError, zipfile.BadZipFile, ValueError) as error:
         raise _unreadable(path, error) from None
     if not isinstance(checkpoint, dict):

@@ -148,13 +148,17 @@ def test_a_misspelt_key_in_a_config_file_is_named(tiny_dataset, tmp_path, capsys
     assert one_error(capsys) == "error: unknown key 'trainer.max_epoch'; did you mean 'max_epochs'?"
 
 
-@pytest.mark.parametrize("damage", ["truncated", "garbage"])
+@pytest.mark.parametrize("damage", ["truncated", "garbage", "text"])
 def test_a_damaged_checkpoint_is_one_line(damage, trained_ckpt, tiny_dataset, tmp_path, capsys):
     bad = tmp_path / "bad.ckpt"
     data = trained_ckpt.read_bytes()
-    bad.write_bytes(data[: len(data) // 2] if damage == "truncated" else b"not a checkpoint" * 9)
+    damaged = {"truncated": data[: len(data) // 2], "garbage": b"not a checkpoint" * 9,
+               "text": (ROOT / "README.md").read_bytes()}  # fmt: skip
+    bad.write_bytes(damaged[damage])
     assert main(["evaluate", "--ckpt", str(bad), "--out", str(tmp_path / "r.json")]) == 2
-    assert f"error: {bad} is not a readable checkpoint" in one_error(capsys)
+    error = one_error(capsys)
+    assert f"error: {bad} is not a readable checkpoint" in error
+    assert "weights_only" not in error  # never the advice to unpickle it anyway
     args = [*tiny_config(COORD, tiny_dataset, tmp_path), "--ckpt_path", str(bad)]
     assert main(["fit", *args]) == 2
     assert "is not a readable checkpoint" in one_error(capsys)
