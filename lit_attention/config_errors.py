@@ -25,6 +25,7 @@ _CLASS_OPTION = re.compile(
 )
 _UNRECOGNISED = re.compile(r"unrecognized arguments: --([\w.]+)")
 _NOT_ACCEPTED = re.compile(r"does not accept option '([\w.]+)'")
+_GROUP_NOT_ACCEPTED = re.compile(r"Group '(\w+)' does not accept option '(\w+)'")  # in-process
 _TYPE = re.compile(r"Parser key \"([\w.]+)\":\s*(Expected a [^\n]+)")
 _UNION = re.compile(
     r"Parser key \"([\w.]+)\":\s*Does not validate against any of the Union subtypes\s*"
@@ -62,6 +63,10 @@ def explain(error: BaseException) -> str | None:
     if match := _CLASS_OPTION.search(text):
         path, key = match.groups()
         return _unknown(path.rsplit(".", 1)[-1], key, _parameters(path))
+    if (match := _GROUP_NOT_ACCEPTED.search(text)) and (
+        message := _unknown_dotted(".".join(match.groups()))
+    ):
+        return message
     for pattern in (_UNRECOGNISED, _NOT_ACCEPTED):
         if (match := pattern.search(text)) and (message := _unknown_dotted(match.group(1))):
             return message

@@ -306,6 +306,13 @@ def test_reproduce_names_an_unknown_key_and_points_at_nothing_missing(
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert "failed (unknown key 'HardAttentionPolicy.test_episode'" in line, line
     assert "see " not in line  # the run's folder was never made
+    typo = tmp_path / "typo.yaml"
+    typo.write_text("trainer:\n  max_epoch: 1\n")  # a typo in a config file, not after --
+    args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
+            "--override", str(typo), "--seeds", "0", "--out", str(out)]  # fmt: skip
+    assert main(args) != 0  # refused as the run starts: nothing is trained
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "failed (unknown key 'trainer.max_epoch'; did you mean 'max_epochs'?)" in line, line
 
 
 def test_a_setting_that_repeats_the_runs_own_episodes_is_copied_not_rolled_out(
