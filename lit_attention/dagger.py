@@ -99,6 +99,7 @@ def run_dagger(
     base_root = Path(state.get("base_data") or _configured_data(config))
     base = open_dataset(base_root, verify=False)
     check_seed_apart(base, config.seed, "DAgger rollout")
+    out.mkdir(parents=True, exist_ok=True)  # only once the input is known to be good
     state["base_data"] = str(base_root)
     for round_ in range(len(state["rounds"]), config.rounds + 1):
         data = base_root if round_ == 0 else _dataset_version(config, state, base, round_, out)
@@ -117,7 +118,6 @@ def _open_state(out: Path, config: DaggerConfig) -> dict:
     definition["configs"], definition["fit_args"] = list(config.configs), list(config.fit_args)
     path = out / ROUNDS
     if not path.is_file():
-        out.mkdir(parents=True, exist_ok=True)
         return {"definition": definition, "rounds": []}
     state = json.loads(path.read_text())
     stored = state.get("definition", {})

@@ -195,7 +195,7 @@ def test_bad_dagger_input_is_one_error_line(args, fragment, tiny_dataset, tmp_pa
     assert result.returncode == 2, result.stderr
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
     assert len(errors) == 1 and fragment in errors[0], result.stderr
-    assert not (tmp_path / "out" / ROUNDS).exists()
+    assert not (tmp_path / "out").exists()  # no empty folder left behind
 
 
 def test_a_round_whose_loss_became_nan_is_one_error_line(tmp_path, capsys, monkeypatch):
