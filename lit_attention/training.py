@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import logging
+import shutil
 import sys
 import warnings
 from collections.abc import Iterator, Sequence
@@ -155,12 +156,18 @@ class LitAttentionCLI(LightningCLI):
                 "weights; pass --ckpt_path RUN/checkpoints/best-EPOCH.ckpt",
                 file=sys.stderr,
             )
+        folder = run_folder(self.trainer) if subcommand == "fit" else None
+        fresh = folder is not None and not Path(folder).exists()
         try:
             super()._run_subcommand(subcommand)
         except NonFiniteError as error:
             if subcommand == "fit":  # keep the last good checkpoint's result
                 self.after_fit()
             raise UsageError(str(error)) from None
+        except Exception:
+            if fresh and self.trainer.is_global_zero:
+                _remove_if_untrained(Path(folder))
+            raise
 
     def after_fit(self) -> None:
         folder = run_folder(self.trainer)  # before any rank returns: a collective call
@@ -219,6 +226,13 @@ class LitAttentionCLI(LightningCLI):
         return evaluate_checkpoint(
             best, data=rollout.data_root, workers=rollout.workers, out=out, progress=bar
         )
+
+
+def _remove_if_untrained(folder: Path) -> None:
+    """Remove the folder a failed fit made before any checkpoint (a bad dataset, say), so
+    that failed tries neither leave empty runs nor use up version numbers."""
+    if folder.is_dir() and not any(folder.rglob("*.ckpt")):
+        shutil.rmtree(folder)
 
 
 def result_line(summary: dict, best: str | Path, out: Path | None) -> str:

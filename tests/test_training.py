@@ -426,6 +426,7 @@ def test_a_dataset_without_test_trajectories_is_refused_before_training(tmp_path
         "is evaluated on; generate it with --test-trajectories N (N >= 1)"
     )
     assert not list(tmp_path.rglob("*.ckpt"))  # nothing was trained
+    assert not list((tmp_path / "runs").rglob("version_*"))  # and no empty run is left
     from lit_attention.data.cache import open_dataset
     from lit_attention.eval.episodes import test_episodes
 
