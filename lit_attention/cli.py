@@ -284,7 +284,8 @@ def _run_lightning(args: Sequence[str] | None) -> int:
 
         cli_main(None if args is None else list(args))
     except errors as error:
-        print(f"error: {config_error_line(error)}", file=sys.stderr)
+        given = sys.argv[1:] if args is None else list(args)
+        print(f"error: {config_error_line(error, given)}", file=sys.stderr)
         return 2
     except (KeyboardInterrupt, SystemExit) as stop:
         if not interrupted(stop):

@@ -7,6 +7,8 @@ from __future__ import annotations
 import difflib
 import inspect
 import re
+from collections.abc import Sequence
+from pathlib import Path
 
 from lit_attention.policy import import_class
 
@@ -92,6 +94,26 @@ def one_line(error: BaseException) -> str:
     return causes[0] if causes else (lines[0] if lines else type(error).__name__)
 
 
-def config_error_line(error: BaseException) -> str:
-    """One line for a LightningCLI error; an unknown key gets the nearest valid one."""
+def config_error_line(error: BaseException, argv: Sequence[str] = ()) -> str:
+    """One line for a LightningCLI error; an unknown key gets the nearest valid one, a YAML
+    file that does not parse (among ``argv``'s ``--config`` files) its name and line."""
+    if "Problems parsing config" in str(error) and (broken := _broken_config(argv)):
+        return broken
     return explain(error) or one_line(error)
+
+
+def _broken_config(argv: Sequence[str]) -> str | None:
+    """The first ``--config`` file of ``argv`` that is not valid YAML, with the problem."""
+    import yaml
+
+    paths = [b for a, b in zip(argv, argv[1:], strict=False) if a == "--config"]
+    paths += [a.removeprefix("--config=") for a in argv if a.startswith("--config=")]
+    for path in (Path(p) for p in paths if Path(p).is_file()):
+        try:
+            yaml.safe_load(path.read_text())
+        except yaml.YAMLError as error:
+            mark = getattr(error, "problem_mark", None)
+            where = f", line {mark.line + 1}" if mark else ""
+            problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+            return f"the config {path} is not valid YAML{where}: {problem}"
+    return None

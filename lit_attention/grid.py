@@ -283,7 +283,7 @@ def _fit_and_test(experiment: Experiment, seed: int, out: Path, extra, label: st
                                   "a RolloutEvaluation callback")  # fmt: skip
         cli.test_best(partial / RESULT, best)
     except Exception as error:  # any failure of one run stops the grid with its name
-        reason = config_error_line(error)
+        reason = config_error_line(error, args)
         where = f"; see {partial}" if partial.exists() else ""  # a bad config writes nothing
         raise ExperimentError(f"training {label} failed ({reason}){where}") from error
 

@@ -148,6 +148,17 @@ def test_a_misspelt_key_in_a_config_file_is_named(tiny_dataset, tmp_path, capsys
     assert one_error(capsys) == "error: unknown key 'trainer.max_epoch'; did you mean 'max_epochs'?"
 
 
+def test_a_config_that_is_not_yaml_is_named_with_its_line(tiny_dataset, tmp_path, capsys):
+    broken = tmp_path / "broken.yaml"
+    broken.write_text("trainer:\n  max_epochs: [1, 2\n")
+    args = [*tiny_config(COORD, tiny_dataset, tmp_path), "--config", str(broken)]
+    assert main(["fit", *args]) == 2
+    assert one_error(capsys) == (
+        f"error: the config {broken} is not valid YAML, line 3: expected ',' or ']', but got "
+        "'<stream end>'"
+    )
+
+
 @pytest.mark.parametrize("damage", ["truncated", "garbage", "text"])
 def test_a_damaged_checkpoint_is_one_line(damage, trained_ckpt, tiny_dataset, tmp_path, capsys):
     bad = tmp_path / "bad.ckpt"
