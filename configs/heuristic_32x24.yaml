@@ -13,6 +13,7 @@ model:
     window_height: 24
     encoding: coord
 trainer:
+  max_epochs: 200  # each keypoint's crop net: up to 200 epochs (original code section 4)
   logger:
     init_args:
       name: heuristic_32x24

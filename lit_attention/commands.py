@@ -178,7 +178,7 @@ def sweep(args: argparse.Namespace) -> int:
 
 def rl_crop(args: argparse.Namespace) -> int:
     from lit_attention.data.cache import open_dataset
-    from lit_attention.data.splits import split_demos
+    from lit_attention.data.splits import rl_splits
     from lit_attention.rl.agent import dsae_features, train_crop_agent
 
     if args.observation not in ("image", "keypoints"):
@@ -189,7 +189,7 @@ def rl_crop(args: argparse.Namespace) -> int:
         raise UsageError("--observation image takes no --dsae-checkpoint (the agent sees pixels)")
     if (Path(args.out) / "agent.zip").exists():
         raise UsageError(f"{args.out} already holds an agent (agent.zip); pass another --out")
-    train, val, _ = split_demos(len(open_dataset(args.data).demo_slices()), 0.8)
+    train, val = rl_splits(len(open_dataset(args.data).demo_slices()))
     features = None if args.dsae_checkpoint is None else dsae_features(args.dsae_checkpoint)
     summary = train_crop_agent(
         args.data, (train, val), args.algo, args.timesteps, args.out, features=features,

@@ -228,3 +228,12 @@ def test_an_agent_of_another_algorithm_or_a_ppo_buffer_is_refused(tiny_dataset, 
         AgentCropPolicy(str(tiny_agent), "sac")  # tiny_agent is PPO's
     with pytest.raises(ValueError, match="buffer_size 1000 is not allowed with ppo"):
         train_crop_agent(tiny_dataset, _splits(), "ppo", 128, "unused", buffer_size=1000)
+
+
+def test_the_agent_trains_on_60_percent_and_validates_on_the_next_30():
+    from lit_attention.data.splits import rl_splits
+
+    assert rl_splits(150) == (range(0, 90), range(90, 135))  # thesis section 8.2; 10% unused
+    assert rl_splits(10) == (range(0, 6), range(6, 9))
+    with pytest.raises(ValueError, match="too small to split 60/30/10"):
+        rl_splits(2)

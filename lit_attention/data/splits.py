@@ -8,6 +8,7 @@ TRAIN_BLOCK = 0.8  # 80/10/10 split by whole demonstrations, in order (original 
 
 
 VAL_BLOCK = 0.1
+RL_TRAIN_BLOCK = 0.6  # the RL cropping agent: 60% train, 30% validate, 10% unused (thesis 8.2)
 
 
 def _block_ends(num_demos: int) -> tuple[int, int]:
@@ -35,3 +36,13 @@ def split_demos(num_demos: int, train_fraction: float) -> tuple[range, range, ra
         )
     train_count = min(train_end, max(1, int(round(train_fraction * num_demos))))
     return range(0, train_count), range(train_end, val_end), range(val_end, num_demos)
+
+
+def rl_splits(num_demos: int) -> tuple[range, range]:
+    """The RL cropping agent's training and validation demonstrations (thesis section 8.2):
+    the first 60%, then the 30% up to the test block, which stays unused."""
+    _, val_end = _block_ends(num_demos)
+    train_end = max(1, int(round(RL_TRAIN_BLOCK * num_demos)))
+    if val_end >= num_demos or train_end >= val_end:
+        raise ValueError(f"a dataset of {num_demos} demonstrations is too small to split 60/30/10")
+    return range(0, train_end), range(train_end, val_end)
