@@ -105,20 +105,20 @@ def enqueue_missing(study: optuna.Study, grid: list[dict], trials: int) -> int:
     return len(missing)
 
 
-def claim_folder(out: Path, name: str) -> None:
-    """Mark ``out`` as the study ``name``'s; refuse a folder another study's sweep holds (trial
-    numbers start at 0 in every study, so two would share ``trials/trial_N`` and the summary)."""
+def check_folder(out: Path, name: str) -> None:
+    """Refuse a folder another study's sweep holds (trial numbers start at 0 in every study,
+    so two would share ``trials/trial_N`` and the summary)."""
     marker = out / STUDY_MARKER
     if marker.is_file() and (held := json.loads(marker.read_text())["study"]) != name:
         raise SweepError(f"{out} holds the sweep {held!r}, not {name!r}; pass another --out")
-    if not marker.is_file():
-        atomic_write_json(marker, {"study": name})
 
 
 def open_study(
     space: Space, out: Path, storage: str | None, name: str, definition: dict, seed: int
 ) -> optuna.Study:
-    """The sweep's study, created or joined; refuses a study of that name defined otherwise."""
+    """The sweep's study, created or joined; refuses a study of that name defined otherwise,
+    and a folder that holds another study's sweep; then marks ``out`` as this study's."""
+    check_folder(out, name)
     with warnings.catch_warnings():  # the journal, GP sampler and heartbeat: "experimental"
         warnings.simplefilter("ignore", optuna.exceptions.ExperimentalWarning)
         try:
@@ -151,6 +151,8 @@ def open_study(
             + ", ".join(f"{k}: {stored.get(k)!r} there, {definition[k]!r} here" for k in differing)
             + "); pass another --out directory (with --storage, another --study name too)"
         )
+    if not (out / STUDY_MARKER).is_file():
+        atomic_write_json(out / STUDY_MARKER, {"study": name})
     return study
 
 

@@ -42,7 +42,6 @@ from lit_attention.study import (
     LastTrialTaken,
     Space,
     SweepError,
-    claim_folder,
     counted_trials,
     enqueue_missing,
     fail_dead_trials,
@@ -197,7 +196,6 @@ def run_sweep(
     base_args = ["--config", str(config), *fit_args]
     definition = {"sweep": kind, "config": str(config), "fit_args": list(fit_args),
                   "trials": trials, "keypoints": keypoints}  # fmt: skip
-    claim_folder(out, name)
     study = open_study(space, out, storage, name, definition, seed)
     if enqueue and not study.get_trials(deepcopy=False):
         for params in enqueue:

@@ -109,6 +109,7 @@ def test_bad_sweep_input_is_one_line(tiny_dataset, tmp_path, capsys):
     unreachable = f"sqlite:///{tmp_path}/missing/dir/study.db"
     assert main([*base, "--out", str(tmp_path / "b"), "--storage", unreachable, "--", *fit]) == 2
     assert "cannot reach the study storage" in capsys.readouterr().err
+    assert not (tmp_path / "b").exists()  # nothing written for a study never opened
     keypoints = [*base, "--out", str(tmp_path / "k"), "--keypoints", "0", "--", *fit]
     assert main(keypoints) == 2
     assert "error: --keypoints must be at least 1, got 0" in capsys.readouterr().err
