@@ -78,6 +78,7 @@ def test_rl_crop_prints_each_distance_and_ends_its_history_with_the_saved_agent(
 ):
     from stable_baselines3 import PPO, SAC
 
+    from lit_attention.data.splits import rl_splits
     from lit_attention.rl.agent import dsae_features
 
     out = tmp_path / algo
@@ -95,7 +96,8 @@ def test_rl_crop_prints_each_distance_and_ends_its_history_with_the_saved_agent(
         for step, distance in result["history"]
     ]
     agent = {"ppo": PPO, "sac": SAC}[algo].load(out / "agent.zip")  # the saved agent's distance
-    env = CropEnv(tiny_dataset, _splits(), features=dsae_features(tiny_dsae), inner_epochs=1)
+    splits = rl_splits(10)  # rl-crop's 60/30 split of the tiny dataset's 10 demonstrations
+    env = CropEnv(tiny_dataset, splits, features=dsae_features(tiny_dsae), inner_epochs=1)
     env.predict = lambda observation: agent.predict(observation, deterministic=True)[0]
     saved = env.pixel_distance("val", env.walk("val"))
     assert saved == pytest.approx(result["val_pixel_distance"], abs=1e-6)
