@@ -165,7 +165,7 @@ class LitAttentionCLI(LightningCLI):
                 self.after_fit()
             raise UsageError(str(error)) from None
         except Exception:
-            if fresh and self.trainer.is_global_zero:
+            if fresh and self.trainer.is_global_zero and self.trainer.global_step == 0:
                 _remove_if_untrained(Path(folder))
             raise
 
@@ -229,8 +229,8 @@ class LitAttentionCLI(LightningCLI):
 
 
 def _remove_if_untrained(folder: Path) -> None:
-    """Remove the folder a failed fit made before any checkpoint (a bad dataset, say), so
-    that failed tries neither leave empty runs nor use up version numbers."""
+    """Remove the folder a failed fit made before its first step and checkpoint (a bad
+    dataset, say), so that failed tries neither leave empty runs nor use up version numbers."""
     if folder.is_dir() and not any(folder.rglob("*.ckpt")):
         shutil.rmtree(folder)
 
