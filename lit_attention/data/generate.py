@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import multiprocessing
-import os
 import shutil
 from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass
@@ -33,7 +32,7 @@ from lit_attention.data.cache import (
     publish,
     write_arrays,
 )
-from lit_attention.data.writing import atomic_save_npz, atomic_write_json
+from lit_attention.data.writing import atomic_save_npz, atomic_write_json, unwritable_ancestor
 from lit_attention.sim import disc_insertion
 from lit_attention.sim.bullet import RENDERER
 from lit_attention.sim.camera_robot import CameraIntrinsics
@@ -219,11 +218,7 @@ def _check_destination(root: Path, overwrite: bool, resume: bool) -> Path:
             f"an interrupted generation exists at {partial}; pass --resume to continue it "
             "or --overwrite to start again"
         )
-    parent = root.resolve().parent
-    probe = parent
-    while not probe.exists():
-        probe = probe.parent
-    if not os.access(probe, os.W_OK) or not probe.is_dir():
+    if (probe := unwritable_ancestor(root.resolve())) is not None:
         raise ValueError(f"--out {root} is not writable (no write permission in {probe})")
     return partial
 

@@ -15,14 +15,20 @@ import numpy as np
 
 
 # --- atomic writes ------------------------------------------------------------------------
+def unwritable_ancestor(path: Path) -> Path | None:
+    """The nearest existing folder above ``path`` when it cannot take new files (a file, or a
+    folder without write permission); ``None`` when ``path`` can be made there."""
+    parent = next(folder for folder in path.absolute().parents if folder.exists())
+    return None if parent.is_dir() and os.access(parent, os.W_OK) else parent
+
+
 def check_writable(path: str | Path, option: str) -> None:
     """Refuse, before any work, an output file that cannot be written: a folder, or one
     below a file or an unwritable folder."""
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"{option} {path} is a folder; name the file to write")
-    parent = next(folder for folder in path.absolute().parents if folder.exists())
-    if not parent.is_dir() or not os.access(parent, os.W_OK):
+    if (parent := unwritable_ancestor(path)) is not None:
         raise ValueError(f"{option} {path} cannot be written: {parent} is not a writable folder")
 
 
