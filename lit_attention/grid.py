@@ -86,6 +86,8 @@ def run_grid(
     _refuse_repeats([e.name for e in experiments], "run folder", "configs of the same file name")
     _refuse_repeats([str(seed) for seed in seeds], "seed", "--seeds names it twice")
     cells = [(experiment, seed) for experiment in experiments for seed in seeds]
+    for experiment in experiments:
+        _check_config(experiment, extra)
 
     def run_cell(index: int) -> Path:
         experiment, seed = cells[index]
@@ -106,6 +108,18 @@ def run_grid(
         if worker_only:
             return []
     return _tabulate(experiments, seeds, settings, out, log)
+
+
+def _check_config(experiment: Experiment, extra: Sequence[str]) -> None:
+    """Refuse a config that cannot be parsed before any run of the grid trains."""
+    from lit_attention.training import check_fit
+
+    args = [*experiment.config_args(), *extra]
+    try:
+        check_fit(args)
+    except Exception as error:
+        reason = config_error_line(error, args)
+        raise ExperimentError(f"{experiment.name}: {reason}; no run was started") from error
 
 
 def _refuse_repeats(names: list[str], what: str, where: str) -> None:

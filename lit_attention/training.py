@@ -286,7 +286,20 @@ def quiet_known_warnings() -> None:
         logger.addFilter(_DropTips())
 
 
-def cli_main(args: list[str] | None = None, run: bool = True):
+class _ParsedOnly(LitAttentionCLI):
+    """Parses and checks a fit's config, builds nothing (see :func:`check_fit`)."""
+
+    def _set_seed(self) -> None:
+        pass  # each run seeds itself
+
+    def _set_precision(self, config) -> None:
+        pass  # chosen, and stated, when the fit is built
+
+    def instantiate_classes(self) -> None:
+        pass
+
+
+def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = LitAttentionCLI):
     """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``).
 
     Any LightningModule and DataModule of the package can be named by ``class_path``; the
@@ -299,7 +312,7 @@ def cli_main(args: list[str] | None = None, run: bool = True):
     parser = {"default_config_files": defaults, **common}
     if run:  # the base config belongs to each subcommand's parser
         parser = {**common, **{c: parser for c in LIGHTNING_COMMANDS}}
-    return LitAttentionCLI(
+    return cli_class(
         L.LightningModule,
         L.LightningDataModule,
         subclass_mode_model=True,
@@ -327,3 +340,10 @@ def build_fit(args: Sequence[str]) -> LitAttentionCLI:
     """The configured model, DataModule and trainer of a fit (``args`` without the
     subcommand), not yet run: the caller fits, as a sweep trial or a DAgger round does."""
     return cli_main(list(args), run=False)
+
+
+def check_fit(args: Sequence[str]) -> None:
+    """Parse a fit's arguments as :func:`build_fit` does, building nothing: a grid finds a
+    misspelt key, a wrong type or a missing file in any of its configs before its first run
+    trains, not hours later when that config's turn comes."""
+    cli_main(list(args), run=False, cli_class=_ParsedOnly)

@@ -294,9 +294,7 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert list(cwd.iterdir()) == []
 
 
-def test_reproduce_names_an_unknown_key_and_points_at_nothing_missing(
-    tiny_dataset, tmp_path, capsys
-):
+def test_reproduce_names_an_unknown_key_before_any_run_trains(tiny_dataset, tmp_path, capsys):
     override = tiny_override(tiny_dataset, tmp_path)
     out = tmp_path / "results"
     args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
@@ -304,15 +302,19 @@ def test_reproduce_names_an_unknown_key_and_points_at_nothing_missing(
             "--", "--model.test_episode", "2"]  # fmt: skip
     assert main(args) != 0
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert "failed (unknown key 'HardAttentionPolicy.test_episode'" in line, line
-    assert "see " not in line  # the run's folder was never made
+    assert ": unknown key 'HardAttentionPolicy.test_episode'" in line, line
+    assert line.endswith("; no run was started") and not out.exists()
     typo = tmp_path / "typo.yaml"
     typo.write_text("trainer:\n  max_epoch: 1\n")  # a typo in a config file, not after --
+    # the good row comes first: the typo of the second is still found before it trains
     args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
-            "--override", str(typo), "--seeds", "0", "--out", str(out)]  # fmt: skip
-    assert main(args) != 0  # refused as the run starts: nothing is trained
+            "--override", str(override), "--override", str(typo), "--seeds", "0",
+            "--out", str(out)]  # fmt: skip
+    assert main(args) != 0
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert "failed (unknown key 'trainer.max_epoch'; did you mean 'max_epochs'?)" in line, line
+    assert line.startswith("error: attention_coord_32x24+typo: unknown key 'trainer.max_epoch'; "
+                           "did you mean 'max_epochs'?"), line  # fmt: skip
+    assert not out.exists()
 
 
 def test_a_setting_that_repeats_the_runs_own_episodes_is_copied_not_rolled_out(
