@@ -157,6 +157,9 @@ def test_meta_stn_trains_rolls_out_with_its_window_and_retrains_end_to_end(tiny_
                "--trainer.max_epochs", "1"]  # fmt: skip
     assert main(retrain) == 0
     (run,) = (tmp_path / "runs" / "meta_stn_retrained").iterdir()
+    loaded = RetrainedSTNPolicy(stn_checkpoint=str(checkpoint))  # the MetaSTN comes in eval
+    loaded.on_fit_start()  # as the fit begins: every part trains, batch norm included
+    assert all(module.training for module in loaded.modules())
     _assert_rolled_out(run, "RetrainedSTNPolicy")
     retrained = RetrainedSTNPolicy.load_policy(next((run / "checkpoints").glob("best-*.ckpt")))
     moved = retrained.net.locate.regressor[-1].weight != policy.net.locate.regressor[-1].weight
@@ -207,6 +210,9 @@ def test_guided_initialisation_then_annealed_meta_steps(tiny_dsae, tiny_dataset,
     assert encoder.training and all(
         torch.equal(value, encoder.state_dict()[name]) for name, value in statistics.items()
     )  # batch norm's running statistics untouched
+    fresh = MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae))
+    fresh.on_fit_start()  # the loaded encoder is fine-tuned in train mode, as the rest
+    assert all(module.training for module in fresh.modules())
     with pytest.raises(ValueError, match="guide_keypoint 7 is not a keypoint of the DSAE"):
         MetaSTNPolicy(localisation="dsae", dsae_checkpoint=str(tiny_dsae), guide_keypoint=7)
     with pytest.raises(ValueError, match="guide_keypoint needs localisation: dsae"):

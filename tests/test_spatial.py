@@ -249,7 +249,11 @@ def test_a_dsae_checkpoint_of_another_size_is_refused(tiny_dsae, tmp_path):
 
 
 def test_keypoint_features_are_cached_per_dsae_and_match_act(tiny_dsae, tiny_dataset):
-    policy = KeypointPolicy(str(tiny_dsae)).eval()
+    policy = KeypointPolicy(str(tiny_dsae))
+    policy.on_fit_start()  # the controller trains, the frozen DSAE keeps its statistics
+    frozen = {name for name, _ in policy.named_modules() if name.startswith("encoder")}
+    assert frozen == {name for name, module in policy.named_modules() if not module.training}
+    policy.eval()
     datamodule = DemonstrationDataModule(root=str(tiny_dataset))
     datamodule.use(policy.data_request())
     datamodule.setup("fit")

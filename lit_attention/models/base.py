@@ -123,6 +123,13 @@ class BasePolicy(L.LightningModule):
         raise NotImplementedError
 
     # --- training -----------------------------------------------------------------------
+    def on_fit_start(self) -> None:
+        # Lightning keeps each module's mode at fit start, and a part loaded from a checkpoint
+        # comes in eval mode (the MetaSTN's DSAE encoder, the retrained stage's MetaSTN): it
+        # would train on frozen batch-norm statistics. A policy's frozen parts stay in eval
+        # through its own train().
+        self.train()
+
     def predictions(self, batch: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
         """Predicted and expert actions ``(N, 6)`` of a batch's samples."""
         # Under bf16 mixed precision the network's output is bf16; the losses stay fp32.
