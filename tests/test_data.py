@@ -184,6 +184,23 @@ def test_edited_array_is_refused(tmp_path, tiny_dataset):
         open_dataset(root)
 
 
+def test_edited_or_cut_episode_files_are_refused(tmp_path, tiny_dataset):
+    root = _copy_dataset(tiny_dataset, tmp_path / "episodes")
+    tests = json.loads((root / "test_trajectories.json").read_text())
+    (root / "test_trajectories.json").write_text(json.dumps(tests[:-1]))  # one test fewer
+    with pytest.raises(DatasetError, match=r"test_trajectories.json holds \d+ episodes, the "
+                       r"manifest counts \d+; .*regenerate"):  # fmt: skip
+        open_dataset(root, verify=False)  # the count is always checked
+    tests[0]["start_offset"][0] += 0.1  # as many episodes, one moved
+    (root / "test_trajectories.json").write_text(json.dumps(tests))
+    with pytest.raises(DatasetError, match="test_trajectories.json does not match its checksum"):
+        open_dataset(root)
+    demos = json.loads((root / "demos.json").read_text())
+    (root / "demos.json").write_text(json.dumps(demos[:-1]))
+    with pytest.raises(DatasetError, match="demos.json holds"):
+        open_dataset(root, verify=False)
+
+
 def test_missing_manifest_is_refused(tmp_path, tiny_dataset):
     root = _copy_dataset(tiny_dataset, tmp_path / "nomanifest")
     (root / "manifest.json").unlink()

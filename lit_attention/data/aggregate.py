@@ -27,6 +27,7 @@ from lit_attention.data.cache import (
     Dataset,
     partial_path,
     publish,
+    spec_checksums,
     write_arrays,
 )
 from lit_attention.data.writing import atomic_write_json
@@ -84,6 +85,7 @@ def aggregate(
         backtrack_samples=int(arrays[keys.IS_BACKTRACK].sum()),
     )
     manifest["arrays"] = entries
+    manifest["specs"] = spec_checksums(partial)
     atomic_write_json(partial / MANIFEST, manifest)  # written last: marks the data complete
     publish(partial, root)
     return root

@@ -3,7 +3,8 @@
 A dataset is a directory::
 
     manifest.json           format version, generator parameters, seeds, resolution,
-                            camera intrinsics, renderer, counts, per-array shape/dtype/sha256
+                            camera intrinsics, renderer, counts, per-array shape/dtype/sha256,
+                            the sha256 of the two episode files
     images.npy ...          one .npy file per per-sample array (memory-mappable)
     demos.json              the episode spec of every demonstration (start offset, distractors)
     test_trajectories.json  the held-out test episodes, replayed exactly by every method
@@ -86,6 +87,12 @@ def write_arrays(directory: Path, arrays: dict[str, np.ndarray]) -> dict[str, di
             "sha256": sha256_file(path),
         }
     return entries
+
+
+def spec_checksums(directory: Path) -> dict[str, str]:
+    """The manifest's ``specs`` entry: the sha256 of the two episode files written in
+    ``directory`` (the test trajectories every method is scored on must not change unseen)."""
+    return {name: sha256_file(directory / name) for name in (DEMOS, TEST_TRAJECTORIES)}
 
 
 def publish(partial: Path, root: Path) -> None:
@@ -228,7 +235,22 @@ def open_dataset(root: str | Path, verify: bool = True) -> Dataset:
         raise DatasetError(f"{root} arrays disagree on the number of samples {lengths}; {hint}")
     demos = _read_specs(root / DEMOS, hint)
     tests = _read_specs(root / TEST_TRAJECTORIES, hint)
+    _check_specs(root, manifest, {DEMOS: demos, TEST_TRAJECTORIES: tests}, verify, hint)
     return Dataset(root, manifest, arrays, demos, tests)
+
+
+def _check_specs(root: Path, manifest: dict, specs: dict[str, list], verify: bool, hint: str):
+    """The episode files hold as many episodes as the manifest counts and, with ``verify``,
+    match their checksums (a dataset generated before they were recorded has none)."""
+    counts = {DEMOS: manifest["counts"]["demos"],
+              TEST_TRAJECTORIES: manifest["counts"]["test_trajectories"]}  # fmt: skip
+    for name, episodes in specs.items():
+        if len(episodes) != counts[name]:
+            raise DatasetError(f"{root / name} holds {len(episodes)} episodes, the manifest "
+                               f"counts {counts[name]}; {hint}")  # fmt: skip
+        expected = manifest.get("specs", {}).get(name)
+        if verify and expected is not None and sha256_file(root / name) != expected:
+            raise DatasetError(f"{root / name} does not match its checksum in the manifest; {hint}")
 
 
 def _open_array(root: Path, key: str, manifest: dict, verify: bool, hint: str) -> np.ndarray:

@@ -30,6 +30,7 @@ from lit_attention.data.cache import (
     DatasetError,
     partial_path,
     publish,
+    spec_checksums,
     write_arrays,
 )
 from lit_attention.data.writing import atomic_save_npz, atomic_write_json, unwritable_ancestor
@@ -338,5 +339,6 @@ def _finalise(config: GenerationConfig, partial: Path) -> None:
             "mean_steps_to_arrival": float(np.mean(steps_to_arrival)),
         },
         "arrays": entries,
+        "specs": spec_checksums(partial),
     }
     atomic_write_json(partial / MANIFEST, manifest)  # written last: marks the data complete
