@@ -21,7 +21,7 @@ from torchmetrics import Metric
 from callbacks.folders import run_folder
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes
-from lit_attention.eval.episodes import validation_episodes
+from lit_attention.eval.episodes import VALIDATION_SEED, validation_episodes
 from lit_attention.eval.metrics import EpisodeResult, summarise
 from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner
@@ -33,8 +33,6 @@ from lit_attention.eval.visualise import (
     threshold_figure,
 )
 
-VALIDATION_SEED = 7
-"""Seed of the validation episodes (the dataset's are 0 for demonstrations, 2019 for tests)."""
 VALIDATION_EPISODES = 10
 """Episodes per evaluation: about 2 s an epoch with two workers (README, Performance)."""
 TAG = "val_rollout"

@@ -64,6 +64,25 @@ def test_evaluate_refuses_fresh_test_episodes_from_the_demonstration_seed(
     args = ["evaluate", "--ckpt", str(trained_ckpt), "--test-seed", "0", "--quiet"]
     assert main([*args, "--out", str(tmp_path / "r.json")]) == 2
     assert "the test seed 0 is the dataset's demonstration seed" in one_error(capsys)
+    assert not (tmp_path / "r.json").exists()
+
+
+def test_fresh_episodes_refuse_the_seed_of_a_dagger_round(tiny_dataset):
+    from dataclasses import replace
+
+    from lit_attention.data.cache import AGGREGATION
+    from lit_attention.eval.episodes import test_episodes, validation_episodes
+
+    dataset = open_dataset(tiny_dataset, verify=False)
+    rounds = {"base_demos": dataset.num_demos, "rounds": [{"round": 1, "seed": 11}]}
+    aggregated = replace(dataset, manifest={**dataset.manifest, AGGREGATION: rounds})
+    for draw in (
+        lambda: validation_episodes(aggregated, 1, 11),
+        lambda: test_episodes(aggregated, 1, test_seed=11),
+    ):
+        with pytest.raises(ValueError, match="seed 11 drew the episodes that DAgger added"):
+            draw()
+    assert len(validation_episodes(aggregated, 1, 12)) == 1
 
 
 @pytest.mark.parametrize("seed", [0, 2019])

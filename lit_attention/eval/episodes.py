@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from dataclasses import replace
 
+from lit_attention.data.aggregate import added_rounds
 from lit_attention.data.cache import Dataset
 from lit_attention.sim.layout import episode_rng
 from lit_attention.sim.scenes import EpisodeSpec
@@ -17,6 +18,10 @@ distractors plus three random ones each (disc insertion: four random ones instea
 it refuses ``scene``)."""
 
 
+VALIDATION_SEED = 7
+"""Seed of the validation episodes (the dataset's are 0 for demonstrations, 2019 for tests).
+``evaluate --test-seed 7`` may draw them on purpose: to score checkpoints where they were
+selected."""
 _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of the episodes
 
 
@@ -43,7 +48,8 @@ _SEED_ROLES = {"seed": "demonstration", "test_seed": "test"}
 
 def check_seed_apart(dataset: Dataset, seed: int, role: str, others=tuple(_SEED_ROLES)) -> None:
     """Refuse a seed for fresh ``role`` episodes that equals the dataset's demonstration or
-    test seed: the same seed draws the same episodes."""
+    test seed, or the seed of a DAgger round that added demonstrations to it: the same seed
+    draws the same episodes."""
     generator = dataset.manifest["generator"]
     for key in others:
         if seed == generator[key]:
@@ -51,6 +57,11 @@ def check_seed_apart(dataset: Dataset, seed: int, role: str, others=tuple(_SEED_
                 f"the {role} seed {seed} is the dataset's {_SEED_ROLES[key]} seed, so its "
                 f"episodes would be the {_SEED_ROLES[key]} episodes; choose another seed"
             )
+    if seed in {int(round_["seed"]) for round_ in added_rounds(dataset.manifest)}:
+        raise ValueError(
+            f"the {role} seed {seed} drew the episodes that DAgger added to the training "
+            f"demonstrations of {dataset.root}; choose another seed"
+        )
 
 
 def draw_episodes(dataset: Dataset, count: int, seed: int, first: int = 0) -> list[EpisodeSpec]:
