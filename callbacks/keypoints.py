@@ -47,7 +47,8 @@ class KeypointTracks(L.Callback):
             raise ValueError("KeypointTracks needs data_root, the dataset to draw from")
         dataset = open_dataset(self.data_root, verify=False)
         slices = dataset.demo_slices()
-        first_validation = split_demos(len(slices), TRAIN_BLOCK)[1].start
+        # the split is cut from the generated demonstrations; DAgger's follow them in training
+        first_validation = split_demos(dataset.base_demos, TRAIN_BLOCK)[1].start
         index = first_validation if self.demo is None else self.demo
         if not 0 <= index < len(slices):
             raise ValueError(f"demo {index} is not in the dataset's 0..{len(slices) - 1}")

@@ -189,7 +189,7 @@ def rl_crop(args: argparse.Namespace) -> int:
         raise UsageError("--observation image takes no --dsae-checkpoint (the agent sees pixels)")
     if (Path(args.out) / "agent.zip").exists():
         raise UsageError(f"{args.out} already holds an agent (agent.zip); pass another --out")
-    train, val = rl_splits(len(open_dataset(args.data).demo_slices()))
+    train, val = rl_splits(open_dataset(args.data).base_demos)  # DAgger's added demos unused
     features = None if args.dsae_checkpoint is None else dsae_features(args.dsae_checkpoint)
     summary = train_crop_agent(
         args.data, (train, val), args.algo, args.timesteps, args.out, features=features,

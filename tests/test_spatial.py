@@ -363,19 +363,22 @@ def test_keypoint_bands_scores_each_distance_band(tiny_dataset, tiny_dsae):
     )  # frame by frame, the closest of every keypoint is at least as close as any one
 
 
-@pytest.mark.parametrize("demos", [11, 12, 16, 150])
-def test_the_keypoint_tracks_draw_the_first_validation_demonstration_by_default(demos, monkeypatch):
+@pytest.mark.parametrize(("demos", "added"), [(11, 0), (12, 0), (16, 0), (150, 0), (150, 40)])
+def test_the_keypoint_tracks_draw_the_first_validation_demonstration_by_default(
+    demos, added, monkeypatch
+):
     import callbacks.keypoints as module
     from lit_attention.data.splits import split_demos
 
-    class Dataset:  # demonstration d holds frames of value d
+    class Dataset:  # demonstration d holds frames of value d; DAgger's ``added`` follow
+        base_demos = demos
         arrays = {
-            keys.IMAGE: np.repeat(np.arange(demos), 2),
-            keys.TARGET_PIXEL: np.zeros(2 * demos),
+            keys.IMAGE: np.repeat(np.arange(demos + added), 2),
+            keys.TARGET_PIXEL: np.zeros(2 * (demos + added)),
         }
 
         def demo_slices(self):
-            return [slice(2 * d, 2 * d + 2) for d in range(demos)]
+            return [slice(2 * d, 2 * d + 2) for d in range(demos + added)]
 
     monkeypatch.setattr(module, "open_dataset", lambda root, verify: Dataset())
     monkeypatch.setattr(module, "run_folder", lambda trainer: "unused")
