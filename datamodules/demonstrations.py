@@ -9,7 +9,7 @@ round added all join the training split.
 
 from __future__ import annotations
 
-from dataclasses import replace
+from dataclasses import asdict, replace
 from pathlib import Path
 
 import lightning as L
@@ -134,6 +134,8 @@ class DemonstrationDataModule(L.LightningDataModule):
         kind = task_kind or GENERATION_DEFAULTS.task_kind  # its own defaults, as `generate`'s
         kind_defaults = {"demos": default_demos(kind), "distractors": default_distractors(kind)}
         self.generation = replace(GENERATION_DEFAULTS, **{**kind_defaults, **self.required})
+        resolved = asdict(self.generation)  # as generated: disc insertion has its own scene
+        self.required = {key: resolved[key] for key in self.required}
         self.workers = workers
         self.batch_by_demo = batch_by_demo
         self.run_length = run_length

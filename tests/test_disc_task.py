@@ -143,3 +143,16 @@ def test_a_disc_dataset_has_the_originals_39_demonstrations_unless_asked(tmp_pat
     assert asked["demos"] == 39
     assert main(["generate", "--out", str(tmp_path / "r"), "--quiet"]) == 0
     assert asked["demos"] == 150
+
+
+def test_a_disc_dataset_opens_under_a_reaching_scene_left_in_the_config(tiny_disc):
+    """base.yaml names scene1: a config that adds only the disc task reads the disc's scene,
+    as the dataset it would generate has."""
+    from datamodules.demonstrations import DemonstrationDataModule
+
+    module = DemonstrationDataModule(
+        root=str(tiny_disc), scene="scene1", task_kind=DISC_INSERTION, distractors="random",
+        image_width=64, image_height=48,
+    )  # fmt: skip
+    assert module.generation.scene == module.required["scene"]
+    assert module.open().task.kind == DISC_INSERTION
