@@ -132,6 +132,20 @@ def test_interrupted_generation_resumes_identically(tmp_path):
     assert not partial_path(out).exists()
 
 
+@pytest.mark.parametrize("started_by", [{"format_version": 1}, {}])
+def test_a_generation_started_by_another_format_is_not_finished(tmp_path, started_by):
+    from dataclasses import asdict
+
+    config = replace(TINY, demos=2)
+    partial = partial_path(tmp_path / "d")
+    (partial / "shards").mkdir(parents=True)
+    (partial / "params.json").write_text(json.dumps({**asdict(config), **started_by}))
+    with pytest.raises(ValueError, match=r"was started by a lit-attention that .*, this one "
+                       r"writes format \d+; delete it or pass --overwrite"):  # fmt: skip
+        generate_dataset(config, tmp_path / "d", resume=True)
+    assert not (tmp_path / "d").exists() and (partial / "params.json").is_file()
+
+
 def _copy_dataset(src: Path, dst: Path) -> Path:
     import shutil
 

@@ -251,9 +251,11 @@ def generate_dataset(
     shard_dir.mkdir(parents=True, exist_ok=True)
     params_path = partial / PARAMS
     if params_path.exists():
-        _check_same_params(json.loads(params_path.read_text()), config, partial)
+        stored = json.loads(params_path.read_text())
+        _check_same_format(stored.get("format_version"), partial)
+        _check_same_params(stored, config, partial)
     else:
-        atomic_write_json(params_path, asdict(config))
+        atomic_write_json(params_path, {**asdict(config), "format_version": FORMAT_VERSION})
 
     if not (partial / MANIFEST).exists():  # a run killed after finalising only publishes
         _generate_shards(config, shard_dir, workers, progress)
@@ -284,6 +286,17 @@ def _generate_shards(
         done += 1
         if progress:
             progress(done, config.demos)
+
+
+def _check_same_format(stored: int | None, where: Path) -> None:
+    """Shards rendered by another format version (older scenes) must not be finished with
+    this one's: the dataset would mix the two under the newer number."""
+    if stored != FORMAT_VERSION:
+        started = "recorded no dataset format" if stored is None else f"wrote format {stored}"
+        raise ValueError(
+            f"{where} was started by a lit-attention that {started}, this one writes format "
+            f"{FORMAT_VERSION}; delete it or pass --overwrite to start again"
+        )
 
 
 def _check_same_params(stored: dict, config: GenerationConfig, where: Path) -> None:
