@@ -30,7 +30,8 @@ from budgets import GENERATE_ONE_WORKER, GENERATE_TWO_WORKERS, check, exit_code
 
 from lit_attention import keys
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GenerationConfig, default_distractors, generate_dataset
+from lit_attention.data.config import GenerationConfig, default_distractors
+from lit_attention.data.generate import generate_dataset
 from lit_attention.sim.task import make_env
 
 

@@ -28,12 +28,8 @@ from datamodules.samplers import (
 from lit_attention import keys
 from lit_attention.data.cache import Dataset as CacheDataset
 from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.data.generate import (
-    GENERATION_DEFAULTS,
-    default_demos,
-    default_distractors,
-    generate_dataset,
-)
+from lit_attention.data.config import GENERATION_DEFAULTS, default_demos, default_distractors
+from lit_attention.data.generate import generate_dataset
 from lit_attention.data.splits import TRAIN_BLOCK, minimum_demos, split_demos
 from lit_attention.data.writing import atomic_save_npy
 from lit_attention.eval.progress import demo_bar
@@ -75,6 +71,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         task_kind: its task (``reaching`` or ``disc-insertion``).
         target_placement: where its target stands (``fixed``, the table's centre, or
             ``random``, placed anew in each episode; reaching only).
+        textures: how its target and table tops are drawn (``detailed`` or ``plain``).
         workers: generation worker processes.
         batch_by_demo: batches of consecutive frames in demonstration order, with each
             frame's ``demo_index``, ``target_pixel`` (in the network input's pixels) and the
@@ -106,6 +103,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         expert_noise: float | None = None,
         task_kind: str | None = None,
         target_placement: str | None = None,
+        textures: str | None = None,
         workers: int = 2,
         batch_by_demo: bool = False,
         run_length: int | None = None,
@@ -129,6 +127,7 @@ class DemonstrationDataModule(L.LightningDataModule):
             test_trajectories=test_trajectories, seed=seed, test_seed=test_seed,
             width=image_width, height=image_height, supersample=supersample,
             expert_noise=expert_noise, task_kind=task_kind, target_placement=target_placement,
+            textures=textures,
         )  # fmt: skip
         self.required = {k: v for k, v in options.items() if v is not None}
         kind = task_kind or GENERATION_DEFAULTS.task_kind  # its own defaults, as `generate`'s

@@ -19,7 +19,7 @@ from typing import NoReturn
 
 from lit_attention import commands
 from lit_attention.config_errors import LIGHTNING_COMMANDS, config_error_line, one_line
-from lit_attention.data.generate import GENERATION_DEFAULTS
+from lit_attention.data.config import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
 from lit_attention.eval.thesis_tables import REPORT_TABLES
@@ -27,6 +27,7 @@ from lit_attention.sim import disc_insertion
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
 from lit_attention.sim.task import TASK_KINDS
+from lit_attention.sim.textures import TEXTURES
 
 
 class OneLineErrors(argparse.ArgumentParser):
@@ -81,6 +82,8 @@ def build_parser() -> argparse.ArgumentParser:
     )
     gen.add_argument("--seed", type=seed, default=d.seed, help="seed of the demonstrations")
     gen.add_argument("--test-seed", type=seed, default=d.test_seed, help="seed of the tests")
+    gen.add_argument("--textures", default=d.textures, help=f"one of {', '.join(TEXTURES)}: the "
+                     "target and table tops detailed, or plain")  # fmt: skip
     gen.add_argument("--width", type=int, default=d.width, help="image width in pixels")
     gen.add_argument("--height", type=int, default=d.height, help="image height in pixels")
     gen.add_argument(

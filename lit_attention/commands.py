@@ -8,12 +8,8 @@ from pathlib import Path
 
 from lit_attention.config_errors import UsageError, config_error_line
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import (
-    GenerationConfig,
-    default_demos,
-    default_distractors,
-    generate_dataset,
-)
+from lit_attention.data.config import GenerationConfig, default_demos, default_distractors
+from lit_attention.data.generate import generate_dataset
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.rollout import RolloutError
 
@@ -45,6 +41,7 @@ def generate(args: argparse.Namespace) -> int:
         supersample=args.supersample,
         expert_noise=args.expert_noise,
         target_placement=args.target_placement,
+        textures=args.textures,
     )
     config.validate()  # before the bar: a bad value ends in one line
     desc = f"generate {config.task.scene}"

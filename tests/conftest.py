@@ -10,7 +10,8 @@ import pytest
 import torch
 
 from lit_attention import keys
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.config import GenerationConfig
+from lit_attention.data.generate import generate_dataset
 from lit_attention.preprocess import network_inputs
 
 TINY = GenerationConfig(

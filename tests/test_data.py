@@ -77,7 +77,7 @@ def test_a_datamodule_generates_its_missing_dataset_as_generate_would(tmp_path, 
 
 def test_a_datamodule_takes_a_task_kinds_own_generation_defaults(tmp_path):
     from datamodules.demonstrations import DemonstrationDataModule
-    from lit_attention.data.generate import default_demos, default_distractors
+    from lit_attention.data.config import default_demos, default_distractors
 
     disc = DemonstrationDataModule(root=str(tmp_path / "d"), task_kind="disc-insertion")
     assert (disc.generation.demos, disc.generation.distractors) == (

@@ -9,7 +9,8 @@ import pytest
 
 from lit_attention.cli import main
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.config import GenerationConfig
+from lit_attention.data.generate import generate_dataset
 from lit_attention.eval import episodes
 from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.sim.task import DISC_INSERTION, REACHING, Task

@@ -21,7 +21,8 @@ from lit_attention import keys
 from lit_attention.checkpoints import read_checkpoint
 from lit_attention.cli import lightning_main, main
 from lit_attention.data.cache import open_dataset
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.config import GenerationConfig
+from lit_attention.data.generate import generate_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.training import cli_main

@@ -10,7 +10,8 @@ import pytest
 
 from lit_attention.cli import main
 from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.config import GenerationConfig
+from lit_attention.data.generate import generate_dataset
 from lit_attention.data.inspect import crop_informativeness
 from lit_attention.eval.episodes import check_render_settings
 from lit_attention.evaluation import evaluate_checkpoint

@@ -14,7 +14,8 @@ import pytest
 from datamodules.demonstrations import DemonstrationDataModule
 from lit_attention import keys
 from lit_attention.data.cache import ARRAY_FILES, DatasetError, open_dataset
-from lit_attention.data.generate import GenerationConfig, generate_dataset
+from lit_attention.data.config import GenerationConfig
+from lit_attention.data.generate import generate_dataset
 from lit_attention.data.inspect import format_summary, preview_montage, summarise
 from lit_attention.eval import episodes
 from lit_attention.eval.rollout import evaluate_policy

@@ -52,6 +52,7 @@ NEWER_GENERATOR_OPTIONS = {
     "expert_noise": 0.0,
     "task_kind": "reaching",
     "target_placement": "fixed",
+    "textures": "detailed",
 }
 """Generator options added after the format was fixed, with the value every older cache of
 the format has (it was generated before the option existed)."""
@@ -154,8 +155,10 @@ class Dataset:
 
     @property
     def render_settings(self) -> dict:
-        """Everything that decides how a frame looks: camera intrinsics and renderer."""
-        return {"camera": self.manifest["camera"], "renderer": self.manifest["renderer"]}
+        """Everything that decides how a frame looks: camera intrinsics and renderer (with
+        the scene's textures, detailed in a dataset that predates the choice)."""
+        renderer = {"textures": NEWER_GENERATOR_OPTIONS["textures"], **self.manifest["renderer"]}
+        return {"camera": self.manifest["camera"], "renderer": renderer}
 
     @property
     def task(self) -> Task:
@@ -188,6 +191,7 @@ _GENERATE_OPTIONS = {  # manifest generator key: generate option
     "test_trajectories": "test-trajectories", "seed": "seed", "test_seed": "test-seed",
     "width": "width", "height": "height", "supersample": "supersample",
     "expert_noise": "expert-noise", "target_placement": "target-placement",
+    "textures": "textures",
 }  # fmt: skip
 
 

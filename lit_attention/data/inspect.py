@@ -37,6 +37,7 @@ def summarise(dataset: Dataset) -> dict:
         "distractors": dataset.manifest["generator"]["distractors"],
         "expert_noise": dataset.manifest["generator"]["expert_noise"],
         "target_placement": dataset.manifest["generator"]["target_placement"],
+        "textures": dataset.manifest["generator"]["textures"],
         "image_size": list(dataset.image_size),
         "demos": dataset.num_demos,
         "samples": len(dataset),
@@ -131,7 +132,8 @@ def format_summary(summary: dict) -> str:
     lines = [
         f"dataset        {summary['root']}",
         f"scene          {summary['scene']} (distractors: {summary['distractors']}, target "
-        f"placement: {summary['target_placement']}, expert noise {summary['expert_noise']:g})",
+        f"placement: {summary['target_placement']}, expert noise {summary['expert_noise']:g}, "
+        f"{summary['textures']} textures)",
         f"images         {summary['samples']} at {summary['image_size'][0]}x"
         f"{summary['image_size'][1]} ({summary['backtrack_samples']} backtrack)",
         f"demos          {summary['demos']}, mean length {summary['mean_demo_length']:.1f} "

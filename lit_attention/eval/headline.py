@@ -7,11 +7,11 @@ from dataclasses import dataclass
 
 from lit_attention.eval.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column
 
-DART_04 = ("bc", 0.4, "fixed", 1)
-DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1)
-RANDOM_PLACEMENT = ("bc", 0.0, "random", 1)
-RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random", 1)
-RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random", 1)
+DART_04 = ("bc", 0.4, "fixed", 1, "detailed")
+DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1, "detailed")
+RANDOM_PLACEMENT = ("bc", 0.0, "random", 1, "detailed")
+RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random", 1, "detailed")
+RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random", 1, "detailed")
 
 
 @dataclass(frozen=True)
@@ -21,7 +21,7 @@ class Headline:
     label: str
     model: str
     column: Column
-    protocol: tuple[str, float, str, int]  # a Record's training_protocol
+    protocol: tuple[str, float, str, int, str]  # a Record's training_protocol
     thesis: float | None
     page: str  # the documentation page that discusses it (from the repository's root)
 

@@ -53,6 +53,7 @@ class Record:
     hyperparameters: dict = field(default_factory=dict)  # the model's init_args, as configured
     model_class: str | None = None  # the configured class_path
     supersample: int = 1  # the training images' render oversampling (`generate --supersample`)
+    textures: str = "detailed"  # how the training scene was textured (`generate --textures`)
 
     def hyperparameter(self, name: str) -> object:
         """A model argument of the run, ``MISSING`` where it has none; a dotted name reaches
@@ -65,10 +66,11 @@ class Record:
         return value
 
     @property
-    def training_protocol(self) -> tuple[str, float, str, int]:
+    def training_protocol(self) -> tuple[str, float, str, int, str]:
         """How its training data came: fit or DAgger variant, DART noise, target placement,
-        render supersampling."""
-        return (self.protocol, self.expert_noise, self.target_placement, self.supersample)
+        render supersampling, textures."""
+        return (self.protocol, self.expert_noise, self.target_placement, self.supersample,
+                self.textures)  # fmt: skip
 
     @property
     def success_rate(self) -> float:
@@ -134,6 +136,7 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         hyperparameters=run.get("hyperparameters", {}),
         model_class=run.get("model_class"),
         supersample=int(generator.get("supersample", 1)),
+        textures=generator.get("textures", "detailed"),
     )
 
 

@@ -72,4 +72,5 @@ class TableSpec:
     metric: str | None = None  # a validation figure instead of the test success rate
 
 
-THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1)  # behavioural cloning on the thesis's demonstrations
+# behavioural cloning on the thesis's demonstrations, the target fixed, textures as by default
+THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1, "detailed")

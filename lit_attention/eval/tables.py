@@ -42,7 +42,7 @@ HEADLINE_BLOCK = ("<!-- report: headline -->", "<!-- /report: headline -->")
 """The markers of the block that ``report --readme FILE`` replaces with the headline table."""
 
 
-Protocol = tuple[str, float, str, int]  # a Record's training_protocol
+Protocol = tuple[str, float, str, int, str]  # a Record's training_protocol
 
 
 def _measures(record: Record, metric: str | None) -> bool:
@@ -145,10 +145,11 @@ def _paired_line(row: Row, reference: Row, column: Column, pairs) -> str:
 
 
 def protocol_name(protocol: Protocol) -> str:
-    kind, noise, placement, supersample = protocol
+    kind, noise, placement, supersample, textures = protocol
     data = "the thesis's demonstrations" if noise == 0 else f"DART {noise:g} demonstrations"
     data += f", target placement {placement}" if placement != "fixed" else ""
     data += f", rendered at {supersample}x and area-resized" if supersample != 1 else ""
+    data += f", {textures} textures" if textures != "detailed" else ""
     if kind == "bc":
         return f"behavioural cloning on {data}"
     return kind.replace("dagger", "DAgger", 1) + f" from {data}"

@@ -25,7 +25,7 @@ from lit_attention.sim.scenes import (
     TargetPlacement,
     get_scene,
 )
-from lit_attention.sim.textures import floor_texture, table_texture, target_texture
+from lit_attention.sim.textures import TEXTURES, floor_texture, table_texture, target_texture
 
 SUCCESS_DISTANCE = 0.03
 """An episode succeeds when the final distance to the target point is below 3 cm (thesis)."""
@@ -44,8 +44,10 @@ class ReachingEnv:
         intrinsics: CameraIntrinsics | None = None,
         supersample: int = 1,
         success_distance: float = SUCCESS_DISTANCE,
+        textures: str = TEXTURES[0],
     ):
         self.success_distance = success_distance
+        self.textures = textures
         self.scene = get_scene(scene) if isinstance(scene, str) else scene
         self.intrinsics = intrinsics or CameraIntrinsics()
         self.world = BulletWorld(self.intrinsics, supersample=supersample)
@@ -61,9 +63,9 @@ class ReachingEnv:
         world = self.world
         floor = world.load_texture(floor_texture())
         world.add_box((6.0, 6.0, 0.02), (0.0, 0.0, FLOOR_Z - 0.01), texture=floor)
-        table = world.load_texture(table_texture(self.scene))
+        table = world.load_texture(table_texture(self.scene, textures=self.textures))
         world.add_box(TABLE_SIZE, (0.0, 0.0, -TABLE_SIZE[2] / 2), texture=table)
-        texture = world.load_texture(target_texture(self.scene))
+        texture = world.load_texture(target_texture(self.scene, textures=self.textures))
         return self._add_shape(
             self.scene.target_shape,
             self.scene.target_size,

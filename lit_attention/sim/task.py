@@ -29,6 +29,7 @@ from lit_attention.sim.scenes import (
     SceneSpec,
     get_scene,
 )
+from lit_attention.sim.textures import TEXTURES
 
 MAX_SUPERSAMPLE = 5
 """The thesis rendered 640x480 and stored 128x96 (section 4): 5x oversampling, the most allowed."""
@@ -41,8 +42,8 @@ DISC_DISTRACTOR_MODES = ("none", "random")  # the thesis's disc datasets: none o
 @dataclass(frozen=True)
 class Task:
     """A task: its kind and scene, camera, renderer oversampling, episode length, success
-    rule and where its target stands (a disc-insertion task's scene is always
-    ``disc_insertion``, its peg fixed)."""
+    rule, where its target stands and how the scene is textured (a disc-insertion task's scene
+    is always ``disc_insertion``, its peg fixed, its textures detailed)."""
 
     scene: str = "scene1"
     intrinsics: CameraIntrinsics = field(default_factory=CameraIntrinsics)
@@ -51,6 +52,7 @@ class Task:
     success_distance: float = SUCCESS_DISTANCE
     kind: str = REACHING
     target_placement: str = "fixed"
+    textures: str = TEXTURES[0]
 
     @property
     def judged_by_distance(self) -> bool:
@@ -66,6 +68,12 @@ class Task:
             raise ValueError(
                 f"target placement {self.target_placement!r} is not offered by the {self.kind} "
                 f"task; choose one of {', '.join(self.target_placements)}"
+            )
+        offered = TEXTURES if self.kind == REACHING else TEXTURES[:1]
+        if self.textures not in offered:
+            raise ValueError(
+                f"textures {self.textures!r} are not offered by the {self.kind} task; choose "
+                f"one of {', '.join(offered)}"
             )
         if self.kind == REACHING:
             get_scene(self.scene)  # raises for an unknown scene
@@ -84,14 +92,16 @@ class Task:
         intrinsics: CameraIntrinsics,
         supersample: int = 1,
         target_placement: str = "fixed",
+        textures: str = TEXTURES[0],
     ) -> Task:
         """The task of ``kind`` with its own episode rules (disc insertion: 33 steps, 1.5 cm;
         the original code) and scene."""
         if kind == DISC_INSERTION:
             return cls(disc_insertion.DISC_SCENE.name, intrinsics, supersample,
                        disc_insertion.EPISODE_STEPS, disc_insertion.SUCCESS_XY, kind,
-                       target_placement)  # fmt: skip
-        return cls(scene, intrinsics, supersample, kind=kind, target_placement=target_placement)
+                       target_placement, textures)  # fmt: skip
+        return cls(scene, intrinsics, supersample, kind=kind, target_placement=target_placement,
+                   textures=textures)  # fmt: skip
 
     def with_steps(self, steps: int | None) -> Task:
         """This task with another episode length (``None`` keeps it)."""
@@ -202,4 +212,6 @@ def make_env(task: Task) -> Any:
         from lit_attention.sim.disc_env import DiscInsertionEnv  # loads the arm's URDF
 
         return DiscInsertionEnv(task.intrinsics, task.supersample, task.success_distance)
-    return ReachingEnv(task.scene, task.intrinsics, task.supersample, task.success_distance)
+    return ReachingEnv(
+        task.scene, task.intrinsics, task.supersample, task.success_distance, task.textures
+    )

@@ -17,6 +17,14 @@ top face, which then spans well over 100 pixels: several hundred texels keep det
 TABLE_TEXTURE_SIZE = 512
 
 
+TEXTURES = ("detailed", "plain")
+"""How the target and the table tops are drawn: ``detailed`` (the default) with discs, bars and
+value noise on the target and noise on the table, so every crop is informative at every
+distance; ``plain``: the target's four coloured quadrants and white corner triangle alone, the
+table its pattern alone (beyond the thesis, whose textures are described only as
+asymmetric: what the keypoint claims need, docs/task.md)."""
+
+
 NOISE_WAVELENGTHS = (64, 32, 16, 8, 4)
 """Octaves (in texels) of the value noise that gives every window of the target fine detail."""
 
@@ -56,14 +64,17 @@ def _add_noise(image: np.ndarray, noise: np.ndarray, contrast: float) -> np.ndar
     return np.clip(shaded, 0, 255).astype(np.uint8)
 
 
-def target_texture(scene: SceneSpec, size: int = TARGET_TEXTURE_SIZE) -> np.ndarray:
+def target_texture(
+    scene: SceneSpec, size: int = TARGET_TEXTURE_SIZE, textures: str = TEXTURES[0]
+) -> np.ndarray:
     """A target texture that is informative at every distance the camera sees it from.
 
     Coarse: four quadrants of different colours and a white corner triangle, so the yaw can
     be read when the target is 4-6 pixels wide (thesis section 4.3.1: a rotated camera must
     infer its pose from the texture). Mid-scale: discs and bars in the scene's colours, placed
     asymmetrically. Fine: fractal value noise down to a few texels, so no window on the face
-    is flat when the camera hovers 2.5 cm above it. Deterministic per scene.
+    is flat when the camera hovers 2.5 cm above it. Deterministic per scene. ``plain``
+    (:data:`TEXTURES`) keeps the coarse layer alone.
     """
     base, accent, mark = (np.asarray(c, np.uint8) for c in scene.target_colours)
     fourth = 255 - base  # a fourth colour far from the first
@@ -73,6 +84,8 @@ def target_texture(scene: SceneSpec, size: int = TARGET_TEXTURE_SIZE) -> np.ndar
     image[half:, half:], image[half:, :half] = mark, fourth
     corner = np.array([[0, 0], [size * 3 // 10, 0], [0, size * 3 // 10]], np.int32)
     cv2.fillPoly(image, [corner], (245, 245, 245))
+    if textures == "plain":
+        return image
     rng = _scene_rng(scene, "target")
     palette = [tuple(int(v) for v in c) for c in (base, accent, mark, fourth)]
     palette += [(245, 245, 245), (15, 15, 15)]
@@ -87,9 +100,11 @@ def target_texture(scene: SceneSpec, size: int = TARGET_TEXTURE_SIZE) -> np.ndar
     return _add_noise(image, value_noise(rng, size), NOISE_CONTRAST)
 
 
-def table_texture(scene: SceneSpec, size: int = TABLE_TEXTURE_SIZE) -> np.ndarray:
+def table_texture(
+    scene: SceneSpec, size: int = TABLE_TEXTURE_SIZE, textures: str = TEXTURES[0]
+) -> np.ndarray:
     """A procedural table top: wood grain, checker or speckle around the scene's colour, with
-    value noise for detail around the target at close range."""
+    value noise for detail around the target at close range (not when ``plain``)."""
     rng = _scene_rng(scene, "table")
     colour = np.asarray(scene.table_colour, np.float32)
     y, x = np.mgrid[0:size, 0:size].astype(np.float32)
@@ -101,6 +116,8 @@ def table_texture(scene: SceneSpec, size: int = TABLE_TEXTURE_SIZE) -> np.ndarra
     else:
         shade = 0.75 + 0.25 * rng.random((size, size), dtype=np.float32)
     image = np.clip(shade[..., None] * colour, 0, 255).astype(np.uint8)
+    if textures == "plain":
+        return image
     return _add_noise(image, value_noise(rng, size), NOISE_CONTRAST / 3)
 
 
