@@ -24,6 +24,7 @@ from lit_attention.sim.layout import RANDOM_TARGET_XY
 from lit_attention.sim.task import make_env
 
 from .conftest import TINY
+from .tiny import generate_error
 
 PLACED = replace(TINY, demos=6, target_placement="random-yaw")
 
@@ -157,16 +158,8 @@ def test_the_datamodule_checks_the_placement(tiny_dataset, placed_dataset):
     ],
 )
 def test_bad_placement_is_one_error_line(tmp_path, args, fragments):
-    out = tmp_path / "x"
-    result = subprocess.run(
-        [sys.executable, "-m", "lit_attention.cli", "generate", *args, "--demos", "1",
-         "--out", str(out)],
-        capture_output=True, text=True,
-    )  # fmt: skip
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert result.returncode != 0 and len(errors) == 1, result.stderr
-    assert all(fragment in errors[0] for fragment in fragments), errors[0]
-    assert not out.exists()
+    error = generate_error(args, tmp_path / "x")
+    assert all(fragment in error for fragment in fragments), error
 
 
 def test_generation_config_names_the_bad_placement():

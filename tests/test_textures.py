@@ -4,8 +4,6 @@ out (``generate --textures plain``)."""
 from __future__ import annotations
 
 import json
-import subprocess
-import sys
 from dataclasses import replace
 
 import numpy as np
@@ -19,6 +17,7 @@ from lit_attention.eval.episodes import check_render_settings
 from lit_attention.eval.tables import protocol_name
 
 from .conftest import TINY
+from .tiny import generate_error
 
 TWO = replace(TINY, demos=2, test_trajectories=1)
 
@@ -61,15 +60,7 @@ def test_a_policy_is_not_scored_on_textures_it_was_not_trained_on(pair, tmp_path
     ],
 )
 def test_bad_textures_are_one_error_line(tmp_path, args, fragment):
-    out = tmp_path / "x"
-    result = subprocess.run(
-        [sys.executable, "-m", "lit_attention.cli", "generate", *args, "--demos", "1",
-         "--out", str(out)],
-        capture_output=True, text=True,
-    )  # fmt: skip
-    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
-    assert result.returncode != 0 and errors == [errors[0]] and fragment in errors[0], errors
-    assert not out.exists()
+    assert fragment in generate_error(args, tmp_path / "x")
 
 
 def test_reports_keep_plain_runs_in_tables_of_their_own():

@@ -49,3 +49,20 @@ def logged_events(run: Path):
     events = EventAccumulator(str(run))
     events.Reload()
     return events
+
+
+def generate_error(args: list[str], out: Path) -> str:
+    """The one ``error:`` line of a ``generate`` refused in a subprocess (which must exit
+    non-zero and leave ``out`` unwritten)."""
+    import subprocess
+    import sys
+
+    result = subprocess.run(
+        [sys.executable, "-m", "lit_attention.cli", "generate", *args, "--demos", "1",
+         "--out", str(out)],
+        capture_output=True, text=True,
+    )  # fmt: skip
+    errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]
+    assert result.returncode != 0 and len(errors) == 1, result.stderr
+    assert not out.exists()
+    return errors[0]
