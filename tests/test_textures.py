@@ -50,6 +50,10 @@ def test_a_policy_is_not_scored_on_textures_it_was_not_trained_on(pair, tmp_path
     del manifest["renderer"]["textures"], manifest["generator"]["textures"]  # an older dataset
     older = replace(detailed, manifest=manifest)
     check_render_settings(detailed.render_settings, older)  # reads as detailed
+    recorded_before = {**detailed.render_settings, "renderer": manifest["renderer"]}
+    check_render_settings(recorded_before, detailed)  # a checkpoint from before textures
+    with pytest.raises(ValueError, match="renderer.textures 'detailed' in training, 'plain'"):
+        check_render_settings(recorded_before, plain)
 
 
 @pytest.mark.parametrize(

@@ -62,6 +62,13 @@ class DatasetError(ValueError):
     """A dataset cache is missing, damaged or does not match what was asked for."""
 
 
+def with_render_defaults(settings: dict) -> dict:
+    """Render settings (a dataset's, or those a checkpoint recorded) with what was recorded
+    only later filled in as it was before: the textures, detailed."""
+    renderer = {"textures": NEWER_GENERATOR_OPTIONS["textures"], **settings.get("renderer", {})}
+    return {**settings, "renderer": renderer}
+
+
 def partial_path(root: Path) -> Path:
     """Where an unfinished dataset for ``root`` is built."""
     return root.with_name(root.name + ".partial")
@@ -156,9 +163,10 @@ class Dataset:
     @property
     def render_settings(self) -> dict:
         """Everything that decides how a frame looks: camera intrinsics and renderer (with
-        the scene's textures, detailed in a dataset that predates the choice)."""
-        renderer = {"textures": NEWER_GENERATOR_OPTIONS["textures"], **self.manifest["renderer"]}
-        return {"camera": self.manifest["camera"], "renderer": renderer}
+        the scene's textures)."""
+        return with_render_defaults(
+            {"camera": self.manifest["camera"], "renderer": self.manifest["renderer"]}
+        )
 
     @property
     def task(self) -> Task:

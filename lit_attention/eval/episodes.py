@@ -7,7 +7,7 @@ from __future__ import annotations
 from dataclasses import replace
 
 from lit_attention.data.aggregate import added_rounds
-from lit_attention.data.cache import Dataset
+from lit_attention.data.cache import Dataset, with_render_defaults
 from lit_attention.sim.layout import episode_rng
 from lit_attention.sim.scenes import EpisodeSpec
 
@@ -28,15 +28,18 @@ _INJECTION_SEED_OFFSET = 1_000_003  # keeps injected distractors independent of 
 def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
     """Refuse to evaluate a policy on frames rendered unlike its training frames
     (``trained_on``: the render settings its checkpoint recorded; ``None`` skips the check)."""
-    here = dataset.render_settings
-    if trained_on is None or trained_on == here:
+    if trained_on is None:
         return
+    # What the checkpoint recorded is compared (a setting recorded since then as it was before)
+    trained_on, here = with_render_defaults(trained_on), dataset.render_settings
     differences = [
         f"{part}.{key} {value!r} in training, {here.get(part, {}).get(key)!r} here"
         for part, settings in trained_on.items()
         for key, value in settings.items()
         if here.get(part, {}).get(key) != value
     ]
+    if not differences:
+        return
     raise ValueError(
         f"{dataset.root} is rendered differently from the policy's training data "
         f"({'; '.join(differences)}); evaluate on a dataset generated with the same settings"
