@@ -34,7 +34,7 @@ def keypoint_errors(ckpt: str, data: str) -> tuple[np.ndarray, np.ndarray]:
     and the camera's distance to the target centre ``(N,)`` in metres."""
     encoder = load_dsae_encoder(ckpt, option="--ckpt")
     dataset = open_dataset(data)
-    _, val_demos, _ = split_demos(dataset.num_demos, TRAIN_BLOCK)
+    _, val_demos, _ = split_demos(dataset.base_demos, TRAIN_BLOCK)
     slices = dataset.demo_slices()
     rows = np.concatenate([np.arange(slices[i].start, slices[i].stop) for i in val_demos])
     relative = np.asarray(dataset.arrays[keys.RELATIVE_POSE])[rows]

@@ -72,7 +72,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print the scores as JSON")
     args = parser.parse_args()
     dataset = open_dataset(args.data)
-    train_demos, val_demos, _ = split_demos(dataset.num_demos, TRAIN_BLOCK)
+    train_demos, val_demos, _ = split_demos(dataset.base_demos, TRAIN_BLOCK)  # DAgger's left out
     train, val = frames_of(dataset, train_demos), frames_of(dataset, val_demos)
     actions = np.array(dataset.arrays[keys.ACTION], dtype=np.float32)  # writable, for torch
     scores = {"mean action": float(((actions[val] - actions[train].mean(0)) ** 2).sum(1).mean())}

@@ -16,7 +16,7 @@ from lit_attention import keys
 from lit_attention.checkpoints import SUMMARY_KEY, read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
-from lit_attention.eval.episodes import check_render_settings, test_episodes
+from lit_attention.eval.episodes import check_render_settings, check_seed_apart, test_episodes
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.progress import StartBar
 from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
@@ -64,6 +64,8 @@ def evaluate_checkpoint(
     dataset = open_dataset(root)
     check_render_settings(_datamodule_state(checkpoint).get("render_settings"), dataset)
     task = dataset.task.with_steps(steps)
+    if test_seed is not None:
+        _check_seed_apart_from_training(checkpoint, root, test_seed)
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     advance = progress(len(episodes)) if progress else None
     results = evaluate_policy(policy, task, episodes, workers, advance)
@@ -79,6 +81,14 @@ def evaluate_checkpoint(
         atomic_write_json(Path(out), summary)
         write_films(policy, task, episodes[:films], Path(out))
     return summary
+
+
+def _check_seed_apart_from_training(checkpoint: dict, root: str | Path, test_seed: int) -> None:
+    """Fresh test episodes on another dataset than the policy's own (``--data``) must not be
+    its training episodes either: a DAgger round's policy trained on its rounds' seeds."""
+    trained = checkpoint.get("datamodule_hyper_parameters", {}).get("root")
+    if trained and Path(trained).is_dir() and Path(trained).resolve() != Path(root).resolve():
+        check_seed_apart(open_dataset(trained, verify=False), test_seed, "test", ("seed",))
 
 
 def checkpoint_figures(checkpoint: dict) -> dict[str, float]:

@@ -173,6 +173,34 @@ def test_dagger_adds_training_demonstrations_only(dagger_run, tiny_dataset):
     assert grown["train"] == original["train"] + added
 
 
+def test_a_version_is_not_built_on_edited_test_trajectories(tiny_dataset, tmp_path):
+    import shutil
+
+    from lit_attention.data.aggregate import aggregate
+    from lit_attention.data.cache import ARRAY_FILES, DatasetError
+
+    root = Path(shutil.copytree(tiny_dataset, tmp_path / "base"))
+    tests = json.loads((root / "test_trajectories.json").read_text())
+    tests[0]["start_offset"][0] += 0.1
+    (root / "test_trajectories.json").write_text(json.dumps(tests))
+    base = open_dataset(root, verify=False)  # as DAgger opens it
+    first = base.demo_slices()[0]
+    demo = {key: np.asarray(base.arrays[key][first]) for key in ARRAY_FILES
+            if key != keys.DEMO_INDEX}  # fmt: skip
+    with pytest.raises(DatasetError, match="test_trajectories.json does not match its checksum"):
+        aggregate(base, [demo], [base.demos[0]], {}, tmp_path / "version")
+    assert not (tmp_path / "version").exists()
+
+
+def test_fresh_test_episodes_refuse_a_rounds_seed_on_another_dataset(dagger_run, tiny_dataset):
+    from lit_attention.evaluation import evaluate_checkpoint
+
+    out, _, _, _ = dagger_run
+    (ckpt,) = (out / "rounds" / "round_1" / "checkpoints").glob("best-*.ckpt")
+    with pytest.raises(ValueError, match="test seed 11 drew the episodes that DAgger added"):
+        evaluate_checkpoint(ckpt, data=tiny_dataset, trajectories=1, test_seed=11, out=None)
+
+
 def _dagger_cli(*args: str) -> subprocess.CompletedProcess:
     command = [sys.executable, "-m", "lit_attention", "dagger", *args]
     return subprocess.run(command, capture_output=True, text=True, timeout=120)

@@ -25,6 +25,7 @@ from lit_attention.data.cache import (
     MANIFEST,
     TEST_TRAJECTORIES,
     Dataset,
+    check_episode_files,
     partial_path,
     publish,
     spec_checksums,
@@ -52,6 +53,7 @@ def aggregate(
     if len(demos) != len(specs) or not demos:
         raise ValueError(f"aggregate needs one spec per new demonstration, got {len(demos)} "
                          f"demonstrations and {len(specs)} specs")  # fmt: skip
+    check_episode_files(base)  # the test trajectories are copied on: they must be the base's
     root = Path(out)
     partial = partial_path(root)
     if partial.exists():

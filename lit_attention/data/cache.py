@@ -251,6 +251,13 @@ def open_dataset(root: str | Path, verify: bool = True) -> Dataset:
     return Dataset(root, manifest, arrays, demos, tests)
 
 
+def check_episode_files(dataset: Dataset) -> None:
+    """Refuse a dataset whose episode files no longer match its manifest, whatever ``verify``
+    it was opened with: a version built from it would record edited files as genuine."""
+    specs = {DEMOS: dataset.demos, TEST_TRAJECTORIES: dataset.test_trajectories}
+    _check_specs(dataset.root, dataset.manifest, specs, True, _regenerate_hint(dataset.root))
+
+
 def _check_specs(root: Path, manifest: dict, specs: dict[str, list], verify: bool, hint: str):
     """The episode files hold as many episodes as the manifest counts and, with ``verify``,
     match their checksums (a dataset generated before they were recorded has none)."""
