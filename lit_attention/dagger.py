@@ -188,6 +188,11 @@ def _train_round(
     """Fit round ``round_`` on ``data`` (resuming its ``last.ckpt`` when one exists, reusing
     its fit when that finished before a kill)."""
     cli = build_fit(_fit_args(config, data, round_, out))
+    if (rollouts := cli.rollouts()) is not None and rollouts.seed == config.seed:
+        raise DaggerError(  # round 1 would draw its validation episodes from round 0's
+            f"the config's validation rollouts draw from seed {config.seed}, DAgger's --seed; "
+            "choose another --seed"
+        )
     trainer, model, datamodule = cli.trainer, cli.model, cli.datamodule
     last = Path(trainer.log_dir) / "checkpoints" / "last.ckpt"
     resume = last if last.is_file() else None

@@ -201,6 +201,19 @@ def test_fresh_test_episodes_refuse_a_rounds_seed_on_another_dataset(dagger_run,
         evaluate_checkpoint(ckpt, data=tiny_dataset, trajectories=1, test_seed=11, out=None)
 
 
+def test_dagger_refuses_validation_rollouts_from_its_own_seed(tiny_dataset, tmp_path):
+    seed = tmp_path / "seed.yaml"
+    seed.write_text(
+        "trainer:\n  callbacks:\n    - class_path: callbacks.rollout.RolloutEvaluation\n"
+        "      init_args:\n        seed: 12\n        episodes: 1\n"
+    )
+    config = DaggerConfig(configs=(str(CONFIG), str(tiny_override(tiny_dataset, tmp_path)),
+                                   str(seed)), rounds=1, episodes=1, seed=12)  # fmt: skip
+    with pytest.raises(DaggerError, match="validation rollouts draw from seed 12, DAgger's"):
+        run_dagger(config, tmp_path / "out", workers=1, log=lambda line: None)
+    assert not list((tmp_path / "out").rglob("*.ckpt"))  # refused before round 0 trained
+
+
 def _dagger_cli(*args: str) -> subprocess.CompletedProcess:
     command = [sys.executable, "-m", "lit_attention", "dagger", *args]
     return subprocess.run(command, capture_output=True, text=True, timeout=120)
