@@ -21,8 +21,8 @@ TEXTURES = ("detailed", "plain")
 """How the target and the table tops are drawn: ``detailed`` (the default) with discs, bars and
 value noise on the target and noise on the table, so every crop is informative at every
 distance; ``plain``: the target's four coloured quadrants and white corner triangle alone, the
-table its pattern alone (beyond the thesis, whose textures are described only as
-asymmetric: what the keypoint claims need, docs/task.md)."""
+table its pattern alone. The thesis describes its textures only as asymmetric; docs/task.md
+says what ``plain`` is for (the spatial-feature claims)."""
 
 
 NOISE_WAVELENGTHS = (64, 32, 16, 8, 4)
