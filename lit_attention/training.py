@@ -287,7 +287,8 @@ def quiet_known_warnings() -> None:
 
 
 class _ParsedOnly(LitAttentionCLI):
-    """Parses and checks a fit's config, builds nothing (see :func:`check_fit`)."""
+    """Parses and checks a fit's config and builds its model, DataModule and callbacks (their
+    constructors check their values and find their frozen parts), not the trainer."""
 
     def _set_seed(self) -> None:
         pass  # each run seeds itself
@@ -296,7 +297,7 @@ class _ParsedOnly(LitAttentionCLI):
         pass  # chosen, and stated, when the fit is built
 
     def instantiate_classes(self) -> None:
-        pass
+        self.parser.instantiate_classes(self.config)
 
 
 def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = LitAttentionCLI):
@@ -343,7 +344,7 @@ def build_fit(args: Sequence[str]) -> LitAttentionCLI:
 
 
 def check_fit(args: Sequence[str]) -> None:
-    """Parse a fit's arguments as :func:`build_fit` does, building nothing: a grid finds a
-    misspelt key, a wrong type or a missing file in any of its configs before its first run
-    trains, not hours later when that config's turn comes."""
+    """Parse a fit's arguments as :func:`build_fit` does and build its parts (not its trainer
+    or data): a grid finds a misspelt key, a wrong type, a bad value or a missing frozen part
+    in any of its configs before its first run trains, not hours into the grid."""
     cli_main(list(args), run=False, cli_class=_ParsedOnly)

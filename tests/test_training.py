@@ -294,7 +294,9 @@ def test_reproduce_trains_every_seed_and_tabulates(tiny_dataset, tmp_path, capsy
     assert list(cwd.iterdir()) == []
 
 
-def test_reproduce_names_an_unknown_key_before_any_run_trains(tiny_dataset, tmp_path, capsys):
+def test_reproduce_names_an_unknown_key_before_any_run_trains(
+    tiny_dataset, tmp_path, capsys, monkeypatch
+):
     override = tiny_override(tiny_dataset, tmp_path)
     out = tmp_path / "results"
     args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
@@ -314,6 +316,15 @@ def test_reproduce_names_an_unknown_key_before_any_run_trains(tiny_dataset, tmp_
     (line,) = capsys.readouterr().err.strip().splitlines()
     assert line.startswith("error: attention_coord_32x24+typo: unknown key 'trainer.max_epoch'; "
                            "did you mean 'max_epochs'?"), line  # fmt: skip
+    assert not out.exists()
+    # a frozen part that is missing is found too: the rows' models are built before any trains
+    monkeypatch.chdir(tmp_path)  # where the config's default DSAE checkpoint is not
+    args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
+            "--config", str(ROOT / "configs/keypoint_controller.yaml"), "--override",
+            str(override), "--seeds", "0", "--out", str(out)]  # fmt: skip
+    assert main(args) != 0
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "keypoint_controller+" in line and "does not exist" in line, line
     assert not out.exists()
 
 
