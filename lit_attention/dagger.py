@@ -31,12 +31,17 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
-from callbacks.rollout import VALIDATION_SEED, RolloutEvaluation
+from callbacks.rollout import RolloutEvaluation
 from lit_attention.checkpoints import read_checkpoint
 from lit_attention.data.aggregate import aggregate
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_json
-from lit_attention.eval.episodes import check_seed_apart, draw_episodes, validation_episodes
+from lit_attention.eval.episodes import (
+    VALIDATION_SEED,
+    check_seed_apart,
+    draw_episodes,
+    validation_episodes,
+)
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect

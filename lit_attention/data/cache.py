@@ -28,6 +28,7 @@ from lit_attention.hashing import sha256_file
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task
+from lit_attention.sim.textures import TEXTURES
 
 FORMAT_VERSION = 2
 """2: the multi-scale target textures and detailed table tops (every window informative)."""
@@ -52,7 +53,7 @@ NEWER_GENERATOR_OPTIONS = {
     "expert_noise": 0.0,
     "task_kind": "reaching",
     "target_placement": "fixed",
-    "textures": "detailed",
+    "textures": TEXTURES[0],
 }
 """Generator options added after the format was fixed, with the value every older cache of
 the format has (it was generated before the option existed)."""

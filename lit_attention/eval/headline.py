@@ -6,12 +6,13 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from lit_attention.eval.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column
+from lit_attention.sim.textures import TEXTURES
 
-DART_04 = ("bc", 0.4, "fixed", 1, "detailed")
-DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1, "detailed")
-RANDOM_PLACEMENT = ("bc", 0.0, "random", 1, "detailed")
-RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random", 1, "detailed")
-RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random", 1, "detailed")
+DART_04 = ("bc", 0.4, "fixed", 1, TEXTURES[0])
+DAGGER_WARM_DART_04 = ("dagger, warm start", 0.4, "fixed", 1, TEXTURES[0])
+RANDOM_PLACEMENT = ("bc", 0.0, "random", 1, TEXTURES[0])
+RANDOM_PLACEMENT_DART_04 = ("bc", 0.4, "random", 1, TEXTURES[0])
+RANDOM_PLACEMENT_DAGGER = ("dagger, warm start", 0.4, "random", 1, TEXTURES[0])
 
 
 @dataclass(frozen=True)

@@ -20,6 +20,7 @@ import yaml
 
 from lit_attention.checkpoints import init_kwargs, read_checkpoint
 from lit_attention.eval.table_spec import ROLLOUT_SELECTED
+from lit_attention.sim.textures import TEXTURES
 
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
 ROLLOUT_METRICS = "val_rollout/"  # what the rollout callback logs on the validation episodes
@@ -53,7 +54,7 @@ class Record:
     hyperparameters: dict = field(default_factory=dict)  # the model's init_args, as configured
     model_class: str | None = None  # the configured class_path
     supersample: int = 1  # the training images' render oversampling (`generate --supersample`)
-    textures: str = "detailed"  # how the training scene was textured (`generate --textures`)
+    textures: str = TEXTURES[0]  # how the training scene was textured (`generate --textures`)
 
     def hyperparameter(self, name: str) -> object:
         """A model argument of the run, ``MISSING`` where it has none; a dotted name reaches
@@ -136,7 +137,7 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         hyperparameters=run.get("hyperparameters", {}),
         model_class=run.get("model_class"),
         supersample=int(generator.get("supersample", 1)),
-        textures=generator.get("textures", "detailed"),
+        textures=generator.get("textures", TEXTURES[0]),
     )
 
 

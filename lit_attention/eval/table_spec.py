@@ -9,6 +9,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+from lit_attention.sim.textures import TEXTURES
+
 DISC_SCENE = "disc_insertion"
 
 
@@ -73,4 +75,4 @@ class TableSpec:
 
 
 # behavioural cloning on the thesis's demonstrations, the target fixed, textures as by default
-THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1, "detailed")
+THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1, TEXTURES[0])

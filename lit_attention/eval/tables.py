@@ -35,6 +35,7 @@ from lit_attention.eval.table_spec import (
     TableSpec,
 )
 from lit_attention.eval.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLE_ALIASES, TABLES
+from lit_attention.sim.textures import TEXTURES
 
 MISSING = "-"
 PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
@@ -149,7 +150,7 @@ def protocol_name(protocol: Protocol) -> str:
     data = "the thesis's demonstrations" if noise == 0 else f"DART {noise:g} demonstrations"
     data += f", target placement {placement}" if placement != "fixed" else ""
     data += f", rendered at {supersample}x and area-resized" if supersample != 1 else ""
-    data += f", {textures} textures" if textures != "detailed" else ""
+    data += f", {textures} textures" if textures != TEXTURES[0] else ""
     if kind == "bc":
         return f"behavioural cloning on {data}"
     return kind.replace("dagger", "DAgger", 1) + f" from {data}"
