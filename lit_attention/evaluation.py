@@ -74,13 +74,20 @@ def evaluate_checkpoint(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
         policy=stored_policy_class(checkpoint), task=task.to_dict(),
-        training=_training(checkpoint, dataset, ckpt), parameters=_parameters(policy),
+        tested_on=tested_on(dataset), training=_training(checkpoint, dataset, ckpt),
+        parameters=_parameters(policy),
         inference_ms=_inference_ms(policy, dataset), training_seconds=_training_seconds(checkpoint),
     )  # fmt: skip
     if out is not None:  # None: a fit without a run folder, which writes nothing
         atomic_write_json(Path(out), summary)
         write_films(policy, task, episodes[:films], Path(out))
     return summary
+
+
+def tested_on(dataset: Dataset) -> dict:
+    """The evaluated dataset as the reports tell tests apart: its generator options (scene,
+    distractors, task) and its task's episode length, which ``--steps`` may have changed."""
+    return {"generator": dataset.manifest["generator"], "episode_steps": dataset.task.episode_steps}
 
 
 def _check_seed_apart_from_training(checkpoint: dict, root: str | Path, test_seed: int) -> None:

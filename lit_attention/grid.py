@@ -26,7 +26,7 @@ import threading
 import time
 import warnings
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import contextmanager
+from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -87,7 +87,7 @@ def run_grid(
     _refuse_repeats([str(seed) for seed in seeds], "seed", "--seeds names it twice")
     cells = [(experiment, seed) for experiment in experiments for seed in seeds]
     for experiment in experiments:
-        _check_config(experiment, extra)
+        _check_config(experiment, extra, settings)
 
     def run_cell(index: int) -> Path:
         experiment, seed = cells[index]
@@ -110,13 +110,18 @@ def run_grid(
     return _tabulate(experiments, seeds, settings, out, log)
 
 
-def _check_config(experiment: Experiment, extra: Sequence[str]) -> None:
-    """Refuse a config that cannot be parsed before any run of the grid trains."""
+def _check_config(experiment: Experiment, extra: Sequence[str], settings: Sequence[str]) -> None:
+    """Refuse a config that cannot be parsed, or a test-distractor setting its dataset's task
+    does not offer, before any run of the grid trains."""
     from lit_attention.training import check_fit
 
     args = [*experiment.config_args(), *extra]
     try:
-        check_fit(args)
+        root = Path(getattr(check_fit(args), "root", ""))
+        if (root / "manifest.json").is_file():  # else the first fit generates it
+            dataset = open_dataset(root, verify=False)
+            for setting in settings:
+                test_episodes(dataset, trajectories=1, test_distractors=setting)
     except Exception as error:
         reason = config_error_line(error, args)
         raise ExperimentError(f"{experiment.name}: {reason}; no run was started") from error
@@ -168,6 +173,9 @@ def _work_shared(definition: dict, run_cell, storage_url: str, heartbeat: int, l
         with warnings.catch_warnings():  # our own thread beats the heart, not optimize()
             warnings.filterwarnings("ignore", "Heartbeat of storage", UserWarning)
             trial = study.ask()
+        # At once: a RUNNING trial that never beat is never failed as stale, so a kill
+        # before the first beat would hold its cell forever.
+        storage.record_heartbeat(trial._trial_id)
         cell = trial.user_attrs.get("cell")  # set when the cell was queued (and requeued)
         if cell is None or _held_before(study, trial.number, cell):
             trial.set_user_attr("skipped", "another worker took the last cell")
@@ -237,7 +245,8 @@ def _beating(storage, trial_id: int, seconds: int) -> Iterator[None]:
 
     def beat() -> None:
         while not stop.is_set():
-            storage.record_heartbeat(trial_id)
+            with suppress(Exception):  # a storage hiccup: beat again next time, keep beating
+                storage.record_heartbeat(trial_id)
             stop.wait(seconds)
 
     thread = threading.Thread(target=beat, daemon=True)

@@ -297,7 +297,7 @@ class _ParsedOnly(LitAttentionCLI):
         pass  # chosen, and stated, when the fit is built
 
     def instantiate_classes(self) -> None:
-        self.parser.instantiate_classes(self.config)
+        self.datamodule = self.parser.instantiate_classes(self.config)["data"]
 
 
 def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = LitAttentionCLI):
@@ -343,8 +343,8 @@ def build_fit(args: Sequence[str]) -> LitAttentionCLI:
     return cli_main(list(args), run=False)
 
 
-def check_fit(args: Sequence[str]) -> None:
+def check_fit(args: Sequence[str]) -> L.LightningDataModule:
     """Parse a fit's arguments as :func:`build_fit` does and build its parts (not its trainer
-    or data): a grid finds a misspelt key, a wrong type, a bad value or a missing frozen part
-    in any of its configs before its first run trains, not hours into the grid."""
-    cli_main(list(args), run=False, cli_class=_ParsedOnly)
+    or data), returning its DataModule: a grid finds a misspelt key, a wrong type, a bad value
+    or a missing frozen part in any of its configs before its first run trains."""
+    return cli_main(list(args), run=False, cli_class=_ParsedOnly).datamodule

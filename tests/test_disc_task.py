@@ -14,7 +14,7 @@ from lit_attention.data.generate import generate_dataset
 from lit_attention.eval import episodes
 from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.sim.task import DISC_INSERTION, REACHING, Task
-from tests.tiny import ROOT, tiny_config
+from tests.tiny import ROOT, tiny_config, tiny_override
 
 TINY_DISC = GenerationConfig(
     task_kind=DISC_INSERTION, distractors="random", demos=8, test_trajectories=3,
@@ -58,6 +58,19 @@ def test_the_expert_inserts_the_disc_on_every_test_trajectory(tiny_disc):
     assert [s.start_offset for s in fresh] == [s.start_offset for s in dataset.test_trajectories]
     with pytest.raises(ValueError, match="test distractors 'scene' are not offered by the disc"):
         episodes.test_episodes(dataset, test_distractors="scene")
+
+
+def test_a_grid_refuses_a_test_setting_the_disc_task_lacks_before_any_run_trains(
+    tiny_disc, tmp_path, capsys
+):
+    out = tmp_path / "results"
+    args = ["reproduce", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
+            "--override", str(tiny_override(tiny_disc, tmp_path)), "--seeds", "0",
+            "--test-distractors", "dataset", "scene", "--out", str(out)]  # fmt: skip
+    assert main(args) != 0
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert "test distractors 'scene' are not offered by the disc-insertion task" in line
+    assert line.endswith("; no run was started") and not out.exists()
 
 
 def test_a_crop_policy_trains_and_rolls_out_on_disc_insertion(tiny_disc, tmp_path, capsys):

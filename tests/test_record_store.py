@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 from lit_attention.cli import main
 from lit_attention.eval.record_store import RECORDS_FILE, read_store
@@ -87,3 +88,17 @@ def test_a_result_no_table_holds_is_named_in_the_index(tmp_path):
     assert f"`{tmp_path / 'r/b/result.json'}` (attention_coord_32x24, seed 0)" in index
     assert f"`{tmp_path / 'r/c/result.json'}` (my_new_model, seed 0)" in index
     assert "r/a/result.json" not in index
+
+
+def test_a_result_read_again_from_another_folder_still_replaces_its_record(tmp_path, monkeypatch):
+    path = write_run(tmp_path / "exp/results/coord/seed0", "attention_coord_32x24", 0,
+                     [True] * 6 + [False] * 4)  # fmt: skip
+    monkeypatch.chdir(tmp_path)  # the first report names it from above the experiment
+    write_report([Path("exp/results")], tmp_path / "first", ["9.1"], log=print)
+    result = json.loads(path.read_text())
+    rerun = result | {"episodes": [{"success": w} for w in [True] * 3 + [False] * 7]}
+    path.write_text(json.dumps(rerun))
+    monkeypatch.chdir(tmp_path / "exp")  # the next from inside it
+    write_report([tmp_path / "first" / RECORDS_FILE, Path("results")], tmp_path / "again",
+                 ["9.1"], log=print)  # fmt: skip
+    assert [sum(r.outcomes) for r in read_store(tmp_path / "again" / RECORDS_FILE)] == [3]

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -123,3 +124,50 @@ def test_a_cell_whose_run_failed_is_run_again_by_the_next_command(tmp_path):
     ran.clear()
     _work_shared(definition, run_cell, url, 1, print)  # the same command again
     assert sorted(ran) == [1, 2]
+
+
+def test_a_worker_killed_before_its_first_beat_leaves_its_cell_to_the_next(tmp_path, monkeypatch):
+    import lit_attention.grid as grid
+
+    url = f"sqlite:///{tmp_path / 'grid.db'}"
+    definition = {"cells": ["a seed 0"], "settings": ["dataset"], "extra": [],
+                  "out": str(tmp_path)}  # fmt: skip
+
+    def killed(*_):  # the kill lands just after the worker took its trial
+        raise KeyboardInterrupt
+
+    def run_cell(cell: int) -> Path:
+        folder = tmp_path / f"cell{cell}"
+        folder.mkdir()
+        (folder / "result.json").write_text(json.dumps({"success_rate": 1.0}))
+        return folder
+
+    with monkeypatch.context() as patched:
+        patched.setattr(grid, "_held_before", killed)
+        with pytest.raises(KeyboardInterrupt):
+            grid._work_shared(definition, run_cell, url, 1, print)
+    # The next worker waits out the grace period, then takes the cell (a cell held forever
+    # would keep it waiting: it runs in a thread the test gives up on).
+    next_worker = threading.Thread(
+        target=grid._work_shared, args=(definition, run_cell, url, 1, print), daemon=True
+    )
+    next_worker.start()
+    next_worker.join(60)
+    assert not next_worker.is_alive() and (tmp_path / "cell0/result.json").is_file()
+
+
+def test_a_storage_hiccup_does_not_stop_the_heartbeat():
+    from lit_attention.grid import _beating
+
+    class Flaky:
+        beats = 0
+
+        def record_heartbeat(self, trial_id: int) -> None:
+            self.beats += 1
+            if self.beats == 1:
+                raise ConnectionError("server closed the connection unexpectedly")
+
+    storage = Flaky()
+    with _beating(storage, 0, 0.01):
+        time.sleep(0.2)
+    assert storage.beats > 2

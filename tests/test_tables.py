@@ -29,12 +29,14 @@ def write_run(
     with_training: bool = True,
     data: str = "data/d",
     starts: list[float] | None = None,
+    override: str = "rollouts_after_fit_only",
+    tested_on: dict | None = None,
 ) -> Path:
     """A run folder as a grid cell leaves it: its config.yaml and one result file."""
     folder.mkdir(parents=True, exist_ok=True)
     config = {
         "seed_everything": seed,
-        "trainer": {"logger": {"init_args": {"name": f"{model}+override"}}},
+        "trainer": {"logger": {"init_args": {"name": f"{model}+{override}"}}},
         "data": {"init_args": {"root": "data/d", "train_fraction": 0.8}},
     }
     (folder / "config.yaml").write_text(yaml.safe_dump(config))
@@ -50,6 +52,8 @@ def write_run(
     }
     if with_training:
         result["training"] = {"train_fraction": 0.8, "generator": generator or _generator()}
+    if tested_on is not None:
+        result["tested_on"] = tested_on
     (folder / name).write_text(json.dumps(result))
     return folder / name
 
@@ -408,6 +412,54 @@ def test_an_older_result_is_read_through_its_training_datasets_manifest(tmp_path
     assert [r.seed for r in records] == [3]
 
 
+def test_a_test_on_another_dataset_is_filed_under_what_it_tested(tmp_path):
+    random = {"generator": _generator(distractors="random"), "episode_steps": 29}
+    write_run(tmp_path / "a", "attention_coord_32x24", 0, [True], tested_on=random, data="data/r")
+    scene3 = {"generator": _generator(scene="scene3"), "episode_steps": 29}
+    write_run(tmp_path / "b", "attention_coord_32x24", 1, [True], tested_on=scene3, data="data/3")
+    (records, _) = load_records([tmp_path])
+    tested = [(r.scene, r.train_distractors, r.test_distractors) for r in records]
+    assert tested == [("scene1", "scene", "random"), ("scene1", "scene", "scene on scene3")]
+
+
+def test_an_older_test_on_another_dataset_is_told_by_that_datasets_manifest(tmp_path):
+    path = write_run(tmp_path / "a", "attention_coord_32x24", 0, [True], data="data/r")
+    result = json.loads(path.read_text())
+    result["training"]["data"] = "data/d"  # trained there, tested on data/r
+    path.write_text(json.dumps(result))
+    assert load_records([tmp_path / "a"]) == ([], [path])  # what it tested is not here
+    (tmp_path / "data/r").mkdir(parents=True)
+    manifest = {"generator": _generator(distractors="random")}
+    (tmp_path / "data/r/manifest.json").write_text(json.dumps(manifest))
+    assert load_records([tmp_path / "a"])[0][0].test_distractors == "random"
+
+
+def test_tests_that_rolled_out_other_episodes_never_pair(tmp_path):
+    own = {"generator": _generator(), "episode_steps": 29}
+    write_run(tmp_path / "r", "attention_coord_32x24", 0, [True], tested_on=own)
+    write_run(tmp_path / "r", "attention_coord_32x24", 0, [True], None, "scene",
+              name="result_scene.json", tested_on=own)  # fmt: skip
+    write_run(tmp_path / "longer", "attention_coord_32x24", 0, [True], tested_on=own)
+    longer = json.loads((tmp_path / "longer/result.json").read_text()) | {"steps": 60}
+    (tmp_path / "longer/result.json").write_text(json.dumps(longer))
+    on_random = {"generator": _generator(distractors="random"), "episode_steps": 29}
+    write_run(tmp_path / "six", "attention_coord_32x24", 0, [True], on_random["generator"],
+              "random", tested_on=on_random)  # fmt: skip
+    records = {r.path.relative_to(tmp_path).as_posix(): r for r in load_records([tmp_path])[0]}
+    own, fresh = records["r/result.json"], records["r/result_scene.json"]
+    assert own.test_distractors == fresh.test_distractors == "scene"  # one condition ...
+    assert own.trajectories != fresh.trajectories  # ... on other distractor layouts
+    assert records["longer/result.json"].test_distractors == "scene, 60 steps"
+    assert records["six/result.json"].test_distractors == "random, three more"
+
+
+def test_a_models_own_override_is_a_row_of_its_own(tmp_path):
+    write_run(tmp_path / "a", "attention_coord_32x24", 0, [True], override="lr_1e-3")
+    write_run(tmp_path / "b", "attention_coord_32x24", 1, [True], override="select_on_rollouts")
+    models = sorted(r.model for r in load_records([tmp_path])[0])
+    assert models == ["attention_coord_32x24", "attention_coord_32x24+lr_1e-3"]
+
+
 def test_bad_report_input_is_one_error_line(tmp_path, capsys):
     assert main(["report", str(tmp_path / "missing")]) == 2
     assert "no results at" in capsys.readouterr().err
@@ -464,6 +516,8 @@ def test_a_fit_writes_a_result_the_report_reads(tiny_dataset, tmp_path):
     written = json.loads(result.read_text())
     assert written["training"]["generator"]["scene"] == "scene1"
     assert written["training"]["kept_on"] == "val/loss"  # the figure that chose the checkpoint
+    assert written["tested_on"] == {"generator": written["training"]["generator"],
+                                    "episode_steps": written["steps"]}  # fmt: skip
     assert written["parameters"] > 100_000 and 0 < written["inference_ms"] < 1000
     assert 0 < written["training_seconds"] < 600  # the fit clock of the kept checkpoint
     (record,), _ = load_records([tmp_path / "runs"])

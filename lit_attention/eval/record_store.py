@@ -88,18 +88,30 @@ def _content(record: Record) -> str:
 
 
 def _source(record: Record) -> tuple:
-    """What identifies the file a record was read from, wherever it was read."""
-    return (str(record.path), record.seed, record.scene, record.trajectories)
+    """What a file's record shares with the record of the same file read elsewhere."""
+    return (record.seed, record.scene, record.trajectories)
+
+
+def _same_file(first: Path, second: Path) -> bool:
+    """Whether two result paths, each as given where its report ran, may name one file: the
+    shorter's parts end the longer's (``results/x/result.json`` read from ``exp/``,
+    ``exp/results/x/result.json`` from the folder above, or the absolute path)."""
+    short, long = sorted((first.parts, second.parts), key=len)
+    return long[len(long) - len(short) :] == short
 
 
 def merge_records(fresh: list[Record], stored: list[Record]) -> list[Record]:
     """The fresh records, then each stored one that is neither the same evaluation as a record
-    already kept nor read from the same file as a fresh one."""
+    already kept nor read from the same file as a fresh one (its path, seed, scene and test
+    episodes)."""
     kept, contents = list(fresh), {_content(r) for r in fresh}
-    sources = {_source(r) for r in fresh}
+    read_from: dict[tuple, list[Path]] = {}
+    for record in fresh:
+        read_from.setdefault(_source(record), []).append(record.path)
     for record in stored:
+        paths = read_from.get(_source(record), [])
         content = _content(record)
-        if content not in contents and _source(record) not in sources:
+        if content not in contents and not any(_same_file(record.path, p) for p in paths):
             kept.append(record)
             contents.add(content)
     return kept

@@ -10,7 +10,6 @@ seed in its ``rounds.json``.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 from dataclasses import dataclass, field
@@ -20,10 +19,16 @@ import yaml
 
 from lit_attention.checkpoints import init_kwargs, read_checkpoint
 from lit_attention.eval.table_spec import ROLLOUT_SELECTED
+from lit_attention.eval.tested import condition_of, episodes_key
 from lit_attention.sim.textures import TEXTURES
 
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
 ROLLOUT_METRICS = "val_rollout/"  # what the rollout callback logs on the validation episodes
+
+
+NEUTRAL_OVERRIDES = ("rollouts_after_fit_only", "select_on_rollouts")
+"""The shipped overrides (``configs/overrides/``): they change when the rollouts run and which
+checkpoint is kept (a closed-loop kept one goes to its model's own row), not the model."""
 
 
 MISSING = object()
@@ -113,8 +118,10 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         return None
     run["model"] = _selection_row(run["model"], training, run.get("kept_on_rollouts", False))
     generator = training["generator"]
-    tested = result.get("test_distractors", "dataset")
-    test_distractors = generator["distractors"] if tested == "dataset" else tested
+    tested = _tested_generator(path, result, training, data_root)
+    if tested is None:
+        return None
+    test_distractors, fresh = condition_of(result, tested, generator)
     episodes = result.get("episodes", [])
     return Record(
         path=path,
@@ -127,7 +134,7 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         expert_noise=float(generator.get("expert_noise", 0.0)),
         target_placement=generator.get("target_placement", "fixed"),
         protocol=run["protocol"],
-        trajectories=_test_episodes_key(result, generator["scene"], test_distractors),
+        trajectories=episodes_key(result, tested["scene"], test_distractors + fresh),
         outcomes=tuple(bool(e["success"]) for e in episodes),
         final_distances=tuple(float(e.get("final_distance", "nan")) for e in episodes),
         parameters=result.get("parameters"),
@@ -141,24 +148,18 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
     )
 
 
-START_DECIMALS = 4  # 0.1 mm and 1e-4 rad: a start's identity, not its last float bits
-
-
-def _test_episodes_key(result: dict, scene: str, tested: str) -> str:
-    """What the test episodes were, not where their dataset lay: the scene, the test seed and
-    distractor mode, and every episode's start (its yaw and first distance to the target
-    point), so that results read from copies of one dataset, or written on other machines,
-    pair. A result whose episodes do not record their starts falls back to its dataset path."""
-    episodes = result.get("episodes", [])
-    if episodes and all("start_yaw" in e and e.get("distances") for e in episodes):
-        starts = [
-            (round(e["start_yaw"], START_DECIMALS), round(e["distances"][0], START_DECIMALS))
-            for e in episodes
-        ]
-        where = hashlib.sha256(repr(starts).encode()).hexdigest()[:16]
-    else:
-        where = result["data"]
-    return f"{scene}|{where}|{result.get('test_seed')}|{tested}"
+def _tested_generator(
+    path: Path, result: dict, training: dict, data_root: Path | None
+) -> dict | None:
+    """The generator options of the dataset the result tested on: as it records them, the
+    training dataset's where it tested on that, else from the tested dataset's manifest;
+    ``None`` where that is not here to ask."""
+    if "tested_on" in result:
+        return result["tested_on"]["generator"]
+    if result.get("data") == training.get("data", result.get("data")):
+        return training["generator"]
+    manifest = _find_manifest(Path(result["data"]), path, data_root)
+    return json.loads(manifest.read_text())["generator"] if manifest else None
 
 
 def _run_description(path: Path, result: dict) -> dict | None:
@@ -186,7 +187,9 @@ def _run_description(path: Path, result: dict) -> dict | None:
     if not name:
         return None
     data = (config.get("data") or {}).get("init_args") or {}
-    model = str(name).split("+")[0]  # a grid cell's name: config+override
+    model, _, override = str(name).partition("+")  # a grid cell's name: config+override
+    if override and override not in NEUTRAL_OVERRIDES:
+        model = str(name)  # an override of the model's own: a row of its own, in no table
     return {
         "model": model,
         "kept_on_rollouts": _kept_on_rollouts(config) or model.endswith(ROLLOUT_SELECTED),
@@ -264,7 +267,7 @@ def _inherited_hyperparameters(path: Path, result: dict) -> dict:
     hparams = path.parent / "hparams.yaml"
     saved = (yaml.safe_load(hparams.read_text()) or {}) if hparams.is_file() else {}
     found = {key: saved[key] for key in INHERITED if isinstance(saved.get(key), dict)}
-    if all(key in found or key not in saved for key in INHERITED):
+    if hparams.is_file() and all(key in found or key not in saved for key in INHERITED):
         return found  # nothing inherited, or all of it already in hparams.yaml
     checkpoint = _result_checkpoint(path, result)
     recorded = init_kwargs(read_checkpoint(checkpoint)) if checkpoint else {}
@@ -290,16 +293,22 @@ def _result_checkpoint(path: Path, result: dict) -> Path | None:
 def _training_from_manifest(
     path: Path, result: dict, run: dict | None, data_root: Path | None
 ) -> dict | None:
-    """The training dataset's generator options, read from its manifest (older results): the
-    dataset path as the result names it, under ``data_root``, under a folder above the result
-    (a grid run from there) or as it stands."""
+    """The training dataset's generator options, read from its manifest (older results)."""
     if run is None:
         return None
-    root = Path(result["data"])
+    manifest = _find_manifest(Path(result["data"]), path, data_root)
+    if manifest is None:
+        return None
+    generator = json.loads(manifest.read_text())["generator"]
+    return {"generator": generator, "train_fraction": run.get("train_fraction", 0.8)}
+
+
+def _find_manifest(root: Path, path: Path, data_root: Path | None) -> Path | None:
+    """A dataset's manifest, where the result at ``path`` names it (``root``): under
+    ``data_root``, under a folder above the result (a grid run from there) or as it stands."""
     for candidate in ([data_root / root] if data_root else []) + _named_places(root, path):
         if (candidate / "manifest.json").is_file():
-            generator = json.loads((candidate / "manifest.json").read_text())["generator"]
-            return {"generator": generator, "train_fraction": run.get("train_fraction", 0.8)}
+            return candidate / "manifest.json"
     return None
 
 
