@@ -192,21 +192,40 @@ def quiet_optuna() -> Iterator[None]:
         optuna.logging.set_verbosity(verbosity)
 
 
+def mark_worker(trial: optuna.Trial) -> None:
+    """Record the process that runs the trial: its host, pid and start time (a pid alone may
+    be another process's after a reboot), for :func:`fail_dead_trials`."""
+    trial.set_user_attr("pid", os.getpid())
+    trial.set_user_attr("host", socket.gethostname())
+    trial.set_user_attr("started", _start_time(os.getpid()))
+
+
+def _start_time(pid: int) -> str | None:
+    """A process's start time in clock ticks since boot (``/proc/PID/stat``, field 22)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(") ")[-1].split()[19]
+    except (OSError, IndexError):
+        return None
+
+
 def fail_dead_trials(study: optuna.Study) -> int:
     """Mark RUNNING trials whose worker process on this machine is gone as FAIL (a killed
     sweep), so that a resumed sweep runs them again; returns how many."""
     host, failed = socket.gethostname(), 0
     for trial in study.get_trials(deepcopy=False, states=(TrialState.RUNNING,)):
         pid = trial.user_attrs.get("pid")
-        if trial.user_attrs.get("host") == host and pid is not None and not _alive(pid):
+        started = trial.user_attrs.get("started")
+        if trial.user_attrs.get("host") == host and pid is not None and not _alive(pid, started):
             study._storage.set_trial_state_values(trial._trial_id, TrialState.FAIL)
             failed += 1
     return failed
 
 
-def _alive(pid: int) -> bool:
+def _alive(pid: int, started: str | None = None) -> bool:
     if pid == os.getpid():
         return True
+    if started is not None and _start_time(pid) not in (None, started):
+        return False  # the pid is another, later process's
     try:
         os.kill(pid, 0)
     except ProcessLookupError:

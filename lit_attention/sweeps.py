@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import time
@@ -45,6 +44,7 @@ from lit_attention.study import (
     counted_trials,
     enqueue_missing,
     fail_dead_trials,
+    mark_worker,
     open_study,
     quiet_optuna,
     trained_before,
@@ -112,8 +112,7 @@ def objective(study: optuna.Study, space: Space, base_args: list[str], out: Path
     trained, or the value of a trial that trained the same arguments."""
 
     def run(trial: optuna.Trial) -> float:
-        trial.set_user_attr("pid", os.getpid())
-        trial.set_user_attr("host", socket.gethostname())
+        mark_worker(trial)
         ahead = [t for t in study.get_trials(deepcopy=False, states=COUNTED)
                  if t.number < trial.number]  # fmt: skip
         if len(ahead) >= trials:

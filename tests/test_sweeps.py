@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import json
+import os
 import signal
+import socket
 import subprocess
 import sys
 import time
@@ -11,6 +13,7 @@ from pathlib import Path
 
 import optuna
 import pytest
+from optuna.trial import TrialState
 
 from lit_attention.cli import main
 from lit_attention.study import JOURNAL, window_size
@@ -218,3 +221,18 @@ def test_a_sweep_that_trained_nothing_is_redefined_and_a_folder_holds_one_sweep(
         "'window-size-attention_coord_64x48'; pass another --out"
     )
     assert (out / "sweep.json").read_bytes() == before
+
+
+def test_a_dead_workers_trial_fails_even_where_its_pid_was_taken_again():
+    from lit_attention.study import _start_time, fail_dead_trials
+
+    study = optuna.create_study()
+    parent = os.getppid()  # alive: the pid of a worker, or of a later process that took it
+    for started in (_start_time(parent), "1"):
+        trial = study.ask()
+        trial.set_user_attr("host", socket.gethostname())
+        trial.set_user_attr("pid", parent)
+        trial.set_user_attr("started", started)
+    assert fail_dead_trials(study) == 1
+    states = [t.state for t in study.get_trials()]
+    assert states == [TrialState.RUNNING, TrialState.FAIL]
