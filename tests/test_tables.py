@@ -453,6 +453,21 @@ def test_tests_that_rolled_out_other_episodes_never_pair(tmp_path):
     assert records["six/result.json"].test_distractors == "random, three more"
 
 
+def test_a_run_tested_with_and_without_distractors_is_paired_with_itself(tmp_path):
+    for seed in (0, 1):
+        folder = tmp_path / f"coord/seed{seed}"
+        write_run(folder, "attention_coord_32x24", seed, [True] * 9 + [False], starts=[0.1] * 10)
+        write_run(folder, "attention_coord_32x24", seed, [True] * 5 + [False] * 5, None, "random",
+                  name="result_random.json", starts=[0.1] * 10)  # fmt: skip
+    write_run(tmp_path / "other", "attention_coord_32x24", 2, [True] * 10, None, "random",
+              starts=[0.1] * 10)  # fmt: skip
+    write_report([tmp_path], tmp_path / "out", ["9.2"], log=print)
+    text = (tmp_path / "out" / "table_9_2.md").read_text()
+    (line,) = [line for line in text.splitlines() if "its runs in table 9.1" in line]
+    assert line.startswith("- Scene 1: Attention Coord 32x24 minus its runs in table 9.1: -40.0")
+    assert "over 20 paired episodes (seeds 0, 1), exact McNemar p = 0.0078" in line
+
+
 def test_a_models_own_override_is_a_row_of_its_own(tmp_path):
     write_run(tmp_path / "a", "attention_coord_32x24", 0, [True], override="lr_1e-3")
     write_run(tmp_path / "b", "attention_coord_32x24", 1, [True], override="select_on_rollouts")

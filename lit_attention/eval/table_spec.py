@@ -72,6 +72,7 @@ class TableSpec:
     rows: tuple[Row, ...]
     reference: str | None  # the row every other is compared with (paired tests)
     metric: str | None = None  # a validation figure instead of the test success rate
+    retest_of: str | None = None  # the table whose runs this one tests the other way (9.2: 9.1)
 
 
 # behavioural cloning on the thesis's demonstrations, the target fixed, textures as by default

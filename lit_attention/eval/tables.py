@@ -6,7 +6,9 @@ the number of seeds, and all their test episodes pooled with the Wilson 95% inte
 thesis's figure stands on the row below. A cell no run fills is shown as missing (``-``),
 never filled. Where a row and the table's reference row (the full image) were evaluated on
 the same test trajectories with the same seeds, an exact McNemar test on the paired episodes
-says whether their difference is larger than chance. Runs trained under drift correction (on
+says whether their difference is larger than chance; a chapter 9 table that tests the runs of
+another the other way (9.2 those of 9.1 with random distractors, 9.4 those of 9.3 without)
+pairs each run with itself there. Runs trained under drift correction (on
 ``--expert-noise`` demonstrations, or by ``dagger``: its run's final test) or with the target
 placed at random get their own copy of each table, one per protocol.
 """
@@ -20,17 +22,14 @@ from pathlib import Path
 import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
+from lit_attention.eval.cells import Protocol, cell_records, paired_lines, retest_lines
 from lit_attention.eval.costs import render_costs
 from lit_attention.eval.headline import HEADLINE
 from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
-from lit_attention.eval.records import MISSING as NO_ARGUMENT
 from lit_attention.eval.records import Record
-from lit_attention.eval.report import mcnemar_p, wilson_interval
+from lit_attention.eval.report import wilson_interval
 from lit_attention.eval.table_spec import (
-    GIVEN,
-    ROLLOUT_SELECTED,
     THESIS_PROTOCOL,
-    Column,
     Row,
     TableSpec,
 )
@@ -41,58 +40,6 @@ MISSING = "-"
 PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
 HEADLINE_BLOCK = ("<!-- report: headline -->", "<!-- /report: headline -->")
 """The markers of the block that ``report --readme FILE`` replaces with the headline table."""
-
-
-Protocol = tuple[str, float, str, int, str]  # a Record's training_protocol
-
-
-def _measures(record: Record, metric: str | None) -> bool:
-    """Whether a run has the table's figure: a validation figure, or test episodes."""
-    return metric in record.figures if metric else bool(record.outcomes)
-
-
-def _of_row(record: Record, row: Row) -> bool:
-    """Whether the run is of the row's model: its config's name, or its class for a row that
-    names one (a DSAE run is one whatever it was called)."""
-    if row.model_class is not None:  # and kept on the same figure as the row's runs
-        rollouts = row.model.endswith(ROLLOUT_SELECTED)
-        return (
-            record.model_class == row.model_class
-            and record.model.endswith(ROLLOUT_SELECTED) == rollouts
-        )
-    return record.model == row.model
-
-
-def _given(record: Record, row: Row) -> bool:
-    """Whether the run's model was configured with the row's arguments (``GIVEN``: any value
-    but ``None``)."""
-    return all(
-        record.hyperparameter(name) not in (None, NO_ARGUMENT)
-        if value is GIVEN
-        else record.hyperparameter(name) == value
-        for name, value in row.where
-    )
-
-
-def cell_records(
-    records: list[Record], row: Row, column: Column, protocol: Protocol, metric: str | None = None
-) -> list[Record]:
-    """The runs of one cell, one per seed (the first file of a seed: ``result.json`` before
-    ``result_none.json`` when both tested the same way)."""
-    chosen: dict[int | None, Record] = {}
-    for record in records:
-        if (
-            _of_row(record, row)
-            and _measures(record, metric)
-            and _given(record, row)
-            and record.scene == column.scene
-            and record.train_distractors == column.training_distractors
-            and record.test_distractors == column.test_distractors
-            and abs(record.train_fraction - column.train_fraction) < 1e-9
-            and record.training_protocol == protocol
-        ):
-            chosen.setdefault(record.seed, record)
-    return [chosen[seed] for seed in sorted(chosen, key=lambda s: (s is None, s))]
 
 
 def format_cell(runs: list[Record], metric: str | None = None) -> str:
@@ -109,40 +56,6 @@ def format_cell(runs: list[Record], metric: str | None = None) -> str:
 
 def _thesis_cell(value: float | None) -> str:
     return MISSING if value is None else f"{value:g}"
-
-
-def paired_lines(spec: TableSpec, records: list[Record], protocol: Protocol) -> list[str]:
-    """One line per row and column evaluated on the reference row's trajectories and seeds."""
-    if spec.reference is None or spec.metric:
-        return []
-    reference = next(row for row in spec.rows if row.model == spec.reference)
-    lines = []
-    for column in spec.columns:
-        baseline = {r.seed: r for r in cell_records(records, reference, column, protocol)}
-        for row in spec.rows:
-            if row is reference:
-                continue
-            pairs = [
-                (run, baseline[run.seed])
-                for run in cell_records(records, row, column, protocol)
-                if run.seed in baseline
-                and run.trajectories == baseline[run.seed].trajectories
-                and len(run.outcomes) == len(baseline[run.seed].outcomes)
-            ]
-            if pairs:
-                lines.append(_paired_line(row, reference, column, pairs))
-    return lines
-
-
-def _paired_line(row: Row, reference: Row, column: Column, pairs) -> str:
-    first = [o for run, _ in pairs for o in run.outcomes]
-    second = [o for _, base in pairs for o in base.outcomes]
-    margin = 100 * (np.mean(first) - np.mean(second))
-    p = mcnemar_p(first, second)
-    seeds = ", ".join(str(run.seed) for run, _ in pairs)
-    return (f"- {column.label}: {row.label} minus {reference.label}: {margin:+.1f} points over "
-            f"{len(first)} paired episodes (seeds {seeds}), exact McNemar p = {p:.2g}"
-            + (" (significant at 0.05)" if p < 0.05 else ""))  # fmt: skip
 
 
 def protocol_name(protocol: Protocol) -> str:
@@ -184,6 +97,10 @@ def render_table(
     paired = paired_lines(spec, records, protocol)
     if paired:
         lines += ["", "Paired against the same test trajectories and seeds:", "", *paired]
+    retested = retest_lines(spec, TABLES.get(spec.retest_of), records, protocol)
+    if retested:
+        lines += ["", f"The same runs against table {spec.retest_of}, from the same starts:", "",
+                  *retested]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 

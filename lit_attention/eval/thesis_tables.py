@@ -24,7 +24,9 @@ def _scene_columns(randomised_training: bool, randomised_test: bool) -> tuple[Co
     )
 
 
-def _chapter_9(key: str, title: str, training: bool, test: bool, figures: dict) -> TableSpec:
+def _chapter_9(
+    key: str, title: str, training: bool, test: bool, figures: dict, retest_of: str | None = None
+) -> TableSpec:
     rows = tuple(
         Row(
             model,
@@ -34,7 +36,8 @@ def _chapter_9(key: str, title: str, training: bool, test: bool, figures: dict) 
         )  # fmt: skip
         for model, label in CHAPTER_9_ROWS
     )
-    return TableSpec(key, title, _scene_columns(training, test), rows, "full_128x96")
+    columns = _scene_columns(training, test)
+    return TableSpec(key, title, columns, rows, "full_128x96", retest_of=retest_of)
 
 
 CHAPTER_9_MODELS = (
@@ -302,11 +305,11 @@ TABLES: dict[str, TableSpec] = {
         _chapter_9("9.1", "Table 9.1: trained without distractors, tested without", False,
                    False, TABLE_9_1),
         _chapter_9("9.2", "Table 9.2: trained without distractors, tested with random ones",
-                   False, True, TABLE_9_2),
+                   False, True, TABLE_9_2, retest_of="9.1"),
         _chapter_9("9.3", "Table 9.3: trained with random distractors, tested with them", True,
                    True, TABLE_9_3),
         _chapter_9("9.4", "Table 9.4: trained with random distractors, tested without", True,
-                   False, TABLE_9_4),
+                   False, TABLE_9_4, retest_of="9.3"),
         TABLE_9_5,
     )
 }  # fmt: skip
