@@ -1,13 +1,14 @@
 """``RolloutEvaluation``: closed-loop PyBullet evaluation on validation episodes during training.
 
-Every ``every_n_epochs`` validation epochs, rank 0 runs ``episodes`` *validation* episodes,
-drawn from their own ``seed`` (never the demonstrations' or the test trajectories' seed), with
-the policy being trained, and logs ``val_rollout/success_rate``, ``val_rollout/final_distance``
-and ``val_rollout/min_distance``, a success-versus-threshold figure and one recorded rollout
-with the policy's window drawn (a filmstrip and an animated GIF, in TensorBoard and as a file
-next to the logs). The numbers are :class:`RolloutMetrics` (torchmetrics), reduced over the
-ranks, so ``ModelCheckpoint(monitor="val_rollout/success_rate")`` works under DDP too. The
-test trajectories are only rolled out after ``fit`` (by the CLI) and by ``evaluate``.
+Every ``every_n_epochs``-th epoch (when it validates), rank 0 runs ``episodes`` *validation*
+episodes, drawn from their own ``seed`` (never the demonstrations' or the test trajectories'
+seed), with the policy being trained, and logs ``val_rollout/success_rate``,
+``val_rollout/final_distance`` and ``val_rollout/min_distance``, a success-versus-threshold
+figure and one recorded rollout with the policy's window drawn (a filmstrip and an animated
+GIF, in TensorBoard and as a file next to the logs). The numbers are :class:`RolloutMetrics`
+(torchmetrics), reduced over the ranks, so ``ModelCheckpoint(monitor="val_rollout/success_rate")``
+works under DDP too. The test trajectories are only rolled out after ``fit`` (by the CLI)
+and by ``evaluate``.
 """
 
 from __future__ import annotations
@@ -68,7 +69,8 @@ class RolloutEvaluation(L.Callback):
     """Closed-loop evaluation on validation episodes every few epochs.
 
     Args:
-        every_n_epochs: run after every n-th validation epoch.
+        every_n_epochs: run after the validation of every n-th epoch (an epoch that does not
+            validate rolls nothing out).
         episodes: validation episodes per evaluation.
         seed: seed of the validation episodes; the dataset's demonstration and test seeds are
             refused.

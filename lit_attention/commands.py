@@ -148,7 +148,7 @@ def dagger(args: argparse.Namespace) -> int:
         warm_start=args.warm_start, seed=args.seed, val_episodes=args.val_episodes,
         fit_args=tuple(args.extra),
     )  # fmt: skip
-    config.validate()  # before Lightning is imported: bad input fails at once
+    config.validate()  # before any fit is built: bad input fails at once
     if args.workers < 1:  # else only the first validation episodes, after round 0, refuse it
         raise UsageError(f"--workers must be at least 1, got {args.workers}")
     try:

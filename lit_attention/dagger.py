@@ -101,19 +101,21 @@ def run_dagger(
     config.validate()
     out = Path(out)
     state = _open_state(out, config)
-    base_root = Path(state.get("base_data") or _configured_data(config))
+    configured = _checked_fit_data(config)
+    base_root = Path(state.get("base_data") or configured)
     base = open_dataset(base_root, verify=False)
     check_seed_apart(base, config.seed, "DAgger rollout")
     out.mkdir(parents=True, exist_ok=True)  # only once the input is known to be good
     state["base_data"] = str(base_root)
+    atomic_write_json(out / ROUNDS, state)  # before round 0: a rerun with other options is refused
     for round_ in range(len(state["rounds"]), config.rounds + 1):
         data = base_root if round_ == 0 else _dataset_version(config, state, base, round_, out)
         previous = state["rounds"][-1]["checkpoint"] if state["rounds"] else None
         row = _train_round(config, round_, data, out, previous if config.warm_start else None)
         row.update(_validation_rollouts(row["checkpoint"], data, config, workers))
         state["rounds"].append(row)
+        _log_round(out, row, log)  # first: a kill between logs a round twice, never not at all
         atomic_write_json(out / ROUNDS, state)
-        _log_round(out, row, log)
     return _final_test(state, out, workers, log)
 
 
@@ -125,7 +127,12 @@ def _open_state(out: Path, config: DaggerConfig) -> dict:
     if not path.is_file():
         return {"definition": definition, "rounds": []}
     state = json.loads(path.read_text())
-    stored = state.get("definition", {})
+    stored, finished = state.get("definition", {}), len(state.get("rounds", [])) - 1
+    if finished > config.rounds:
+        raise DaggerError(
+            f"{out} holds {finished} rounds after round 0; --rounds {config.rounds} would report "
+            f"round {finished}'s test as its own; pass --rounds {finished} or more or another --out"
+        )
     differing = sorted(k for k in definition if k != "rounds" and stored.get(k) != definition[k])
     if differing:
         raise DaggerError(
@@ -149,11 +156,21 @@ def _fit_args(config: DaggerConfig, data: Path | None = None, round_: int | None
     return args + run_folder_args(out, "rounds", f"round_{round_}")
 
 
-def _configured_data(config: DaggerConfig) -> Path:
-    """The dataset the configs train on (generated first when it does not exist)."""
-    datamodule = build_fit(_fit_args(config)).datamodule
-    datamodule.prepare_data()
-    return Path(datamodule.root)
+def _checked_fit_data(config: DaggerConfig) -> Path:
+    """The dataset the configs train on (generated first when it does not exist), once the
+    fit they make is known to suit DAgger: a monitored checkpoint to keep each round's best,
+    validation rollouts apart from DAgger's own seed."""
+    cli = build_fit(_fit_args(config))
+    if (rollouts := cli.rollouts()) is not None and rollouts.seed == config.seed:
+        raise DaggerError(  # round 1 would draw its validation episodes from round 0's
+            f"the config's validation rollouts draw from seed {config.seed}, DAgger's --seed; "
+            "choose another --seed"
+        )
+    checkpoint = cli.trainer.checkpoint_callback
+    if checkpoint is None or not getattr(checkpoint, "monitor", None):
+        raise DaggerError("a DAgger config needs a ModelCheckpoint with a monitor")
+    cli.datamodule.prepare_data()
+    return Path(cli.datamodule.root)
 
 
 def _dataset_version(
@@ -193,11 +210,6 @@ def _train_round(
     """Fit round ``round_`` on ``data`` (resuming its ``last.ckpt`` when one exists, reusing
     its fit when that finished before a kill)."""
     cli = build_fit(_fit_args(config, data, round_, out))
-    if (rollouts := cli.rollouts()) is not None and rollouts.seed == config.seed:
-        raise DaggerError(  # round 1 would draw its validation episodes from round 0's
-            f"the config's validation rollouts draw from seed {config.seed}, DAgger's --seed; "
-            "choose another --seed"
-        )
     trainer, model, datamodule = cli.trainer, cli.model, cli.datamodule
     last = Path(trainer.log_dir) / "checkpoints" / "last.ckpt"
     resume = last if last.is_file() else None

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -211,7 +212,40 @@ def test_dagger_refuses_validation_rollouts_from_its_own_seed(tiny_dataset, tmp_
                                    str(seed)), rounds=1, episodes=1, seed=12)  # fmt: skip
     with pytest.raises(DaggerError, match="validation rollouts draw from seed 12, DAgger's"):
         run_dagger(config, tmp_path / "out", workers=1, log=lambda line: None)
-    assert not list((tmp_path / "out").rglob("*.ckpt"))  # refused before round 0 trained
+    assert not (tmp_path / "out").exists()  # refused before anything was written
+    unkept = replace(config, seed=11)  # and its callbacks keep no monitored checkpoint
+    with pytest.raises(DaggerError, match="needs a ModelCheckpoint with a monitor"):
+        run_dagger(unkept, tmp_path / "out", workers=1, log=lambda line: None)
+    assert not (tmp_path / "out").exists()
+
+
+def test_a_run_killed_in_round_0_refuses_other_options(tiny_dataset, tmp_path, monkeypatch):
+    import lit_attention.dagger as dagger
+
+    def killed(*_):
+        raise KeyboardInterrupt
+
+    config = DaggerConfig(configs=(str(CONFIG), str(tiny_override(tiny_dataset, tmp_path))),
+                          rounds=1, episodes=1)  # fmt: skip
+    with monkeypatch.context() as patched:
+        patched.setattr(dagger, "_train_round", killed)
+        with pytest.raises(KeyboardInterrupt):
+            run_dagger(config, tmp_path / "out", workers=1, log=lambda line: None)
+    other = DaggerConfig(configs=config.configs, rounds=1, episodes=1,
+                         fit_args=("--seed_everything", "5"))  # fmt: skip
+    with pytest.raises(DaggerError, match="holds a DAgger run with other parameters"):
+        run_dagger(other, tmp_path / "out", workers=1, log=lambda line: None)
+
+
+def test_dagger_refuses_fewer_rounds_than_its_folder_finished(dagger_run):
+    out, _, _, _ = dagger_run
+    definition = json.loads((out / ROUNDS).read_text())["definition"]
+    fewer = DaggerConfig(
+        configs=tuple(definition["configs"]), rounds=1, episodes=2, beta=0.5, val_episodes=2,
+        fit_args=tuple(definition["fit_args"]),
+    )  # fmt: skip
+    with pytest.raises(DaggerError, match="holds 2 rounds after round 0; --rounds 1 would"):
+        run_dagger(fewer, out, workers=1, log=lambda line: None)
 
 
 def _dagger_cli(*args: str) -> subprocess.CompletedProcess:
