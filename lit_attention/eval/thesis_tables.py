@@ -88,24 +88,32 @@ FRACTIONS = (0.8, 0.4, 0.2, 0.15, 0.1, 0.05)
 FRACTION_COLUMNS = tuple(
     Column(f"{round(100 * f)}%", "scene1", train_fraction=f) for f in FRACTIONS
 )
+# Thesis table 5.1, its rows in its order: 80, 40, 20, 15, 10 and 5% of the data.
+TABLE_5_1_ROWS = (
+    ("relative_baseline", "Relative baseline", (98.33, 98.67, 65.33, 43.33, 16.33, 2.33)),
+    ("full_128x96", "Full image 128x96", (37.0, 22.0, 16.33, 7.33, 4.33, 0.33)),
+    ("full_128x96_coord", "Full image + Coord 128x96", (34.0, 22.67, 15.67, 4.67, 4.67, 0.33)),
+    ("full_64x48", "Full image 64x48", (31.0, 16.0, 10.67, 4.33, 2.33, 0.0)),
+    ("full_64x48_coord", "Full image + Coord 64x48", (31.33, 19.0, 13.67, 5.33, 1.67, 0.0)),
+    ("attention_v1_64x48", "Attention V1 64x48", (71.0, 35.0, 10.67, 4.67, 2.67, 1.67)),
+    ("attention_v2_64x48", "Attention V2 64x48", (69.0, 56.0, 31.33, 17.33, 8.33, 4.33)),
+    ("attention_coord_64x48", "Attention Coord 64x48", (81.33, 60.67, 45.0, 25.0, 14.33, 3.67)),
+    ("attention_tile_64x48", "Attention Tile 64x48", (75.0, 57.33, 31.33, 18.0, 11.67, 4.67)),
+    ("full_32x24", "Full image 32x24", (22.67, 15.0, 7.67, 2.33, 2.67, 0.33)),
+    ("full_32x24_coord", "Full image + Coord 32x24", (24.67, 15.33, 6.67, 2.33, 1.0, 0.0)),
+    ("attention_v1_32x24", "Attention V1 32x24", (82.0, 57.67, 12.0, 9.0, 1.0, 1.33)),
+    ("attention_v2_32x24", "Attention V2 32x24", (87.0, 68.0, 34.33, 27.0, 9.33, 3.33)),
+    ("attention_coord_32x24", "Attention Coord 32x24", (89.0, 66.0, 45.0, 20.67, 13.33, 4.0)),
+    ("attention_tile_32x24", "Attention Tile 32x24", (84.33, 62.67, 44.0, 24.0, 13.0, 4.67)),
+)
 TABLE_5_1 = TableSpec(
     "5.1",
     "Table 5.1: success rate (%) on Scene 1 by the fraction of the data trained on",
     FRACTION_COLUMNS,
-    (
-        Row("relative_baseline", "Relative baseline", (98.33, 98.67, 65.33, 43.33, 16.33, 2.33)),
-        Row("full_128x96", "Full image 128x96", (37.0, 22.0, 16.33, 7.33, 4.33, 0.33)),
-        Row(
-            "attention_coord_64x48",
-            "Attention Coord 64x48",
-            (81.33, 60.67, 45.0, 25.0, 14.33, 3.67),
-        ),  # fmt: skip
-        Row(
-            "attention_coord_32x24", "Attention Coord 32x24", (89.0, 66.0, 45.0, 20.67, 13.33, 4.0)
-        ),  # fmt: skip
-    ),
+    tuple(Row(model, label, thesis) for model, label, thesis in TABLE_5_1_ROWS),
     "full_128x96",
 )
+_COORD_32X24 = next(row for row in TABLE_5_1.rows if row.model == "attention_coord_32x24")
 
 TABLE_5_2 = TableSpec(
     "5.2",
@@ -113,7 +121,7 @@ TABLE_5_2 = TableSpec(
     "by the fraction of the data trained on",
     FRACTION_COLUMNS,
     (
-        Row("attention_coord_32x24", "Attention Coord 32x24 (table 5.1)", TABLE_5_1.rows[3].thesis),
+        Row("attention_coord_32x24", "Attention Coord 32x24 (table 5.1)", _COORD_32X24.thesis),
         Row("attention_pe1_32x24", "PE L = 1", (81.0, 48.67, 23.0, 8.67, 7.33, 0.67)),
         Row("attention_pe2_32x24", "PE L = 2", (70.67, 34.0, 14.0, 5.33, 2.67, 0.67)),
         Row("attention_pe5_32x24", "PE L = 5", (48.67, 21.0, 5.0, 2.67, 3.33, 0.33)),
