@@ -237,7 +237,9 @@ def test_the_headline_table_goes_between_the_readmes_markers(tmp_path):
     assert text.endswith("<!-- /report: headline -->\nend\n")
     row = next(line for line in text.splitlines() if "Scene 1, DART 0.4 demonstrations" in line)
     assert "| 62.5 (75, 50) | 5/8 [31, 86] | - |" in row
-    assert "Full image 128x96, Scene 1, DART 0.4 | - | - | - |" in text  # not run
+    assert "| Full image 128x96, Scene 1, DART 0.4 |" not in text  # not run: no row, named
+    (unfilled,) = [line for line in text.splitlines() if line.startswith("No record yet")]
+    assert "Full image 128x96, Scene 1, DART 0.4 ([drift correction](" in unfilled
     headline = (tmp_path / "docs" / "results" / "headline.md").read_text()
     assert "| 62.5 (75, 50) |" in headline
 

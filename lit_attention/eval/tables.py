@@ -119,18 +119,26 @@ def protocols(records: list[Record]) -> list[Protocol]:
 def render_headline(records: list[Record], base: Path = PROJECT_ROOT) -> str:
     """The headline table: per :data:`HEADLINE` row, the mean success over seeds with each
     seed's, the pooled episodes with their Wilson interval, the thesis's figure and the page
-    that discusses it (linked relative to ``base``, the folder the table is read from)."""
+    that discusses it (linked relative to ``base``, the folder the table is read from); the
+    rows no record fills are named below it, never filled."""
     lines = [
         "| what | success (%): mean (per seed) | pooled, Wilson 95% | thesis | page |",
         "|---|---|---|---|---|",
     ]
+    unfilled = []
     for item in HEADLINE:
         row = Row(item.model, item.label, ())
         runs = cell_records(records, row, item.column, item.protocol)
         link = os.path.relpath(PROJECT_ROOT / item.page, base.resolve())
         page = f"[{Path(item.page).stem.replace('_', ' ')}]({link})"
+        if not runs:
+            unfilled.append(f"{item.label} ({page})")
+            continue
         lines.append(f"| {item.label} | {_seeds_cell(runs)} | {_pooled_cell(runs)} | "
                      f"{_thesis_cell(item.thesis)} | {page} |")  # fmt: skip
+    if unfilled:
+        lines += ["", "No record yet (not run, or run before records were kept and since lost: "
+                  "the page says what was measured): " + "; ".join(unfilled) + "."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
