@@ -82,11 +82,11 @@ def paired_lines(spec: TableSpec, records: list[Record], protocol: Protocol) -> 
                 and len(run.outcomes) == len(baseline[run.seed].outcomes)
             ]
             if pairs:
-                lines.append(_paired_line(row, reference, column, pairs, reference.label))
+                lines.append(_paired_line(row, column, pairs, reference.label))
     return lines
 
 
-def _paired_line(row: Row, reference: Row, column: Column, pairs, against: str) -> str:
+def _paired_line(row: Row, column: Column, pairs, against: str) -> str:
     first = [o for run, _ in pairs for o in run.outcomes]
     second = [o for _, base in pairs for o in base.outcomes]
     margin = 100 * (np.mean(first) - np.mean(second))
@@ -114,12 +114,11 @@ def retest_lines(
                 if run.path.parent in before and _same_starts(run, before[run.path.parent])
             ]
             if pairs:
-                lines.append(_paired_line(row, row, column, pairs, against))
+                lines.append(_paired_line(row, column, pairs, against))
     return lines
 
 
 def _same_starts(first: Record, second: Record) -> bool:
     """Whether two tests rolled out from the same starts (whatever their distractors)."""
-    return first.trajectories.split("|")[:3] == second.trajectories.split("|")[:3] and len(
-        first.outcomes
-    ) == len(second.outcomes)
+    starts = first.trajectories.split("|")[:3] == second.trajectories.split("|")[:3]
+    return starts and len(first.outcomes) == len(second.outcomes)
