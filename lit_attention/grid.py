@@ -117,7 +117,7 @@ def _check_config(experiment: Experiment, extra: Sequence[str], settings: Sequen
 
     args = [*experiment.config_args(), *extra]
     try:
-        root = Path(getattr(check_fit(args), "root", ""))
+        root = check_fit(args).root
         if (root / "manifest.json").is_file():  # else the first fit generates it
             dataset = open_dataset(root, verify=False)
             for setting in settings:

@@ -9,9 +9,14 @@ import numpy as np
 from lit_attention.eval.records import MISSING as NO_ARGUMENT
 from lit_attention.eval.records import Record
 from lit_attention.eval.report import mcnemar_p
-from lit_attention.eval.table_spec import GIVEN, ROLLOUT_SELECTED, Column, Row, TableSpec
-
-Protocol = tuple[str, float, str, int, str]  # a Record's training_protocol
+from lit_attention.eval.table_spec import (
+    GIVEN,
+    ROLLOUT_SELECTED,
+    Column,
+    Protocol,
+    Row,
+    TableSpec,
+)
 
 
 def _measures(record: Record, metric: str | None) -> bool:

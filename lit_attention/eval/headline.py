@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lit_attention.eval.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column
+from lit_attention.eval.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column, Protocol
 from lit_attention.sim.textures import TEXTURES
 
 DART_04 = ("bc", 0.4, "fixed", 1, TEXTURES[0])
@@ -22,7 +22,7 @@ class Headline:
     label: str
     model: str
     column: Column
-    protocol: tuple[str, float, str, int, str]  # a Record's training_protocol
+    protocol: Protocol
     thesis: float | None
     page: str  # the documentation page that discusses it (from the repository's root)
 

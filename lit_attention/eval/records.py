@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 from lit_attention.checkpoints import init_kwargs, read_checkpoint
-from lit_attention.eval.table_spec import ROLLOUT_SELECTED
+from lit_attention.eval.table_spec import ROLLOUT_SELECTED, Protocol
 from lit_attention.eval.tested import condition_of, episodes_key
 from lit_attention.sim.textures import TEXTURES
 
@@ -72,7 +72,7 @@ class Record:
         return value
 
     @property
-    def training_protocol(self) -> tuple[str, float, str, int, str]:
+    def training_protocol(self) -> Protocol:
         """How its training data came: fit or DAgger variant, DART noise, target placement,
         render supersampling, textures."""
         return (self.protocol, self.expert_noise, self.target_placement, self.supersample,

@@ -75,5 +75,9 @@ class TableSpec:
     retest_of: str | None = None  # the table whose runs this one tests the other way (9.2: 9.1)
 
 
+Protocol = tuple[str, float, str, int, str]
+"""How a run's training data came (``Record.training_protocol``): fit or DAgger variant, DART
+noise, target placement, render supersampling, textures."""
+
 # behavioural cloning on the thesis's demonstrations, the target fixed, textures as by default
-THESIS_PROTOCOL = ("bc", 0.0, "fixed", 1, TEXTURES[0])
+THESIS_PROTOCOL: Protocol = ("bc", 0.0, "fixed", 1, TEXTURES[0])

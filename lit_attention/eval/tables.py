@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
-from lit_attention.eval.cells import Protocol, cell_records, paired_lines, retest_lines
+from lit_attention.eval.cells import cell_records, paired_lines, retest_lines
 from lit_attention.eval.costs import render_costs
 from lit_attention.eval.headline import HEADLINE
 from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
@@ -30,6 +30,7 @@ from lit_attention.eval.records import Record
 from lit_attention.eval.report import wilson_interval
 from lit_attention.eval.table_spec import (
     THESIS_PROTOCOL,
+    Protocol,
     Row,
     TableSpec,
 )
