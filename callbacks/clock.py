@@ -3,6 +3,10 @@
 A resumed fit counts on from its checkpoint's time, so the figure covers the training up to
 that checkpoint whatever interruptions it had. The evaluation writes the evaluated (best)
 checkpoint's into ``result.json`` (``training_seconds``), for the report's table 9.6.
+
+It also keeps what the fit computed on and in which precision (``device``, ``precision``):
+the same seed and command need not give the same weights on another CPU or in another
+precision, so a record says where it came from. A fit resumed elsewhere names both.
 """
 
 from __future__ import annotations
@@ -12,7 +16,11 @@ from typing import Any
 
 import lightning as L
 
+from lit_attention.precision import compute_device
+
 STATE_KEY = "seconds"
+DEVICE_KEY = "device"
+PRECISION_KEY = "precision"
 
 
 class FitClock(L.Callback):
@@ -21,9 +29,13 @@ class FitClock(L.Callback):
     def __init__(self) -> None:
         self.seconds = 0.0
         self._mark: float | None = None
+        self.device: str | None = None  # as restored from a checkpoint, else this fit's
+        self.precision: str | None = None
 
     def on_fit_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
         self._mark = time.perf_counter()
+        self.device = _joined(self.device, compute_device(trainer.accelerator))
+        self.precision = _joined(self.precision, str(trainer.precision))
 
     def total(self) -> float:
         """The seconds trained so far, this process's and any resumed-from checkpoint's."""
@@ -31,8 +43,15 @@ class FitClock(L.Callback):
         return self.seconds + running
 
     def state_dict(self) -> dict[str, Any]:
-        return {STATE_KEY: self.total()}
+        return {STATE_KEY: self.total(), DEVICE_KEY: self.device, PRECISION_KEY: self.precision}
 
     def load_state_dict(self, state_dict: dict[str, Any]) -> None:
         self.seconds = float(state_dict.get(STATE_KEY, 0.0))
+        self.device = state_dict.get(DEVICE_KEY)
+        self.precision = state_dict.get(PRECISION_KEY)
         self._mark = time.perf_counter()  # the time before the restore belongs to no fit
+
+
+def _joined(before: str | None, now: str) -> str:
+    """``now``, after what a resumed-from checkpoint recorded where that was another."""
+    return now if before in (None, now) else f"{before}, then {now}"

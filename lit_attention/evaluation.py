@@ -10,6 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
+from callbacks.clock import DEVICE_KEY, PRECISION_KEY
 from callbacks.clock import STATE_KEY as CLOCK_KEY
 from callbacks.clock import FitClock
 from lit_attention import keys
@@ -145,6 +146,8 @@ def _training(
         "train_fraction": hparams.get("train_fraction"),
         "generator": dataset.manifest["generator"],
         "kept_on": None if ckpt is None else kept_on(checkpoint, ckpt),
+        "device": _fit_clock(checkpoint).get(DEVICE_KEY),  # None: trained before it was kept
+        "precision": _fit_clock(checkpoint).get(PRECISION_KEY),
     }
 
 
@@ -183,12 +186,17 @@ def _inference_ms(policy, dataset: Dataset, calls: int = INFERENCE_CALLS) -> flo
     return 1000 * float(np.median(times))
 
 
+def _fit_clock(checkpoint: dict) -> dict:
+    """The checkpoint's fit clock state (empty for a checkpoint written without one)."""
+    state = checkpoint.get("callbacks", {})
+    return next((v for k, v in state.items() if k.split("{")[0] == FitClock.__qualname__), {})
+
+
 def _training_seconds(checkpoint: dict) -> float | None:
     """How long the run had trained when it wrote this checkpoint (its fit clock); ``None``
     for a checkpoint written without one."""
-    state = checkpoint.get("callbacks", {})
-    clock = next((v for k, v in state.items() if k.split("{")[0] == FitClock.__qualname__), None)
-    return None if clock is None else float(clock[CLOCK_KEY])
+    clock = _fit_clock(checkpoint)
+    return float(clock[CLOCK_KEY]) if CLOCK_KEY in clock else None
 
 
 def write_films(policy, task, episodes: Sequence, out: Path) -> None:

@@ -21,11 +21,15 @@ _X86_BF16_FLAGS = ("amx_bf16", "avx512_bf16")  # /proc/cpuinfo "flags"
 _ARM_BF16_FLAG = "bf16"  # /proc/cpuinfo "Features" (Armv8.6 BF16 extension)
 
 
-def _cpuinfo_flags() -> set[str]:
+def _cpuinfo_text() -> str:
     try:
-        text = Path("/proc/cpuinfo").read_text()
+        return Path("/proc/cpuinfo").read_text()
     except OSError:
-        return set()
+        return ""
+
+
+def _cpuinfo_flags() -> set[str]:
+    text = _cpuinfo_text()
     flags: set[str] = set()
     for line in text.splitlines():
         name, _, value = line.partition(":")
@@ -48,6 +52,26 @@ def native_bf16_features() -> tuple[str, ...]:
         probes = {"amx_bf16": "_is_amx_tile_supported", "avx512_bf16": "_is_avx512_bf16_supported"}
         found = [flag for flag, name in probes.items() if getattr(torch.cpu, name, _no)()]
     return tuple(found)
+
+
+def _cpu_model() -> str:
+    for line in _cpuinfo_text().splitlines():
+        name, _, value = line.partition(":")
+        if name.strip().lower() in ("model name", "hardware") and value.strip():
+            return value.strip()
+    import platform
+
+    return platform.processor() or platform.machine() or "unknown CPU"
+
+
+def compute_device(accelerator: object = "auto") -> str:
+    """What a fit computes on, for its records: the GPU's name, or the CPU's model and its
+    native bf16 features (two CPUs of one name may differ in them, and bf16 results with
+    them)."""
+    if not runs_on_cpu(accelerator) and torch.cuda.is_available():
+        return torch.cuda.get_device_name()
+    features = native_bf16_features()
+    return f"{_cpu_model()} ({', '.join(features) if features else 'no native bf16'})"
 
 
 def runs_on_cpu(accelerator: object) -> bool:

@@ -60,6 +60,8 @@ class Record:
     model_class: str | None = None  # the configured class_path
     supersample: int = 1  # the training images' render oversampling (`generate --supersample`)
     textures: str = TEXTURES[0]  # how the training scene was textured (`generate --textures`)
+    device: str | None = None  # what the fit computed on (None: trained before it was kept)
+    precision: str | None = None  # the fit's Lightning precision (None: likewise)
 
     def hyperparameter(self, name: str) -> object:
         """A model argument of the run, ``MISSING`` where it has none; a dotted name reaches
@@ -145,6 +147,8 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         model_class=run.get("model_class"),
         supersample=int(generator.get("supersample", 1)),
         textures=generator.get("textures", TEXTURES[0]),
+        device=training.get("device"),
+        precision=training.get("precision"),
     )
 
 
