@@ -10,9 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
-from callbacks.clock import DEVICE_KEY, PRECISION_KEY
+from callbacks.clock import DEVICE_KEY, PRECISION_KEY, FitClock
 from callbacks.clock import STATE_KEY as CLOCK_KEY
-from callbacks.clock import FitClock
 from lit_attention import keys
 from lit_attention.checkpoints import SUMMARY_KEY, read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
