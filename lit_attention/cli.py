@@ -136,54 +136,53 @@ def build_parser() -> argparse.ArgumentParser:
     rep = subcommands.add_parser(
         "reproduce", help="train configs over several seeds and tabulate mean +/- std"
     )
-    rep.add_argument("--config", action="append", required=True, help="a config (repeatable)")
-    rep.add_argument(
-        "--override", action="append",
-        help="an override config applied after each config, one grid row each (repeatable)",
-    )  # fmt: skip
+    rep.add_argument("--config", action="append", help="a config (repeatable)")
+    rep.add_argument("--plan", help="a plan file (configs/plans/thesis.yaml) instead of "
+                     "--config: train and test only the cells the records lack, then render "
+                     "docs/results")  # fmt: skip
+    rep.add_argument("--only", action="append", metavar="TABLE",
+                     help="with --plan: one table's cells (repeatable)")  # fmt: skip
+    rep.add_argument("--jobs", type=int, default=1,
+                     help="with --plan: cells run at once on this machine (default 1)")  # fmt: skip
+    rep.add_argument("--records", default="docs/records.jsonl",
+                     help="with --plan: the record store it reads and appends to (tables: "
+                     "results/ beside it)")  # fmt: skip
+    rep.add_argument("--dry-run", action="store_true",
+                     help="with --plan: list the missing cells and their cost only")  # fmt: skip
+    rep.add_argument("--override", action="append",
+                     help="an override config applied after each config, one grid row each "
+                     "(repeatable)")  # fmt: skip
     rep.add_argument("--seeds", type=seed, nargs="+", default=[0, 1, 2], help="training seeds")
-    rep.add_argument(
-        "--test-distractors", nargs="+", default=["dataset"],
-        help=f"evaluate every best checkpoint under each of {', '.join(TEST_DISTRACTORS)} "
-        "(dataset, the test each fit runs, is always among them)",
-    )  # fmt: skip
-    rep.add_argument("--out", default="results/scene1", help="runs and results.md go here")
-    rep.add_argument(
-        "--storage",
-        help="an Optuna RDB URL (e.g. postgresql://...): share the grid's cells with every "
-        "worker started with the same command (--out on a shared file system)",
-    )
-    rep.add_argument(
-        "--worker", action="store_true",
-        help="with --storage: work on the shared grid's cells, leave the table to the others",
-    )  # fmt: skip
-    rep.add_argument(
-        "--heartbeat", type=int, metavar="SECONDS",
-        help="with --storage: how often a worker reports alive (default: once a minute); a cell "
-        "whose worker is silent three times as long is queued again",
-    )  # fmt: skip
+    rep.add_argument("--test-distractors", nargs="+", default=["dataset"],
+                     help="evaluate every best checkpoint under each of "
+                     f"{', '.join(TEST_DISTRACTORS)} (dataset, the test each fit runs, is "
+                     "always among them)")  # fmt: skip
+    rep.add_argument("--out", help="runs and results.md go here (default: results/scene1; "
+                     "with --plan, results/plan)")  # fmt: skip
+    rep.add_argument("--storage", help="an Optuna RDB URL (e.g. postgresql://...): share the "
+                     "grid's cells with every worker started with the same command (--out on "
+                     "a shared file system)")  # fmt: skip
+    rep.add_argument("--worker", action="store_true", help="with --storage: work on the "
+                     "shared grid's cells, leave the table to the others")  # fmt: skip
+    rep.add_argument("--heartbeat", type=int, metavar="SECONDS", help="with --storage: how "
+                     "often a worker reports alive (default: once a minute); a cell whose "
+                     "worker is silent three times as long is queued again")  # fmt: skip
     rep.add_argument("extra", nargs="*", help="more `fit` arguments, after `--`")
     rep.set_defaults(func=commands.reproduce)
 
     report = subcommands.add_parser(
         "report", help="render the thesis's tables from result.json files, with statistics"
     )
-    report.add_argument(
-        "results", nargs="+",
-        help="result.json files, folders holding them, or a report's records.jsonl",
-    )  # fmt: skip
+    report.add_argument("results", nargs="+", help="result.json files, folders holding "
+                        "them, or a report's records.jsonl")  # fmt: skip
     report.add_argument("--out", default="report", help="the tables, figures and records go here")
-    report.add_argument(
-        "--table", action="append", dest="tables",
-        help=f"a table to render (repeatable; default all: {', '.join(REPORT_TABLES)})",
-    )  # fmt: skip
-    report.add_argument(
-        "--data-root", help="where the results' relative dataset paths start (default: here)"
-    )
-    report.add_argument(
-        "--readme", help="also put the headline table between this file's "
-        "'<!-- report: headline -->' and '<!-- /report: headline -->' lines (README.md)",
-    )  # fmt: skip
+    report.add_argument("--table", action="append", dest="tables", help="a table to render "
+                        f"(repeatable; default all: {', '.join(REPORT_TABLES)})")  # fmt: skip
+    report.add_argument("--data-root", help="where the results' relative dataset paths start "
+                        "(default: here)")  # fmt: skip
+    report.add_argument("--readme", help="also put the headline table between this file's "
+                        "'<!-- report: headline -->' and '<!-- /report: headline -->' lines "
+                        "(README.md)")  # fmt: skip
     report.set_defaults(func=commands.report)
 
     dg = subcommands.add_parser(

@@ -110,6 +110,15 @@ def evaluate(args: argparse.Namespace) -> int:
 def reproduce(args: argparse.Namespace) -> int:
     from lit_attention.grid import HEARTBEAT_SECONDS, run_grid
 
+    if bool(args.plan) == bool(args.config):
+        raise UsageError("reproduce takes --plan PLAN or --config FILE ... (one of them)")
+    plan_only = [("--only", args.only), ("--jobs", args.jobs != 1), ("--dry-run", args.dry_run)]
+    for flag, given in plan_only:
+        if given and not args.plan:
+            raise UsageError(f"{flag} selects cells of a plan; pass --plan PLAN")
+    if args.plan:
+        return _reproduce_plan(args)
+
     for setting in args.test_distractors:
         if setting not in TEST_DISTRACTORS:
             raise UsageError(
@@ -122,9 +131,27 @@ def reproduce(args: argparse.Namespace) -> int:
     if heartbeat < 1:
         raise UsageError(f"--heartbeat must be at least 1 second, got {heartbeat}")
     run_grid(
-        args.config, args.seeds, args.out, overrides=args.override or [None],
+        args.config, args.seeds, args.out or "results/scene1", overrides=args.override or [None],
         settings=["dataset", *[s for s in args.test_distractors if s != "dataset"]],
         extra=args.extra, storage=args.storage, worker_only=args.worker, heartbeat=heartbeat,
+    )  # fmt: skip
+    return 0
+
+
+def _reproduce_plan(args: argparse.Namespace) -> int:
+    from lit_attention.plan_run import DOCS_RECORDS, PROJECT_ROOT, run_plan
+
+    grid_only = [("--override", args.override), ("--heartbeat", args.heartbeat is not None),
+                 ("extra fit arguments", args.extra)]  # fmt: skip
+    for flag, given in grid_only:
+        if given:
+            raise UsageError(f"{flag} is for a grid of --config files; a plan names its own")
+    records = Path(args.records)
+    published = records.resolve() == DOCS_RECORDS.resolve()  # its README shows the headline
+    run_plan(
+        args.plan, args.out or "results/plan", only=args.only or (), jobs=args.jobs,
+        storage=args.storage, worker=args.worker, dry_run=args.dry_run, records_file=records,
+        docs=records.parent / "results", readme=PROJECT_ROOT / "README.md" if published else None,
     )  # fmt: skip
     return 0
 

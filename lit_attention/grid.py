@@ -89,13 +89,13 @@ def run_grid(
     for experiment in experiments:
         _check_config(experiment, extra, settings)
 
-    def run_cell(index: int) -> Path:
+    def run_cell(index: int) -> float:
         experiment, seed = cells[index]
         label = f"run {index + 1}/{len(cells)} {experiment.name} seed {seed}"
         run_dir = _train(experiment, seed, out, extra, label, log)
         for setting in settings:
             _evaluate_setting(run_dir, setting, _result_name(setting))
-        return run_dir
+        return json.loads((run_dir / RESULT).read_text())["success_rate"]
 
     if storage is None:
         for index in range(len(cells)):
@@ -155,8 +155,8 @@ def _tabulate(experiments, seeds, settings, out: Path, log) -> list[dict]:
 
 # --- a grid shared by workers through an Optuna RDB storage ---------------------------------
 def _work_shared(definition: dict, run_cell, storage_url: str, heartbeat: int, log) -> None:
-    """Take waiting cells until none waits and none runs; a cell's trial is told the run's
-    success rate."""
+    """Take waiting cells until none waits and none runs; a cell's trial is told what
+    ``run_cell`` returns (the run's success rate)."""
     import optuna
     from optuna.trial import TrialState
 
@@ -186,11 +186,11 @@ def _work_shared(definition: dict, run_cell, storage_url: str, heartbeat: int, l
         trial.set_user_attr("pid", os.getpid())
         with _beating(storage, trial._trial_id, heartbeat):
             try:
-                run_dir = run_cell(cell)
+                value = run_cell(cell)
             except Exception:
                 study.tell(trial, state=TrialState.FAIL)
                 raise
-        study.tell(trial, json.loads((run_dir / RESULT).read_text())["success_rate"])
+        study.tell(trial, value)
 
 
 def _grid_study(definition: dict, url: str, heartbeat: int):

@@ -38,7 +38,8 @@ LAYERS = (
     ("lit_attention.evaluation",),
     ("lit_attention.training",),
     ("lit_attention.study",),
-    ("lit_attention.grid", "lit_attention.sweeps", "lit_attention.dagger"),
+    ("lit_attention.grid", "lit_attention.sweeps", "lit_attention.dagger", "lit_attention.plan",
+     "lit_attention.plan_run"),
     ("lit_attention.cli", "lit_attention.commands", "lit_attention.__main__"),
 )  # fmt: skip
 """The layer order, lowest first: a module imports from its own layer or the ones below."""
