@@ -24,10 +24,12 @@ import yaml
 
 from lit_attention.eval.records import NEUTRAL_OVERRIDES, Record
 from lit_attention.eval.table_spec import ROLLOUT_SELECTED, distractor_mode
+from lit_attention.eval.tested import ON_VALIDATION
 from lit_attention.sim.textures import TEXTURES
 
 UNTESTED = "figures"  # a group's test setting for runs judged on validation figures (a DSAE)
-PLAN_TEST_SETTINGS = ("dataset", "none", "scene", "random", UNTESTED)
+VALIDATION = "validation"  # the validation episodes (seed 7, 50): what a choice is made on
+PLAN_TEST_SETTINGS = ("dataset", "none", "scene", "random", VALIDATION, UNTESTED)
 CELL_COST = "plan_cost.json"  # a finished cell's wall-clock seconds, beside its result.json
 FIT_OVERHEAD = 1.6
 """A fit's wall clock over its fit clock at the kept checkpoint (the patience epochs past it,
@@ -89,6 +91,8 @@ class Cell:
 
     def test_distractors(self, setting: str) -> str:
         """The distractor mode a test setting rolls out (``dataset``: the data's own)."""
+        if setting == VALIDATION:
+            return self.test_distractors("dataset") + ON_VALIDATION
         if setting != "dataset":
             return setting
         default = distractor_mode("disc_insertion" if self.is_disc else "scene1", False)

@@ -12,6 +12,7 @@ from lit_attention.eval.records import Record
 from lit_attention.plan import (
     CELL_COST,
     UNTESTED,
+    VALIDATION,
     Cell,
     PlanError,
     dry_run_lines,
@@ -75,7 +76,9 @@ def run_cell(cell: Cell, settings: Sequence[str], cells: Sequence[Cell], out: Pa
         experiment = Experiment(cell.config, cell.overrides[0] if cell.overrides else None)
         _train(experiment, cell.seed, out / cell.group, extra, label, log)
     for setting in settings:
-        if setting != UNTESTED:
+        if setting == VALIDATION:
+            _evaluate_on_validation(folder)
+        elif setting != UNTESTED:
             _evaluate_setting(folder, setting, _result_name(setting))
     cost = folder / CELL_COST
     if not cost.is_file():
@@ -84,6 +87,25 @@ def run_cell(cell: Cell, settings: Sequence[str], cells: Sequence[Cell], out: Pa
         atomic_write_json(cost, {"seconds": time.perf_counter() - start})
     result = json.loads((folder / "result.json").read_text())
     return float(result.get("success_rate", 0.0))
+
+
+def _evaluate_on_validation(folder: Path) -> None:
+    """The run's best checkpoint on the validation episodes (what the plan's choices between
+    runs, such as a family's DART level, are made on), once."""
+    from lit_attention.eval.episodes import VALIDATION_SEED
+    from lit_attention.eval.progress import episode_bar
+    from lit_attention.eval.relabel import VALIDATION_EPISODES
+    from lit_attention.evaluation import evaluate_checkpoint
+
+    out = folder / f"result_{VALIDATION}.json"
+    if out.is_file():
+        return
+    main = json.loads((folder / "result.json").read_text())
+    evaluate_checkpoint(
+        main["checkpoint"], data=main["data"], trajectories=VALIDATION_EPISODES,
+        test_seed=VALIDATION_SEED, out=out,
+        progress=episode_bar("validation episodes", leave=False),
+    )  # fmt: skip
 
 
 def _needed_args(cell: Cell, cells: Sequence[Cell], out: Path, log) -> list[str]:

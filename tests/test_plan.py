@@ -181,3 +181,29 @@ def test_a_plan_runs_its_missing_cells_once_and_renders_their_records(tmp_path, 
     shutil.rmtree(out)  # the records alone now hold the cell: nothing is trained again
     assert run_plan(plan, out, records_file=store, docs=docs, readme=None, log=print) == []
     assert not out.exists()
+
+
+def test_the_plans_dagger_starts_from_the_dart_level_validation_chose():
+    from lit_attention.eval.dart_choice import dart_choices
+    from lit_attention.eval.record_store import read_store
+
+    choices = dart_choices(read_store(ROOT / "docs" / "records.jsonl"))
+    for cell in load_plan(THESIS_PLAN):
+        scene = "disc_insertion" if cell.is_disc else cell.data.get("scene")
+        chosen = choices.get((scene, cell.model))
+        if cell.kind == "dagger" and chosen is not None:
+            assert cell.data.get("expert_noise") == chosen, cell.name
+
+
+def test_the_dart_choice_reads_the_validation_episodes_only():
+    from lit_attention.eval.dart_choice import dart_choices, render_dart_choice
+    from lit_attention.eval.tested import ON_VALIDATION
+
+    def run(level: float, wins: int, test: str = "scene" + ON_VALIDATION) -> Record:
+        outcomes = (True,) * wins + (False,) * (10 - wins)
+        return _record("c", 0, test, expert_noise=level, outcomes=outcomes)
+
+    records = [run(0.2, 5), run(0.4, 7), run(0.6, 7), run(0.2, 10, "scene")]  # a test: unread
+    assert dart_choices(records) == {("scene1", "c"): 0.4}  # the tie goes to the lower noise
+    assert "| scene1 | c | 50.0 (5/10 [24, 76]) | 70.0 (7/10" in render_dart_choice(records)
+    assert dart_choices(records[:2]) == {}  # not every level validated: no choice

@@ -227,14 +227,32 @@ groups:
 
   # --- our own: drift correction on Scene 1 (docs/drift_correction.md). The DART level of
   # each family is chosen on the validation episodes across 0.2 / 0.4 / 0.6.
+  # Each run is also tested on the validation episodes (seed 7, 50): report's
+  # docs/results/dart_choice.md picks each family's level from those alone, and the DAgger
+  # groups below start from the level it picks (tests/test_plan.py holds them to it).
   - &dart
     name: dart02
     tables: [drift]
     data: scene1-dart02
-    configs: [full_128x96, attention_coord_64x48, attention_coord_32x24]
+    configs: [attention_coord_32x24, attention_coord_64x48, full_128x96]
+    test: [dataset, validation]
     fit_args: *after_fit
   - {<<: *dart, name: dart04, data: scene1-dart04}
   - {<<: *dart, name: dart06, data: scene1-dart06}
+  - {<<: *dsae, name: dsae-dart02, tables: [drift], data: scene1-dart02}
+  - {<<: *dsae, name: dsae-dart04, tables: [drift], data: scene1-dart04}
+  - {<<: *dsae, name: dsae-dart06, tables: [drift], data: scene1-dart06}
+  - {<<: *keypoints, name: keypoints-dart02, tables: [drift], data: scene1-dart02, test: [dataset, validation], needs: {model.dsae_checkpoint: dsae-dart02}}
+  - {<<: *keypoints, name: keypoints-dart04, tables: [drift], data: scene1-dart04, test: [dataset, validation], needs: {model.dsae_checkpoint: dsae-dart04}}
+  - {<<: *keypoints, name: keypoints-dart06, tables: [drift], data: scene1-dart06, test: [dataset, validation], needs: {model.dsae_checkpoint: dsae-dart06}}
+  - &dart_soft
+    name: soft-context-dart02
+    tables: [drift]
+    data: scene1-dart02
+    configs: [soft_context]
+    test: [dataset, validation]
+  - {<<: *dart_soft, name: soft-context-dart04, data: scene1-dart04}
+  - {<<: *dart_soft, name: soft-context-dart06, data: scene1-dart06}
   - name: dart04-select-on-rollouts  # closed-loop checkpoint selection, on validation episodes
     tables: [drift]
     data: scene1-dart04

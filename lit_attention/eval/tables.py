@@ -24,6 +24,7 @@ import numpy as np
 from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.eval.cells import cell_records, paired_lines, retest_lines
 from lit_attention.eval.costs import render_costs
+from lit_attention.eval.dart_choice import render_dart_choice
 from lit_attention.eval.headline import HEADLINE
 from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
 from lit_attention.eval.records import Record
@@ -38,6 +39,7 @@ from lit_attention.eval.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLE_A
 from lit_attention.sim.textures import TEXTURES
 
 MISSING = "-"
+DART_CHOICE = "dart_choice.md"  # each family's DART level, chosen on validation episodes
 PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
 HEADLINE_BLOCK = ("<!-- report: headline -->", "<!-- /report: headline -->")
 """The markers of the block that ``report --readme FILE`` replaces with the headline table."""
@@ -222,6 +224,8 @@ def write_report(
     if COSTS_TABLE in keys:
         atomic_write_bytes(out / "table_9_6.md", render_costs(records).encode())
         written.append(out / "table_9_6.md")
+    atomic_write_bytes(out / DART_CHOICE, render_dart_choice(records).encode())
+    written.append(out / DART_CHOICE)
     atomic_write_bytes(out / "index.md", _index(keys, records, skipped).encode())
     write_store(out / RECORDS_FILE, records)
     written += [out / "index.md", out / RECORDS_FILE]
@@ -253,6 +257,7 @@ def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:
     lines += [f"- [{TABLES[k].title}](table_{k.replace('.', '_')}.md)" for k in keys if k in TABLES]
     if COSTS_TABLE in keys:
         lines.append("- [Table 9.6: training time, inference time and parameters](table_9_6.md)")
+    lines.append(f"- [The DART level of each family, chosen on validation]({DART_CHOICE})")
     if skipped:
         lines += ["", "Not read (no run description or training dataset found):", ""]
         lines += [f"- `{path}`" for path in skipped]

@@ -6,12 +6,16 @@ from __future__ import annotations
 
 import hashlib
 
+from lit_attention.eval.episodes import VALIDATION_SEED
 from lit_attention.sim.task import REACHING
 
 RANDOM_ADDED = "random, three more"
 """The test condition of ``--test-distractors random`` on reaching episodes that had random
 distractors already: three more random ones, six in all (in no thesis table)."""
 FRESH = "|fresh"  # in a test's key: the dataset's own condition, its distractors drawn anew
+ON_VALIDATION = ", validation episodes"
+"""Marks the condition of a test on the validation episodes' seed (``evaluate --test-seed 7``:
+what a choice between runs is made on), so that it never fills a test cell."""
 
 
 def condition_of(result: dict, tested: dict, trained: dict) -> tuple[str, str]:
@@ -26,6 +30,8 @@ def condition_of(result: dict, tested: dict, trained: dict) -> tuple[str, str]:
     fresh = FRESH if setting in ("scene", "random") and condition == own else ""
     if tested["scene"] != trained["scene"]:
         condition += f" on {tested['scene']}"
+    if result.get("test_seed") == VALIDATION_SEED:
+        condition += ON_VALIDATION
     steps = result.get("steps")
     if steps is not None and steps != (result.get("tested_on") or {}).get("episode_steps", steps):
         condition += f", {steps} steps"
