@@ -213,7 +213,8 @@ def _group_cells(path, index, group, datasets, configs_dir, names) -> list[Cell]
 
 
 def select(cells: Sequence[Cell], only: Sequence[str] = ()) -> list[Cell]:
-    """The cells of the tables named (all with none), and the cells they need trained first."""
+    """The cells of the tables named (all with none), those of the first named first, and the
+    cells they need trained before them."""
     if not only:
         return list(cells)
     known = {table for cell in cells for table in cell.tables}
@@ -223,7 +224,12 @@ def select(cells: Sequence[Cell], only: Sequence[str] = ()) -> list[Cell]:
                         f"{', '.join(sorted(known))}")  # fmt: skip
     chosen = [c for c in cells if set(c.tables) & set(only)]
     needed = {g for c in chosen for g in c.needs.values()}
-    return [c for c in cells if c in chosen or c.group in needed]
+    kept = [c for c in cells if c in chosen or c.group in needed]
+
+    def rank(cell: Cell) -> int:  # the tables in the order named; a need before its user
+        return min((only.index(t) for t in cell.tables if t in only), default=-1)
+
+    return sorted(kept, key=lambda c: -1 if c.group in needed else rank(c))
 
 
 # --- which cells the records hold -----------------------------------------------------------

@@ -207,3 +207,14 @@ def test_the_dart_choice_reads_the_validation_episodes_only():
     assert dart_choices(records) == {("scene1", "c"): 0.4}  # the tie goes to the lower noise
     assert "| scene1 | c | 50.0 (5/10 [24, 76]) | 70.0 (7/10" in render_dart_choice(records)
     assert dart_choices(records[:2]) == {}  # not every level validated: no choice
+
+
+def test_only_runs_the_named_tables_in_their_order(tmp_path):
+    groups = [
+        {"name": "a", "tables": ["5.1"], "data": "s1", "seeds": [0], "configs": ["full_128x96"]},
+        {"name": "b", "tables": ["9.5"], "data": "s1", "seeds": [0],
+         "configs": ["attention_coord_32x24"], "needs": {"model.x": "c"}},
+        {"name": "c", "tables": ["6.1"], "data": "s1", "seeds": [0], "configs": ["full_128x96"]},
+    ]  # fmt: skip
+    cells = load_plan(_plan(tmp_path, groups))
+    assert [c.group for c in select(cells, ["9.5", "5.1"])] == ["c", "b", "a"]
