@@ -224,12 +224,16 @@ def select(cells: Sequence[Cell], only: Sequence[str] = ()) -> list[Cell]:
                         f"{', '.join(sorted(known))}")  # fmt: skip
     chosen = [c for c in cells if set(c.tables) & set(only)]
     needed = {g for c in chosen for g in c.needs.values()}
-    kept = [c for c in cells if c in chosen or c.group in needed]
-
-    def rank(cell: Cell) -> int:  # the tables in the order named; a need before its user
-        return min((only.index(t) for t in cell.tables if t in only), default=-1)
-
-    return sorted(kept, key=lambda c: -1 if c.group in needed else rank(c))
+    rank = {t: i for i, t in enumerate(only)}
+    ordered = sorted(chosen, key=lambda c: min(rank[t] for t in c.tables if t in rank))
+    providers = [c for c in cells if c.group in needed and c not in chosen]
+    result: list[Cell] = []
+    for cell in ordered:  # a needed cell just before its first user
+        for group in cell.needs.values():
+            result += [p for p in providers + ordered if p.group == group and p not in result]
+        if cell not in result:
+            result.append(cell)
+    return result
 
 
 # --- which cells the records hold -----------------------------------------------------------

@@ -218,3 +218,4 @@ def test_only_runs_the_named_tables_in_their_order(tmp_path):
     ]  # fmt: skip
     cells = load_plan(_plan(tmp_path, groups))
     assert [c.group for c in select(cells, ["9.5", "5.1"])] == ["c", "b", "a"]
+    assert [c.group for c in select(cells, ["5.1", "9.5"])] == ["a", "c", "b"]
