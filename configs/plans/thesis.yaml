@@ -231,14 +231,20 @@ groups:
   # docs/results/dart_choice.md picks each family's level from those alone, and the DAgger
   # groups below start from the level it picks (tests/test_plan.py holds them to it).
   - &dart
-    name: dart02
+    name: dart02-coord32
     tables: [drift]
     data: scene1-dart02
-    configs: [attention_coord_32x24, attention_coord_64x48, full_128x96]
+    configs: [attention_coord_32x24]
     test: [dataset, validation]
     fit_args: *after_fit
-  - {<<: *dart, name: dart04, data: scene1-dart04}
-  - {<<: *dart, name: dart06, data: scene1-dart06}
+  - {<<: *dart, name: dart04-coord32, data: scene1-dart04}
+  - {<<: *dart, name: dart06-coord32, data: scene1-dart06}
+  - {<<: *dart, name: dart02-coord64, configs: [attention_coord_64x48]}
+  - {<<: *dart, name: dart04-coord64, configs: [attention_coord_64x48], data: scene1-dart04}
+  - {<<: *dart, name: dart06-coord64, configs: [attention_coord_64x48], data: scene1-dart06}
+  - {<<: *dart, name: dart02-full, configs: [full_128x96]}
+  - {<<: *dart, name: dart04-full, configs: [full_128x96], data: scene1-dart04}
+  - {<<: *dart, name: dart06-full, configs: [full_128x96], data: scene1-dart06}
   - {<<: *dsae, name: dsae-dart02, tables: [drift], data: scene1-dart02}
   - {<<: *dsae, name: dsae-dart04, tables: [drift], data: scene1-dart04}
   - {<<: *dsae, name: dsae-dart06, tables: [drift], data: scene1-dart06}
@@ -268,7 +274,7 @@ groups:
               full_128x96+overrides/rollouts_after_fit_only]
     dagger: {rounds: 4, episodes: 40, warm_start: true}
   - {<<: *dagger, name: dagger-disc-dart04-warm, tables: [drift, disc], data: disc-none-dart04}
-  - {<<: *dart, name: disc-dart04, tables: [drift, disc], data: disc-none-dart04}
+  - {<<: *dart, name: disc-dart04, tables: [drift, disc], data: disc-none-dart04, configs: [attention_coord_32x24, attention_coord_64x48, full_128x96]}
 
   # --- our own: the target placed anew in every episode (docs/task.md)
   - name: placement-random
