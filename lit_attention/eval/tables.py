@@ -23,6 +23,7 @@ import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.eval.cells import cell_records, paired_lines, retest_lines
+from lit_attention.eval.claims import render_claims
 from lit_attention.eval.costs import render_costs
 from lit_attention.eval.dart_choice import render_dart_choice
 from lit_attention.eval.headline import HEADLINE
@@ -40,6 +41,7 @@ from lit_attention.sim.textures import TEXTURES
 
 MISSING = "-"
 DART_CHOICE = "dart_choice.md"  # each family's DART level, chosen on validation episodes
+CLAIMS = "claims.md"  # the thesis's central claims and their verdicts
 PROJECT_ROOT = Path(__file__).resolve().parents[2]  # where the headline's pages live
 HEADLINE_BLOCK = ("<!-- report: headline -->", "<!-- /report: headline -->")
 """The markers of the block that ``report --readme FILE`` replaces with the headline table."""
@@ -225,7 +227,8 @@ def write_report(
         atomic_write_bytes(out / "table_9_6.md", render_costs(records).encode())
         written.append(out / "table_9_6.md")
     atomic_write_bytes(out / DART_CHOICE, render_dart_choice(records).encode())
-    written.append(out / DART_CHOICE)
+    atomic_write_bytes(out / CLAIMS, render_claims(records).encode())
+    written += [out / DART_CHOICE, out / CLAIMS]
     atomic_write_bytes(out / "index.md", _index(keys, records, skipped).encode())
     write_store(out / RECORDS_FILE, records)
     written += [out / "index.md", out / RECORDS_FILE]
@@ -258,6 +261,7 @@ def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:
     if COSTS_TABLE in keys:
         lines.append("- [Table 9.6: training time, inference time and parameters](table_9_6.md)")
     lines.append(f"- [The DART level of each family, chosen on validation]({DART_CHOICE})")
+    lines.append(f"- [The thesis's central claims, decided from the records]({CLAIMS})")
     if skipped:
         lines += ["", "Not read (no run description or training dataset found):", ""]
         lines += [f"- `{path}`" for path in skipped]
