@@ -15,7 +15,6 @@ is trained twice), then renders ``docs/results`` anew from the records.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -332,24 +331,3 @@ def _fits(cell: Cell) -> int:
 def run_dir(out: Path, cell: Cell) -> Path:
     """Where the cell's run lives (the grid's layout: GROUP/CONFIG+OVERRIDES/seedN)."""
     return out / cell.group / cell.run_name / f"seed{cell.seed}"
-
-
-def dry_run_lines(pending: Sequence[tuple[Cell, list[str], float, str]], total: int) -> list[str]:
-    """The missing cells by table, each with its estimated cost, then the total."""
-    lines = []
-    tables = sorted({t for cell, *_ in pending for t in cell.tables}, key=_table_order)
-    for table in tables:
-        rows = [(c, s, sec, how) for c, s, sec, how in pending if table in c.tables]
-        hours = sum(sec for _, _, sec, _ in rows) / 3600
-        lines.append(f"table {table}: {len(rows)} missing cells, {hours:.1f} core-hours")
-        lines += [f"  {c.name} [{', '.join(s)}]: {sec / 60:.0f} min ({how})"
-                  for c, s, sec, how in rows]  # fmt: skip
-    seconds = sum(sec for *_, sec, _ in pending)
-    lines.append(f"{len(pending)} of {total} cells missing: {seconds / 3600:.1f} core-hours "
-                 "in all (one core a cell)")  # fmt: skip
-    return lines
-
-
-def _table_order(key: str) -> tuple:
-    parts = key.split(".")
-    return (0, *map(int, parts)) if all(p.isdigit() for p in parts) else (1, math.inf, key)

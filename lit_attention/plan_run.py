@@ -5,17 +5,18 @@ storage, and ``docs/results`` is rendered anew from every record."""
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 
 from lit_attention.eval.records import Record
+from lit_attention.grid import _grid_study
 from lit_attention.plan import (
     CELL_COST,
     UNTESTED,
     VALIDATION,
     Cell,
     PlanError,
-    dry_run_lines,
     load_plan,
     measured_costs,
     missing_cost,
@@ -198,8 +199,9 @@ def run_plan(plan: str | Path, out: str | Path, only: Sequence[str] = (), jobs: 
     if not worker:
         make_datasets(pending, log)
     if jobs > 1 and not worker:
-        _run_workers(plan, out, only, jobs, storage or f"sqlite:///{out.resolve()}/plan.db",
-                     records_file, docs, readme, log)  # fmt: skip
+        _run_workers(plan, cells, out, only, jobs,
+                     storage or f"sqlite:///{out.resolve()}/plan.db", records_file, docs,
+                     readme, log)  # fmt: skip
     else:
         _work(cells, pending, out, storage, log)
     if not worker:
@@ -228,12 +230,16 @@ def _work(cells: Sequence[Cell], pending: Sequence[tuple[Cell, list[str]]], out:
         return run_cell(cell, todo[cell], cells, out, f"cell {index + 1}/{len(cells)} "
                         f"{cell.name}", log)  # fmt: skip
 
-    definition = {"plan": [c.name for c in cells], "out": str(out)}
-    _work_shared(definition, shared_cell, storage, HEARTBEAT_SECONDS, log)
+    _work_shared(_definition(cells, out), shared_cell, storage, HEARTBEAT_SECONDS, log)
 
 
-def _run_workers(plan, out: Path, only, jobs: int, storage: str, records_file: Path,
-                 docs: Path, readme: Path | None, log) -> None:  # fmt: skip
+def _definition(cells: Sequence[Cell], out: Path) -> dict:
+    """What names a plan's shared study: its selected cells and where they run."""
+    return {"cells": [c.name for c in cells], "out": str(out), "plan": True}
+
+
+def _run_workers(plan, cells: Sequence[Cell], out: Path, only, jobs: int, storage: str,
+                 records_file: Path, docs: Path, readme: Path | None, log) -> None:  # fmt: skip
     """``jobs`` worker processes on this machine, each with its share of the cores; the
     report is rendered anew whenever a cell finishes."""
     import os
@@ -247,6 +253,11 @@ def _run_workers(plan, out: Path, only, jobs: int, storage: str, records_file: P
     command += [arg for table in only for arg in ("--only", table)]
     threads = str(max(1, (os.cpu_count() or 1) // jobs))
     env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+    from lit_attention.grid import HEARTBEAT_SECONDS
+
+    # The study (and a SQLite file's tables) made once here: two workers making them at once
+    # would collide.
+    _grid_study(_definition(cells, out), storage, HEARTBEAT_SECONDS)
     workers = [subprocess.Popen(command, env=env) for _ in range(jobs)]
     finished = _finished(out)
     try:
@@ -269,3 +280,24 @@ def _run_workers(plan, out: Path, only, jobs: int, storage: str, records_file: P
 
 def _finished(out: Path) -> int:
     return sum(1 for _ in out.rglob(CELL_COST))
+
+
+def dry_run_lines(pending: Sequence[tuple[Cell, list[str], float, str]], total: int) -> list[str]:
+    """The missing cells by table, each with its estimated cost, then the total."""
+    lines = []
+    tables = sorted({t for cell, *_ in pending for t in cell.tables}, key=_table_order)
+    for table in tables:
+        rows = [(c, s, sec, how) for c, s, sec, how in pending if table in c.tables]
+        hours = sum(sec for _, _, sec, _ in rows) / 3600
+        lines.append(f"table {table}: {len(rows)} missing cells, {hours:.1f} core-hours")
+        lines += [f"  {c.name} [{', '.join(s)}]: {sec / 60:.0f} min ({how})"
+                  for c, s, sec, how in rows]  # fmt: skip
+    seconds = sum(sec for *_, sec, _ in pending)
+    lines.append(f"{len(pending)} of {total} cells missing: {seconds / 3600:.1f} core-hours "
+                 "in all (one core a cell)")  # fmt: skip
+    return lines
+
+
+def _table_order(key: str) -> tuple:
+    parts = key.split(".")
+    return (0, *map(int, parts)) if all(p.isdigit() for p in parts) else (1, math.inf, key)

@@ -219,3 +219,19 @@ def test_only_runs_the_named_tables_in_their_order(tmp_path):
     cells = load_plan(_plan(tmp_path, groups))
     assert [c.group for c in select(cells, ["9.5", "5.1"])] == ["c", "b", "a"]
     assert [c.group for c in select(cells, ["5.1", "9.5"])] == ["a", "c", "b"]
+
+
+def test_workers_sharing_a_plan_run_each_missing_cell_once(tmp_path, monkeypatch):
+    import lit_attention.plan_run as plan_run
+
+    groups = [{"name": "g", "tables": ["9.1"], "data": "s1", "seeds": [0, 1, 2],
+               "configs": ["attention_coord_32x24"]}]  # fmt: skip
+    cells = load_plan(_plan(tmp_path, groups))
+    ran: list[str] = []
+    monkeypatch.setattr(plan_run, "run_cell", lambda cell, *_: ran.append(cell.name) or 0.5)
+    storage = f"sqlite:///{tmp_path}/plan.db"
+    pending = [(cells[0], ["dataset"]), (cells[2], ["dataset"])]  # seed 1: held
+    plan_run._grid_study(plan_run._definition(cells, tmp_path), storage, 60)  # as the parent
+    plan_run._work(cells, pending, tmp_path, storage, log=lambda _: None)
+    plan_run._work(cells, pending, tmp_path, storage, log=lambda _: None)  # a second worker
+    assert ran == ["g/attention_coord_32x24 seed 0", "g/attention_coord_32x24 seed 2"]
