@@ -54,3 +54,18 @@ def test_the_page_has_every_claim_under_both_protocols():
     assert " | holds | +40.0 points over 100 paired episodes" in rows[1]
     assert rows[1].endswith("| not measured | no paired runs of both cells |")  # no DAgger runs
     assert "fragile to unseen distractors" in page and "RL cropping agent" in page
+
+
+def test_a_smoke_run_fills_no_cell():
+    from dataclasses import replace
+
+    from lit_attention.eval.cells import cell_records
+    from lit_attention.eval.thesis_tables import TABLES
+
+    spec = TABLES["9.1"]
+    row = next(r for r in spec.rows if r.model == "full_128x96")
+    run = _run("full_128x96", 50)
+    assert cell_records([run], row, spec.columns[0], THESIS_PROTOCOL) == [run]
+    for smoke in (replace(run, demos=10), replace(run, max_epochs=1)):
+        assert smoke.reduced and cell_records([smoke], row, spec.columns[0], THESIS_PROTOCOL) == []
+    assert not replace(run, demos=150, max_epochs=250).reduced

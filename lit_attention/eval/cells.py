@@ -51,11 +51,13 @@ def cell_records(
     records: list[Record], row: Row, column: Column, protocol: Protocol, metric: str | None = None
 ) -> list[Record]:
     """The runs of one cell, one per seed (the first file of a seed: ``result.json`` before
-    ``result_none.json`` when both tested the same way)."""
+    ``result_none.json`` when both tested the same way); a smoke run (``Record.reduced``)
+    fills none."""
     chosen: dict[int | None, Record] = {}
     for record in records:
         if (
-            _of_row(record, row)
+            not record.reduced
+            and _of_row(record, row)
             and _measures(record, metric)
             and _given(record, row)
             and record.scene == column.scene

@@ -31,6 +31,8 @@ NEUTRAL_OVERRIDES = ("rollouts_after_fit_only", "select_on_rollouts")
 checkpoint is kept (a closed-loop kept one goes to its model's own row), not the model."""
 
 
+FEWEST_EPOCHS = 100  # a fit capped below is a shortened one (the configs cap at 150-300)
+
 MISSING = object()
 """What :meth:`Record.hyperparameter` returns for an argument the run was not given."""
 
@@ -62,6 +64,18 @@ class Record:
     textures: str = TEXTURES[0]  # how the training scene was textured (`generate --textures`)
     device: str | None = None  # what the fit computed on (None: trained before it was kept)
     precision: str | None = None  # the fit's Lightning precision (None: likewise)
+    demos: int | None = None  # the training dataset's demonstrations (None: not recorded)
+    max_epochs: int | None = None  # the fit's epoch cap (None: not recorded)
+
+    @property
+    def reduced(self) -> bool:
+        """A smoke run: trained on fewer demonstrations than its task's datasets have or
+        capped below :data:`FEWEST_EPOCHS`; it fills no table's cell (``index.md`` lists it)."""
+        from lit_attention.data.config import default_demos
+
+        kind = "disc-insertion" if self.scene == "disc_insertion" else "reaching"
+        few = self.demos is not None and self.demos < default_demos(kind)
+        return few or (self.max_epochs is not None and self.max_epochs < FEWEST_EPOCHS)
 
     def hyperparameter(self, name: str) -> object:
         """A model argument of the run, ``MISSING`` where it has none; a dotted name reaches
@@ -149,6 +163,8 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         textures=generator.get("textures", TEXTURES[0]),
         device=training.get("device"),
         precision=training.get("precision"),
+        demos=generator.get("demos"),
+        max_epochs=run.get("max_epochs"),
     )
 
 
@@ -196,6 +212,7 @@ def _run_description(path: Path, result: dict) -> dict | None:
         model = str(name)  # an override of the model's own: a row of its own, in no table
     return {
         "model": model,
+        "max_epochs": (config.get("trainer") or {}).get("max_epochs"),
         "kept_on_rollouts": _kept_on_rollouts(config) or model.endswith(ROLLOUT_SELECTED),
         "seed": config.get("seed_everything"),
         "protocol": "bc",

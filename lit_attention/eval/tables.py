@@ -142,8 +142,9 @@ def render_headline(records: list[Record], base: Path = PROJECT_ROOT) -> str:
         lines.append(f"| {item.label} | {_seeds_cell(runs)} | {_pooled_cell(runs)} | "
                      f"{_thesis_cell(item.thesis)} | {page} |")  # fmt: skip
     if unfilled:
-        lines += ["", "No record yet (not run, or run before records were kept and since lost: "
-                  "the page says what was measured): " + "; ".join(unfilled) + "."]  # fmt: skip
+        lines += ["", "No record yet (cells of the reproduction plan: `lit-attention reproduce "
+                  "--plan configs/plans/thesis.yaml --dry-run` lists what is missing): "
+                  + "; ".join(unfilled) + "."]  # fmt: skip
     return "\n".join(lines) + "\n"
 
 
