@@ -252,7 +252,12 @@ def _run_workers(plan, cells: Sequence[Cell], out: Path, only, jobs: int, storag
                "--out", str(out), "--storage", storage, "--worker"]  # fmt: skip
     command += [arg for table in only for arg in ("--only", table)]
     threads = str(max(1, (os.cpu_count() or 1) // jobs))
-    env = {**os.environ, "OMP_NUM_THREADS": threads, "MKL_NUM_THREADS": threads}
+    env = {
+        **os.environ,
+        "OMP_NUM_THREADS": threads,
+        "MKL_NUM_THREADS": threads,
+        "PYTHONUNBUFFERED": "1",
+    }  # fmt: skip  (each worker's lines as they come)
     from lit_attention.grid import HEARTBEAT_SECONDS
 
     # The study (and a SQLite file's tables) made once here: two workers making them at once
