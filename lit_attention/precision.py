@@ -65,13 +65,14 @@ def _cpu_model() -> str:
 
 
 def compute_device(accelerator: object = "auto") -> str:
-    """What a fit computes on, for its records: the GPU's name, or the CPU's model and its
-    native bf16 features (two CPUs of one name may differ in them, and bf16 results with
-    them)."""
+    """What a fit computes on, for its records: the GPU's name, or the CPU's model, its
+    native bf16 features (two CPUs of one name may differ in them) and torch's thread count:
+    the same seed gives the same weights only with the same threads (a convolution's sums
+    are split by thread), in fp32 and bf16 alike."""
     if not runs_on_cpu(accelerator) and torch.cuda.is_available():
         return torch.cuda.get_device_name()
-    features = native_bf16_features()
-    return f"{_cpu_model()} ({', '.join(features) if features else 'no native bf16'})"
+    features = ", ".join(native_bf16_features()) or "no native bf16"
+    return f"{_cpu_model()} ({features}), {torch.get_num_threads()} threads"
 
 
 def runs_on_cpu(accelerator: object) -> bool:

@@ -141,3 +141,9 @@ def test_cli_applies_the_policy_unless_precision_is_given(
     assert f"precision {expected}" in caplog.text  # the one line stating the choice
     given = cli_main([*args, "--trainer.precision", "64-true"], run=False)
     assert given.trainer.precision == "64-true"
+
+
+def test_a_fit_names_its_cpu_bf16_features_and_threads():
+    device = precision.compute_device("cpu")
+    assert device.endswith(f", {torch.get_num_threads()} threads")
+    assert ("no native bf16" in device) != bool(precision.native_bf16_features())
