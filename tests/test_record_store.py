@@ -102,3 +102,15 @@ def test_a_result_read_again_from_another_folder_still_replaces_its_record(tmp_p
     write_report([tmp_path / "first" / RECORDS_FILE, Path("results")], tmp_path / "again",
                  ["9.1"], log=print)  # fmt: skip
     assert [sum(r.outcomes) for r in read_store(tmp_path / "again" / RECORDS_FILE)] == [3]
+
+
+def test_a_copied_result_is_one_evaluation_in_the_store():
+    from dataclasses import replace
+
+    from lit_attention.eval.record_store import merge_records
+    from tests.test_claims import _run
+
+    run = _run("full_128x96", 50)
+    copy = replace(run, path=run.path.with_name("result_none.json"))  # the grid's copy
+    assert merge_records([run, copy], []) == [run]
+    assert merge_records([run], [copy]) == [run]

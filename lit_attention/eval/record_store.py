@@ -101,13 +101,16 @@ def _same_file(first: Path, second: Path) -> bool:
 
 
 def merge_records(fresh: list[Record], stored: list[Record]) -> list[Record]:
-    """The fresh records, then each stored one that is neither the same evaluation as a record
-    already kept nor read from the same file as a fresh one (its path, seed, scene and test
-    episodes)."""
-    kept, contents = list(fresh), {_content(r) for r in fresh}
+    """The fresh records (each evaluation once), then each stored one that is neither the same
+    evaluation as a record already kept nor read from the same file as a fresh one (its path,
+    seed, scene and test episodes)."""
+    kept, contents = [], set()
     read_from: dict[tuple, list[Path]] = {}
-    for record in fresh:
+    for record in fresh:  # a copied result (a setting that repeats the run's own test) once
         read_from.setdefault(_source(record), []).append(record.path)
+        if _content(record) not in contents:
+            kept.append(record)
+            contents.add(_content(record))
     for record in stored:
         paths = read_from.get(_source(record), [])
         content = _content(record)
