@@ -2,7 +2,7 @@
 
 For two families (CoordConv 32x24 hard attention and the full 128x96 image), ``Trainer.fit``
 runs ``max_epochs=3`` on the DataModule at ``--data`` in the family's default precision
-(``lit_attention.precision``), once without rollouts and once with
+(``lit_attention.common.precision``), once without rollouts and once with
 ``RolloutEvaluation(every_n_epochs=1, episodes=N, workers=2, log_media=False)`` for each N in
 ``--episodes``. An epoch is timed from ``on_train_epoch_start`` to ``on_train_epoch_end``,
 which Lightning calls after the validation loop and the rollouts, so it holds training,
@@ -36,11 +36,11 @@ from budgets import EPOCH_ROLLOUT_OVERHEAD, check, exit_code, no_dataset
 
 from callbacks.rollout import RolloutEvaluation
 from datamodules.demonstrations import DemonstrationDataModule
+from lit_attention.common.precision import default_precision
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.baselines import FullImagePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.precision import default_precision
 
 EPOCHS = 3  # the first warms up (and starts the rollout pool); the later two are averaged
 WORKERS = 2  # configs/base.yaml

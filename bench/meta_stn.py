@@ -28,11 +28,11 @@ from budgets import META_STN_EPOCH, check, exit_code, no_dataset
 from datamodules.demonstrations import DemonstrationDataModule
 from datamodules.meta import MetaDataModule
 from lit_attention import keys
+from lit_attention.common.precision import default_precision
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.models.meta_stn import MetaSTNPolicy
 from lit_attention.nn.meta import adapted_parameters
-from lit_attention.precision import default_precision
 
 
 class EpochClock(L.Callback):

@@ -20,9 +20,9 @@ from budgets import TRAIN_SEQUENCE_OVERHEAD, check, exit_code, no_dataset
 from train import bare_loop, lightning_loop
 
 from datamodules.sequences import SequenceDataModule
+from lit_attention.common.precision import BF16_MIXED, default_precision
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.soft_attention import SoftAttentionPolicy
-from lit_attention.precision import BF16_MIXED, default_precision
 
 
 def main() -> int:

@@ -21,7 +21,7 @@ from pathlib import Path
 from budgets import SWEEP_TWO_WORKERS, check, exit_code, no_dataset
 
 from lit_attention.data.cache import DatasetError, open_dataset
-from lit_attention.sweeps import run_sweep
+from lit_attention.runs.sweeps import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
 CONFIG = ROOT / "configs/attention_coord_32x24.yaml"

@@ -8,7 +8,7 @@ DataModule's training split, batch 32), alternating for ``--repeats`` rounds, be
 - ``project``: a bare loop doing what the project does: ``torch.autocast`` in bfloat16 where
   the family's default precision is bf16, the network and its inputs channels-last, fused
   Adam;
-- ``lightning``: ``Trainer.fit`` with the default precision of ``lit_attention.precision``
+- ``lightning``: ``Trainer.fit`` with the default precision of ``lit_attention.common.precision``
   (its epochs timed, not the trainer's set-up).
 
 Budgets (bench/budgets.py, assigned to families in ``FAMILIES``): Lightning at least 3x the
@@ -43,11 +43,11 @@ from budgets import (
 
 from datamodules.demonstrations import DemonstrationDataModule
 from datamodules.samplers import batch_loader
+from lit_attention.common.precision import BF16_MIXED, default_precision
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.precision import BF16_MIXED, default_precision
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from lit_attention import keys
-from lit_attention.checkpoints import read_checkpoint
+from lit_attention.common.checkpoints import read_checkpoint
 from lit_attention.data.cache import open_dataset
 from lit_attention.eval.episodes import validation_episodes
 from lit_attention.eval.relabel import collect

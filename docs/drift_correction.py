@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from lit_attention.eval.report import mcnemar_p, outcomes, wilson_interval
+from lit_attention.report.statistics import mcnemar_p, outcomes, wilson_interval
 
 DAGGER_NAMES = {"attention_coord_32x24": "c32", "attention_coord_64x48": "c64",
                 "full_128x96": "full"}  # fmt: skip

@@ -24,34 +24,41 @@ FORBIDDEN = {
 
 
 LAYERS = (
-    ("lit_attention", "lit_attention.keys", "lit_attention.hashing", "lit_attention.policy",
-     "lit_attention.config_errors"),
+    ("lit_attention", "lit_attention.keys", "lit_attention.policy",
+     "lit_attention.common", "lit_attention.common.hashing", "lit_attention.common.errors"),
     ("lit_attention.sim",),
     ("lit_attention.preprocess",),
     ("lit_attention.data",),
-    ("lit_attention.checkpoints", "lit_attention.precision", "lit_attention.nn"),
+    ("lit_attention.common.checkpoints", "lit_attention.common.precision", "lit_attention.nn"),
     ("lit_attention.eval",),
+    ("lit_attention.report",),
     ("lit_attention.rl",),
     ("lit_attention.models",),
     ("datamodules",),
     ("callbacks",),
-    ("lit_attention.evaluation",),
-    ("lit_attention.training",),
-    ("lit_attention.study",),
-    ("lit_attention.grid", "lit_attention.sweeps", "lit_attention.dagger", "lit_attention.plan",
-     "lit_attention.plan_run"),
-    ("lit_attention.cli", "lit_attention.commands", "lit_attention.__main__"),
+    ("lit_attention.runs", "lit_attention.runs.evaluation"),
+    ("lit_attention.runs.training",),
+    ("lit_attention.runs.study",),
+    ("lit_attention.runs.grid", "lit_attention.runs.sweeps", "lit_attention.runs.dagger",
+     "lit_attention.runs.plan", "lit_attention.runs.plan_run"),
+    ("lit_attention.cli", "lit_attention.cli.parser", "lit_attention.cli.commands",
+     "lit_attention.__main__"),
+    ("bench", "docs"),  # the scripts: they may use anything, nothing uses them
 )  # fmt: skip
 """The layer order, lowest first: a module imports from its own layer or the ones below."""
+LAYERED_BY_MODULE = ("lit_attention.common", "lit_attention.runs", "lit_attention.cli")
+"""Packages whose modules sit in layers of their own (the rest: one layer a package)."""
 PROJECT = ("lit_attention", "datamodules", "callbacks")
 
 
 def _unit(module: str) -> str:
-    """The layer entry a module belongs to: a package of ``lit_attention`` or a top module."""
+    """The layer entry a module belongs to: a package of ``lit_attention`` (a module of one
+    of :data:`LAYERED_BY_MODULE`) or a top module."""
     parts = module.split(".")
     if parts[0] != "lit_attention":
         return parts[0]
-    return ".".join(parts[:2])
+    depth = 3 if ".".join(parts[:2]) in LAYERED_BY_MODULE else 2
+    return ".".join(parts[:depth])
 
 
 def _layer(module: str) -> int:
@@ -67,8 +74,13 @@ def _module_name(path: Path) -> str:
     return name.removesuffix(".__init__")
 
 
+SCRIPTS = ("bench/*.py", "docs/*.py")
+
+
 def _project_files() -> list[Path]:
-    return sorted(p for package in PROJECT for p in (ROOT / package).rglob("*.py"))
+    """Every module of the project's packages, and the scripts under bench/ and docs/."""
+    modules = [p for package in PROJECT for p in (ROOT / package).rglob("*.py")]
+    return sorted(modules + [p for pattern in SCRIPTS for p in ROOT.glob(pattern)])
 
 
 def _project_imports(path: Path) -> set[str]:
@@ -84,6 +96,14 @@ def test_no_module_imports_from_a_higher_layer():
             assert _layer(target) <= _layer(source), (
                 f"{source} (layer {_layer(source)}) imports {target} (layer {_layer(target)})"
             )
+
+
+def test_every_project_import_names_a_module_that_exists():
+    known = {_module_name(p) for p in _project_files()}
+    for path in _project_files():
+        for name in _imports(path):
+            if name.split(".")[0] in PROJECT:
+                assert name in known, f"{path.relative_to(ROOT)} imports {name}, which is gone"
 
 
 def test_there_is_no_import_cycle():
@@ -160,7 +180,7 @@ def test_no_module_reaches_into_another_through_the_trainer():
     sources = [*ROOT.glob("lit_attention/**/*.py"), *ROOT.glob("datamodules/*.py"),
                *ROOT.glob("callbacks/*.py")]  # fmt: skip
     for path in sources:
-        if path.name == "cli.py":
+        if path.relative_to(ROOT).parts[:2] == ("lit_attention", "cli"):
             continue
         text = path.read_text()
         for reach in reaches:

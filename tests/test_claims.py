@@ -4,9 +4,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lit_attention.eval.claims import CLAIMS, Comparison, decide, render_claims
-from lit_attention.eval.records import Record
-from lit_attention.eval.table_spec import THESIS_PROTOCOL
+from lit_attention.report.claims import CLAIMS, Comparison, decide, render_claims
+from lit_attention.report.records import Record
+from lit_attention.report.table_spec import THESIS_PROTOCOL
 
 
 def _run(model: str, wins: int, seed: int = 0, test: str = "scene") -> Record:
@@ -59,8 +59,8 @@ def test_the_page_has_every_claim_under_both_protocols():
 def test_a_smoke_run_fills_no_cell():
     from dataclasses import replace
 
-    from lit_attention.eval.cells import cell_records
-    from lit_attention.eval.thesis_tables import TABLES
+    from lit_attention.report.cells import cell_records
+    from lit_attention.report.thesis_tables import TABLES
 
     spec = TABLES["9.1"]
     row = next(r for r in spec.rows if r.model == "full_128x96")

@@ -14,12 +14,12 @@ import torch
 
 from datamodules.demonstrations import DemonstrationDataModule
 from lit_attention import keys
-from lit_attention.checkpoints import read_checkpoint
-from lit_attention.dagger import ROUNDS, DaggerConfig, DaggerError, run_dagger
+from lit_attention.common.checkpoints import read_checkpoint
 from lit_attention.data.cache import open_dataset
 from lit_attention.eval.episodes import draw_episodes
 from lit_attention.eval.relabel import ExpertMixture, collect
 from lit_attention.preprocess import DataRequest, InputSpec
+from lit_attention.runs.dagger import ROUNDS, DaggerConfig, DaggerError, run_dagger
 from lit_attention.sim.expert import ExpertPolicy, expert_action
 from lit_attention.sim.scenes import get_scene
 from tests.tiny import tiny_override
@@ -77,7 +77,7 @@ def dagger_run(tiny_dataset, tmp_path_factory):
         fit_args=("--trainer.max_epochs", "1", "--trainer.enable_progress_bar", "false"),
     )  # fmt: skip
     out = tmp / "out"
-    import lit_attention.dagger as dagger
+    import lit_attention.runs.dagger as dagger
 
     real, calls = dagger._train_round, []
 
@@ -194,7 +194,7 @@ def test_a_version_is_not_built_on_edited_test_trajectories(tiny_dataset, tmp_pa
 
 
 def test_fresh_test_episodes_refuse_a_rounds_seed_on_another_dataset(dagger_run, tiny_dataset):
-    from lit_attention.evaluation import evaluate_checkpoint
+    from lit_attention.runs.evaluation import evaluate_checkpoint
 
     out, _, _, _ = dagger_run
     (ckpt,) = (out / "rounds" / "round_1" / "checkpoints").glob("best-*.ckpt")
@@ -220,7 +220,7 @@ def test_dagger_refuses_validation_rollouts_from_its_own_seed(tiny_dataset, tmp_
 
 
 def test_a_run_killed_in_round_0_refuses_other_options(tiny_dataset, tmp_path, monkeypatch):
-    import lit_attention.dagger as dagger
+    import lit_attention.runs.dagger as dagger
 
     def killed(*_):
         raise KeyboardInterrupt
@@ -274,7 +274,7 @@ def test_bad_dagger_input_is_one_error_line(args, fragment, tiny_dataset, tmp_pa
 
 
 def test_a_round_whose_loss_became_nan_is_one_error_line(tmp_path, capsys, monkeypatch):
-    import lit_attention.dagger as dagger
+    import lit_attention.runs.dagger as dagger
     from callbacks.guard import NonFiniteError
     from lit_attention.cli import main
 

@@ -96,7 +96,7 @@ def test_other_seed_differs(tmp_path, tiny_dataset):
 
 
 def _cli(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
-    command = [sys.executable, "-m", "lit_attention.cli", *args]
+    command = [sys.executable, "-m", "lit_attention", *args]
     return subprocess.run(command, capture_output=True, text=True, timeout=timeout)
 
 
@@ -112,7 +112,7 @@ def test_interrupted_generation_resumes_identically(tmp_path):
     demos = 16
     reference = generate_dataset(replace(TINY, demos=demos), tmp_path / "reference")
     out = tmp_path / "killed"
-    command = [sys.executable, "-m", "lit_attention.cli", *_tiny_args(out, demos)]
+    command = [sys.executable, "-m", "lit_attention", *_tiny_args(out, demos)]
     process = subprocess.Popen(command, start_new_session=True)
     shards = partial_path(out) / "shards"
     deadline = time.monotonic() + 60

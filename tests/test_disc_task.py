@@ -142,7 +142,7 @@ def test_bad_task_options_are_one_line_errors(option, message, tmp_path, capsys)
 
 
 def test_a_disc_dataset_has_the_originals_39_demonstrations_unless_asked(tmp_path, monkeypatch):
-    from lit_attention import commands
+    from lit_attention.cli import commands
 
     asked = {}
 

@@ -27,7 +27,7 @@ thesis columns (a header cell naming the thesis), so that a thesis figure there 
 Exempt:
 
 1. Thesis figures. A figure whose (first) number is one of the thesis's figures in
-   ``lit_attention/eval/thesis_tables.py`` (the rows of its tables, the TABLE_9_x dicts,
+   ``lit_attention/report/thesis_tables.py`` (the rows of its tables, the TABLE_9_x dicts,
    COSTS and TABLE_8_1_FIGURES; equal to the precision written, so 81.3 for 81.33) and that is
    said to be the thesis's: "thesis" on a line the figure spans, or in the header of the
    table column it stands in. Both are needed, so that a measured figure which happens to
@@ -51,8 +51,8 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
-from lit_attention.eval import thesis_tables
-from lit_attention.eval.tables import HEADLINE_BLOCK
+from lit_attention.report import thesis_tables
+from lit_attention.report.tables import HEADLINE_BLOCK
 
 ROOT = Path(__file__).resolve().parents[1]
 PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]

@@ -17,9 +17,9 @@ from lit_attention.eval.visualise import (
     frame_label,
     target_distance,
 )
+from lit_attention.runs.study import WINDOW_HEIGHTS, WINDOW_WIDTHS, Space, window_size
+from lit_attention.runs.sweeps import _plots, contour_figure
 from lit_attention.sim.scenes import get_scene
-from lit_attention.study import WINDOW_HEIGHTS, WINDOW_WIDTHS, Space, window_size
-from lit_attention.sweeps import _plots, contour_figure
 
 LABEL_CORNER = (24, 120)  # rows and columns of a 2x frame that a label may cover
 

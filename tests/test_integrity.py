@@ -18,14 +18,14 @@ import pytest
 import torch
 
 from lit_attention import keys
-from lit_attention.checkpoints import read_checkpoint
 from lit_attention.cli import lightning_main, main
+from lit_attention.common.checkpoints import read_checkpoint
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.config import GenerationConfig
 from lit_attention.data.generate import generate_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.training import cli_main
+from lit_attention.runs.training import cli_main
 from tests.tiny import ROOT, logged_events, tiny_config, tiny_override
 
 COORD = ROOT / "configs/attention_coord_32x24.yaml"
@@ -398,8 +398,8 @@ def test_the_manifest_records_the_task(tiny_dataset):
 
 
 def test_evaluate_reads_the_checkpoint_once(trained_ckpt, tmp_path, monkeypatch):
-    from lit_attention import checkpoints
-    from lit_attention.evaluation import evaluate_checkpoint
+    from lit_attention.common import checkpoints
+    from lit_attention.runs.evaluation import evaluate_checkpoint
 
     loads = []
     original = torch.load

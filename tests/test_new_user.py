@@ -89,7 +89,7 @@ def test_a_fit_shows_none_of_the_known_warnings_nor_tips(tiny_dataset, tmp_path,
     import logging
     import re
 
-    from lit_attention.training import KNOWN_WARNINGS
+    from lit_attention.runs.training import KNOWN_WARNINGS
 
     caplog.set_level(logging.INFO)
     args = tiny_config(COORD, tiny_dataset, tmp_path)

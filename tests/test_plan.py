@@ -10,11 +10,11 @@ import pytest
 import yaml
 
 from lit_attention.__main__ import main
-from lit_attention.eval.records import Record
-from lit_attention.eval.table_spec import ROLLOUT_SELECTED
-from lit_attention.eval.thesis_tables import TABLES
-from lit_attention.plan import PlanError, load_plan, missing_settings, select
-from lit_attention.plan_run import pending_cells, run_plan
+from lit_attention.report.records import Record
+from lit_attention.report.table_spec import ROLLOUT_SELECTED
+from lit_attention.report.thesis_tables import TABLES
+from lit_attention.runs.plan import PlanError, load_plan, missing_settings, select
+from lit_attention.runs.plan_run import pending_cells, run_plan
 
 ROOT = Path(__file__).resolve().parents[1]
 THESIS_PLAN = ROOT / "configs" / "plans" / "thesis.yaml"
@@ -138,7 +138,7 @@ def test_the_dry_run_lists_each_missing_cell_with_its_cost(tmp_path, capsys):
     plan = _plan(tmp_path, groups)
     store = tmp_path / "docs" / "records.jsonl"
     store.parent.mkdir()
-    from lit_attention.eval.record_store import write_store
+    from lit_attention.report.record_store import write_store
 
     timed = _record("attention_coord_32x24", 0, training_seconds=600.0)
     write_store(store, [timed])
@@ -184,8 +184,8 @@ def test_a_plan_runs_its_missing_cells_once_and_renders_their_records(tmp_path, 
 
 
 def test_the_plans_dagger_starts_from_the_dart_level_validation_chose():
-    from lit_attention.eval.dart_choice import dart_choices
-    from lit_attention.eval.record_store import read_store
+    from lit_attention.report.dart_choice import dart_choices
+    from lit_attention.report.record_store import read_store
 
     choices = dart_choices(read_store(ROOT / "docs" / "records.jsonl"))
     for cell in load_plan(THESIS_PLAN):
@@ -196,8 +196,8 @@ def test_the_plans_dagger_starts_from_the_dart_level_validation_chose():
 
 
 def test_the_dart_choice_reads_the_validation_episodes_only():
-    from lit_attention.eval.dart_choice import dart_choices, render_dart_choice
-    from lit_attention.eval.tested import ON_VALIDATION
+    from lit_attention.report.dart_choice import dart_choices, render_dart_choice
+    from lit_attention.report.tested import ON_VALIDATION
 
     def run(level: float, wins: int, test: str = "scene" + ON_VALIDATION) -> Record:
         outcomes = (True,) * wins + (False,) * (10 - wins)
@@ -222,7 +222,7 @@ def test_only_runs_the_named_tables_in_their_order(tmp_path):
 
 
 def test_workers_sharing_a_plan_run_each_missing_cell_once(tmp_path, monkeypatch):
-    import lit_attention.plan_run as plan_run
+    import lit_attention.runs.plan_run as plan_run
 
     groups = [{"name": "g", "tables": ["9.1"], "data": "s1", "seeds": [0, 1, 2],
                "configs": ["attention_coord_32x24"]}]  # fmt: skip

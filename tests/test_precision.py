@@ -7,10 +7,10 @@ import pytest
 import torch
 
 from datamodules.samplers import TensorDictDataset, batch_loader
-from lit_attention import precision
+from lit_attention.common import precision
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
-from lit_attention.training import cli_main
+from lit_attention.runs.training import cli_main
 
 from .conftest import synthetic_batch
 

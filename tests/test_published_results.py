@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from lit_attention.eval.record_store import RECORDS_FILE, load_all
-from lit_attention.eval.tables import HEADLINE_BLOCK, render_headline, write_report
+from lit_attention.report.record_store import RECORDS_FILE, load_all
+from lit_attention.report.tables import HEADLINE_BLOCK, render_headline, write_report
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "docs" / "results"

@@ -7,8 +7,8 @@ import shutil
 from pathlib import Path
 
 from lit_attention.cli import main
-from lit_attention.eval.record_store import RECORDS_FILE, read_store
-from lit_attention.eval.tables import write_report
+from lit_attention.report.record_store import RECORDS_FILE, read_store
+from lit_attention.report.tables import write_report
 from tests.test_tables import write_run
 
 TABLE = "table_9_1.md"
@@ -107,7 +107,7 @@ def test_a_result_read_again_from_another_folder_still_replaces_its_record(tmp_p
 def test_a_copied_result_is_one_evaluation_in_the_store():
     from dataclasses import replace
 
-    from lit_attention.eval.record_store import merge_records
+    from lit_attention.report.record_store import merge_records
     from tests.test_claims import _run
 
     run = _run("full_128x96", 50)

@@ -6,7 +6,7 @@ import math
 
 import pytest
 
-from lit_attention.eval.report import aggregate, markdown_table, mcnemar_p, wilson_interval
+from lit_attention.report.statistics import aggregate, markdown_table, mcnemar_p, wilson_interval
 
 
 def test_wilson_intervals_match_known_values_and_stay_in_range():

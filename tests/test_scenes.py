@@ -14,7 +14,7 @@ from lit_attention.data.config import GenerationConfig
 from lit_attention.data.generate import generate_dataset
 from lit_attention.data.inspect import crop_informativeness
 from lit_attention.eval.episodes import check_render_settings
-from lit_attention.evaluation import evaluate_checkpoint
+from lit_attention.runs.evaluation import evaluate_checkpoint
 from lit_attention.sim.scenes import SCENES
 from lit_attention.sim.task import make_env
 from lit_attention.sim.textures import target_texture

@@ -9,9 +9,9 @@ from pathlib import Path
 
 import pytest
 
-from lit_attention.checkpoints import read_checkpoint
 from lit_attention.cli import main
-from lit_attention.evaluation import evaluate_checkpoint
+from lit_attention.common.checkpoints import read_checkpoint
+from lit_attention.runs.evaluation import evaluate_checkpoint
 from tests.tiny import tiny_config
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -102,21 +102,18 @@ def test_an_unreachable_storage_is_one_error_line(tmp_path, capsys):
 
 
 def test_a_cell_whose_run_failed_is_run_again_by_the_next_command(tmp_path):
-    from lit_attention.grid import _work_shared
+    from lit_attention.runs.grid import _work_shared
 
     url = f"sqlite:///{tmp_path / 'grid.db'}"
     definition = {"cells": ["a seed 0", "a seed 1", "a seed 2"], "settings": ["dataset"],
                   "extra": [], "out": str(tmp_path)}  # fmt: skip
     ran: list[int] = []
 
-    def run_cell(cell: int, failing: int | None = None) -> Path:
+    def run_cell(cell: int, failing: int | None = None) -> float:
         ran.append(cell)
         if cell == failing:
             raise RuntimeError("disk full")
-        folder = tmp_path / f"cell{cell}"
-        folder.mkdir()
-        (folder / "result.json").write_text(json.dumps({"success_rate": 0.5}))
-        return folder
+        return 0.5  # the run's success rate, told to its trial
 
     with pytest.raises(RuntimeError, match="disk full"):
         _work_shared(definition, lambda cell: run_cell(cell, failing=1), url, 1, print)
@@ -127,7 +124,7 @@ def test_a_cell_whose_run_failed_is_run_again_by_the_next_command(tmp_path):
 
 
 def test_a_worker_killed_before_its_first_beat_leaves_its_cell_to_the_next(tmp_path, monkeypatch):
-    import lit_attention.grid as grid
+    import lit_attention.runs.grid as grid
 
     url = f"sqlite:///{tmp_path / 'grid.db'}"
     definition = {"cells": ["a seed 0"], "settings": ["dataset"], "extra": [],
@@ -136,11 +133,11 @@ def test_a_worker_killed_before_its_first_beat_leaves_its_cell_to_the_next(tmp_p
     def killed(*_):  # the kill lands just after the worker took its trial
         raise KeyboardInterrupt
 
-    def run_cell(cell: int) -> Path:
-        folder = tmp_path / f"cell{cell}"
-        folder.mkdir()
-        (folder / "result.json").write_text(json.dumps({"success_rate": 1.0}))
-        return folder
+    ran: list[int] = []
+
+    def run_cell(cell: int) -> float:
+        ran.append(cell)
+        return 1.0
 
     with monkeypatch.context() as patched:
         patched.setattr(grid, "_held_before", killed)
@@ -153,11 +150,11 @@ def test_a_worker_killed_before_its_first_beat_leaves_its_cell_to_the_next(tmp_p
     )
     next_worker.start()
     next_worker.join(60)
-    assert not next_worker.is_alive() and (tmp_path / "cell0/result.json").is_file()
+    assert not next_worker.is_alive() and ran == [0]
 
 
 def test_a_storage_hiccup_does_not_stop_the_heartbeat():
-    from lit_attention.grid import _beating
+    from lit_attention.runs.grid import _beating
 
     class Flaky:
         beats = 0

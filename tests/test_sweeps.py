@@ -16,7 +16,7 @@ import pytest
 from optuna.trial import TrialState
 
 from lit_attention.cli import main
-from lit_attention.study import JOURNAL, window_size
+from lit_attention.runs.study import JOURNAL, window_size
 from tests.tiny import ROOT
 
 COORD = ROOT / "configs/attention_coord_32x24.yaml"
@@ -152,7 +152,7 @@ def test_diverged_trials_fail_and_the_sweep_goes_on_until_all_diverge(
 
 
 def test_a_window_trained_before_is_not_trained_again(tiny_dataset, tmp_path):
-    from lit_attention.sweeps import run_sweep
+    from lit_attention.runs.sweeps import run_sweep
 
     out = tmp_path / "sweep"
     same = {"width_offset": 0.1, "height_offset": 0.2}  # 34x38 both times
@@ -175,7 +175,7 @@ def test_a_trial_whose_worker_on_another_machine_went_silent_is_failed_and_train
     trial that stopped beating (its worker elsewhere gone) is failed and queued again."""
     import sqlalchemy
 
-    from lit_attention.study import Space, open_study
+    from lit_attention.runs.study import Space, open_study
 
     url = f"sqlite:///{tmp_path}/study.db"
     out, fit = tmp_path / "sweep", tiny_fit_args(tiny_dataset, tmp_path)
@@ -224,7 +224,7 @@ def test_a_sweep_that_trained_nothing_is_redefined_and_a_folder_holds_one_sweep(
 
 
 def test_a_dead_workers_trial_fails_even_where_its_pid_was_taken_again():
-    from lit_attention.study import _start_time, fail_dead_trials
+    from lit_attention.runs.study import _start_time, fail_dead_trials
 
     study = optuna.create_study()
     parent = os.getppid()  # alive: the pid of a worker, or of a later process that took it

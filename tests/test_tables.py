@@ -10,8 +10,8 @@ import torch
 import yaml
 
 from lit_attention.cli import main
-from lit_attention.eval.records import load_records
-from lit_attention.eval.tables import write_report
+from lit_attention.report.records import load_records
+from lit_attention.report.tables import write_report
 
 
 def _generator(scene: str = "scene1", distractors: str = "scene", noise: float = 0.0) -> dict:
@@ -331,7 +331,7 @@ def test_table_9_5_tells_the_retrained_transformers_scales_apart(tmp_path):
 
 
 def test_every_tables_rows_have_labels_of_their_own():
-    from lit_attention.eval.thesis_tables import TABLES
+    from lit_attention.report.thesis_tables import TABLES
 
     for table in TABLES.values():  # the figures' curves are keyed by row label
         labels = [row.label for row in table.rows]

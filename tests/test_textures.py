@@ -14,7 +14,7 @@ from lit_attention import keys
 from lit_attention.data.cache import ARRAY_FILES, DatasetError, open_dataset
 from lit_attention.data.generate import generate_dataset
 from lit_attention.eval.episodes import check_render_settings
-from lit_attention.eval.tables import protocol_name
+from lit_attention.report.tables import protocol_name
 
 from .conftest import TINY
 from .tiny import generate_error

@@ -108,7 +108,7 @@ def test_evaluate_writes_documented_result(trained_run, tmp_path, extra, capsys)
 def test_evaluate_refuses_an_out_it_cannot_write_before_rolling_out(
     trained_run, tmp_path, capsys, monkeypatch
 ):
-    import lit_attention.evaluation as evaluation
+    import lit_attention.runs.evaluation as evaluation
 
     monkeypatch.setattr(evaluation, "evaluate_checkpoint", None)  # never reached
     (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
@@ -223,7 +223,7 @@ def test_checkpoint_selects_on_validation_rollouts_every_third_epoch(tiny_datase
     assert len(steps) == 1  # logged once, after epoch 2: no stale values on other epochs
     result = json.loads((log_dir / "result.json").read_text())
     assert result["training"]["kept_on"] == "val_rollout/success_rate"
-    from lit_attention.eval.records import load_records
+    from lit_attention.report.records import load_records
 
     (record,), _ = load_records([log_dir])
     assert record.model == "attention_v2_32x24_rollout_select"  # its closed-loop row
@@ -333,8 +333,8 @@ def test_a_setting_that_repeats_the_runs_own_episodes_is_copied_not_rolled_out(
 ):
     from dataclasses import replace
 
-    from lit_attention import grid
     from lit_attention.data.generate import generate_dataset
+    from lit_attention.runs import grid
     from tests.conftest import TINY
 
     bare = generate_dataset(replace(TINY, distractors="none", demos=2), tmp_path / "bare")
@@ -370,7 +370,7 @@ def test_last_checkpoint_follows_the_last_epoch_not_the_best(tiny_dataset, tmp_p
 def test_a_finished_fit_is_reused_not_resumed(tiny_dataset, tmp_path):
     """A DAgger round or grid cell killed after its fit (while validated or tested) gets its
     fit back; resuming its last.ckpt would train on (Lightning keeps no ``should_stop``)."""
-    from lit_attention.training import FIT_FINISHED, build_fit, run_folder_args
+    from lit_attention.runs.training import FIT_FINISHED, build_fit, run_folder_args
 
     config = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
     args = [*config, *run_folder_args(tmp_path / "runs", "run", "v"), "--trainer.max_epochs", "1"]

@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.hashing import sha256_file
+from lit_attention.common.hashing import sha256_file
 from lit_attention.sim.camera_robot import CameraIntrinsics
 from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task

@@ -1,4 +1,4 @@
-"""Closed-loop evaluation: rollouts, metrics, visualisations and seed reports.
+"""Closed-loop evaluation: episodes, rollouts, metrics and visualisations (anything that acts).
 
 ``evaluate_policy(policy, task, episodes, workers)`` runs anything with ``reset()`` and
 ``act(obs)``; ``summarise(results)`` turns its results into the ``result.json`` payload.

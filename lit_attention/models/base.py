@@ -20,7 +20,7 @@ import torch.nn.functional as F
 from torchmetrics.regression import MeanSquaredError
 
 from lit_attention import keys
-from lit_attention.checkpoints import CheckpointError, init_kwargs, read_checkpoint
+from lit_attention.common.checkpoints import CheckpointError, init_kwargs, read_checkpoint
 from lit_attention.policy import Gaze, current_name, import_class, qualified_name
 from lit_attention.preprocess import DataRequest, InputSpec, observation_inputs, window_boxes
 
@@ -88,7 +88,7 @@ class BasePolicy(L.LightningModule):
 
     input_spec: InputSpec
     trains_faster_in_fp32: bool = False
-    """Keep fp32 on a bf16-capable CPU (``lit_attention.precision``): for networks so small
+    """Keep fp32 on a bf16-capable CPU (``lit_attention.common.precision``): for networks so small
     that autocast's casts cost more than bf16 saves."""
 
     def __init__(

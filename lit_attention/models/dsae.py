@@ -24,7 +24,7 @@ import torch.nn.functional as F
 from torchmetrics import Metric
 
 from lit_attention import keys
-from lit_attention.checkpoints import SUMMARY_KEY
+from lit_attention.common.checkpoints import SUMMARY_KEY
 from lit_attention.nn.dsae import (
     DSAE_KEYPOINTS,
     RECONSTRUCTION_SIZE,

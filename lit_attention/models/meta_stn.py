@@ -35,7 +35,7 @@ import torch
 import torch.nn.functional as F
 
 from lit_attention import keys
-from lit_attention.checkpoints import init_kwargs, read_checkpoint
+from lit_attention.common.checkpoints import init_kwargs, read_checkpoint
 from lit_attention.models.base import LEARNING_RATE, BasePolicy, policy_from_checkpoint
 from lit_attention.nn.backbone import ConvPolicyNet
 from lit_attention.nn.dsae import keypoint_pixels

@@ -15,7 +15,7 @@ import numpy as np
 import torch
 
 from lit_attention import keys
-from lit_attention.checkpoints import CheckpointError, read_checkpoint
+from lit_attention.common.checkpoints import CheckpointError, read_checkpoint
 from lit_attention.nn.dsae import DSAEEncoder
 from lit_attention.preprocess import BASE_SIZE, InputSpec, network_inputs
 

@@ -32,7 +32,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
 from callbacks.rollout import RolloutEvaluation
-from lit_attention.checkpoints import read_checkpoint
+from lit_attention.common.checkpoints import read_checkpoint
 from lit_attention.data.aggregate import aggregate
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_json
@@ -46,9 +46,9 @@ from lit_attention.eval.metrics import summarise
 from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
 from lit_attention.eval.rollout import evaluate_policy
-from lit_attention.evaluation import RESULT, evaluate_checkpoint
 from lit_attention.models.base import policy_from_checkpoint
-from lit_attention.training import build_fit, run_folder_args
+from lit_attention.runs.evaluation import RESULT, evaluate_checkpoint
+from lit_attention.runs.training import build_fit, run_folder_args
 
 ROUNDS = "rounds.json"
 

@@ -20,7 +20,7 @@ import json
 from pathlib import Path
 
 from lit_attention.data.writing import atomic_write_bytes
-from lit_attention.eval.records import Record, load_records
+from lit_attention.report.records import Record, load_records
 
 RECORDS_FILE = "records.jsonl"
 STORE_SUFFIX = ".jsonl"  # an input with this suffix is a store, not a result file

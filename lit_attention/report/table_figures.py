@@ -10,8 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
-from lit_attention.eval.records import Record
-from lit_attention.eval.table_spec import TableSpec
+from lit_attention.report.records import Record
+from lit_attention.report.table_spec import TableSpec
 
 THRESHOLDS_CM = np.arange(0.5, 30.01, 0.5)
 LEGEND_WIDTH = 34  # characters a legend line holds inside a 4-inch panel at small size

@@ -1,11 +1,11 @@
 """The thesis's result tables as specifications: which runs fill each cell, and the thesis's
 own figure beside it (success rates in %, the means of its three replications). The terms a
-specification is written in are :mod:`lit_attention.eval.table_spec`'s.
+specification is written in are :mod:`lit_attention.report.table_spec`'s.
 """
 
 from __future__ import annotations
 
-from lit_attention.eval.table_spec import (
+from lit_attention.report.table_spec import (
     DISC_SCENE,
     GIVEN,
     ROLLOUT_SELECTED,

@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from lit_attention.eval.records import Record
-from lit_attention.eval.table_spec import ROLLOUT_SELECTED
-from lit_attention.eval.thesis_tables import COSTS
+from lit_attention.report.records import Record
+from lit_attention.report.table_spec import ROLLOUT_SELECTED
+from lit_attention.report.thesis_tables import COSTS
 
 MISSING = "-"  # as in the other tables
 

@@ -13,7 +13,7 @@ import numpy as np
 from callbacks.clock import DEVICE_KEY, PRECISION_KEY, FitClock
 from callbacks.clock import STATE_KEY as CLOCK_KEY
 from lit_attention import keys
-from lit_attention.checkpoints import SUMMARY_KEY, read_checkpoint
+from lit_attention.common.checkpoints import SUMMARY_KEY, read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
 from lit_attention.eval.episodes import check_render_settings, check_seed_apart, test_episodes

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from lit_attention.eval.cells import cell_records
-from lit_attention.eval.records import Record
-from lit_attention.eval.report import mcnemar_p
-from lit_attention.eval.table_spec import THESIS_PROTOCOL, Column, Protocol, Row
-from lit_attention.eval.thesis_tables import TABLES
+from lit_attention.report.cells import cell_records
+from lit_attention.report.records import Record
+from lit_attention.report.statistics import mcnemar_p
+from lit_attention.report.table_spec import THESIS_PROTOCOL, Column, Protocol, Row
+from lit_attention.report.thesis_tables import TABLES
 from lit_attention.sim.textures import TEXTURES
 
 SIGNIFICANCE = 0.05

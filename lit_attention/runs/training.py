@@ -26,11 +26,11 @@ from callbacks.folders import run_folder
 from callbacks.guard import NonFiniteError, NonFiniteGuard
 from callbacks.rollout import TAG as ROLLOUT_TAG
 from callbacks.rollout import RolloutEvaluation
-from lit_attention.config_errors import LIGHTNING_COMMANDS, UsageError
+from lit_attention.common.errors import LIGHTNING_COMMANDS, UsageError
 from lit_attention.data.writing import atomic_write_json
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
 
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
+CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
 BASE_CONFIG = CONFIG_DIR / "base.yaml"
 """Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
 FIT_FINISHED = "fit_finished.json"
@@ -100,11 +100,11 @@ class LitAttentionCLI(LightningCLI):
             self._resume_in_run_folder(config)
 
     def _set_precision(self, config) -> None:
-        # The precision policy (lit_attention.precision): bf16 mixed precision on a CPU
+        # The precision policy (lit_attention.common.precision): bf16 mixed precision on a CPU
         # with native bf16 unless --trainer.precision says otherwise; stated once.
         from lightning.pytorch.utilities import rank_zero_info
 
-        from lit_attention.precision import default_precision
+        from lit_attention.common.precision import default_precision
 
         trainer = config.trainer
         if trainer.precision is None:
@@ -137,7 +137,7 @@ class LitAttentionCLI(LightningCLI):
         # LightningCLI silently swaps the configured model for the checkpoint's; a
         # checkpoint of another family is a mistake worth an error instead. Reading it
         # here also refuses a corrupt or unsafe file before Lightning opens it.
-        from lit_attention.checkpoints import read_checkpoint
+        from lit_attention.common.checkpoints import read_checkpoint
         from lit_attention.models.base import family_mismatch, stored_policy_class
 
         subcommand = self.config.get("subcommand")
@@ -216,7 +216,7 @@ class LitAttentionCLI(LightningCLI):
         closed loop, with the rollout callback's dataset and workers; ``result.json`` goes to
         ``out`` (not None)."""
         from lit_attention.eval.progress import episode_bar
-        from lit_attention.evaluation import evaluate_checkpoint
+        from lit_attention.runs.evaluation import evaluate_checkpoint
 
         rollout = self.rollouts()
         assert rollout is not None, "test_best needs a RolloutEvaluation callback"
@@ -248,7 +248,7 @@ def result_line(summary: dict, best: str | Path, out: Path | None) -> str:
 def figures_line(best: str, out: Path | None) -> str:
     """The best checkpoint of a fit without rollouts and the figures it recorded, in one line;
     they go to ``out`` as ``result.json`` (not None)."""
-    from lit_attention.evaluation import checkpoint_result
+    from lit_attention.runs.evaluation import checkpoint_result
 
     figures = checkpoint_result(best, out)["figures"]
     text = ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"

@@ -33,7 +33,7 @@ from optuna.trial import TrialState
 
 from callbacks.guard import NonFiniteError
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
-from lit_attention.study import (
+from lit_attention.runs.study import (
     COUNTED,
     SWEEPS,
     WINDOW_HEIGHTS,
@@ -83,7 +83,7 @@ class PruneOnValidation(L.Callback):
 def train_trial(trial: optuna.Trial, base_args: list[str], out: Path) -> float:
     """Train one trial (its ``fit_args``) through the LightningCLI; its best validation loss."""
     from callbacks.rollout import RolloutEvaluation
-    from lit_attention.training import build_fit, run_folder_args
+    from lit_attention.runs.training import build_fit, run_folder_args
 
     args = [
         *base_args, *trial.user_attrs["fit_args"], "--trainer.enable_progress_bar", "false",
@@ -248,7 +248,7 @@ def summarise(study: optuna.Study, space: Space, out: Path, evaluate: bool, log)
     }
     result_path = out / "best_result.json"
     if evaluate and best.user_attrs.get("checkpoint"):
-        from lit_attention.evaluation import evaluate_checkpoint
+        from lit_attention.runs.evaluation import evaluate_checkpoint
 
         if (
             not result_path.is_file()

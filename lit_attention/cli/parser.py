@@ -1,7 +1,7 @@
 """The ``lit-attention`` command: the argparse front end, holding no library logic.
 
 Subcommands: ``generate`` and ``inspect`` (datasets), ``fit``, ``validate`` and ``test``
-(handed to the LightningCLI of :mod:`lit_attention.training`, also reachable as ``lightning
+(handed to the LightningCLI of :mod:`lit_attention.runs.training`, also reachable as ``lightning
 fit ...``), ``evaluate`` (closed-loop evaluation of a checkpoint), ``reproduce`` (configs x
 seeds, tabulated), ``report`` (the thesis's tables from results), ``dagger`` (DAgger rounds),
 ``sweep`` and ``rl-crop``. Bad input ends with a
@@ -17,12 +17,12 @@ import sys
 from collections.abc import Sequence
 from typing import NoReturn
 
-from lit_attention import commands
-from lit_attention.config_errors import LIGHTNING_COMMANDS, config_error_line, one_line
+from lit_attention.cli import commands
+from lit_attention.common.errors import LIGHTNING_COMMANDS, config_error_line, one_line
 from lit_attention.data.config import GENERATION_DEFAULTS
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
-from lit_attention.eval.thesis_tables import REPORT_TABLES
+from lit_attention.report.thesis_tables import REPORT_TABLES
 from lit_attention.sim import disc_insertion
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
@@ -282,7 +282,7 @@ def lightning_main() -> None:
 def _run_lightning(args: Sequence[str] | None) -> int:
     errors = commands.lightning_errors()
     try:
-        from lit_attention.training import cli_main
+        from lit_attention.runs.training import cli_main
 
         cli_main(None if args is None else list(args))
     except errors as error:

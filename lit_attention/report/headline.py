@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from lit_attention.eval.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column, Protocol
+from lit_attention.report.table_spec import DISC_SCENE, THESIS_PROTOCOL, Column, Protocol
 from lit_attention.sim.textures import TEXTURES
 
 DART_04 = ("bc", 0.4, "fixed", 1, TEXTURES[0])

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from collections import defaultdict
 
-from lit_attention.eval.records import Record
-from lit_attention.eval.report import wilson_interval
-from lit_attention.eval.tested import ON_VALIDATION
+from lit_attention.report.records import Record
+from lit_attention.report.statistics import wilson_interval
+from lit_attention.report.tested import ON_VALIDATION
 
 DART_LEVELS = (0.2, 0.4, 0.6)  # the levels a family's DART level is chosen among
 

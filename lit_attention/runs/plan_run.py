@@ -1,4 +1,4 @@
-"""Running a reproduction plan (:mod:`lit_attention.plan`): the cells the records lack are
+"""Running a reproduction plan (:mod:`lit_attention.runs.plan`): the cells the records lack are
 trained and tested in the grid's run folders, here or by workers sharing them through a
 storage, and ``docs/results`` is rendered anew from every record."""
 
@@ -9,9 +9,9 @@ import math
 from collections.abc import Sequence
 from pathlib import Path
 
-from lit_attention.eval.records import Record
-from lit_attention.grid import _grid_study
-from lit_attention.plan import (
+from lit_attention.report.records import Record
+from lit_attention.runs.grid import _grid_study
+from lit_attention.runs.plan import (
     CELL_COST,
     UNTESTED,
     VALIDATION,
@@ -26,7 +26,7 @@ from lit_attention.plan import (
 )
 
 # --- running the missing cells --------------------------------------------------------------
-PROJECT_ROOT = Path(__file__).resolve().parents[1]
+PROJECT_ROOT = Path(__file__).resolve().parents[2]
 DOCS_RECORDS = PROJECT_ROOT / "docs" / "records.jsonl"
 DOCS_RESULTS = PROJECT_ROOT / "docs" / "results"
 WAIT_SECONDS = 30  # how often a cell polls for the checkpoint another worker trains for it
@@ -54,7 +54,7 @@ def provider(cells: Sequence[Cell], cell: Cell, group: str) -> Cell:
 
 def known_records(records_file: Path, out: Path) -> list[Record]:
     """The published records and those of the plan's run folders (the fresh ones first)."""
-    from lit_attention.eval.record_store import load_all
+    from lit_attention.report.record_store import load_all
 
     paths = [p for p in (out, records_file) if p.exists()]
     return load_all(paths)[0] if paths else []
@@ -66,7 +66,7 @@ def run_cell(cell: Cell, settings: Sequence[str], cells: Sequence[Cell], out: Pa
     run without a test). Its wall-clock seconds go to :data:`CELL_COST` in its folder."""
     import time
 
-    from lit_attention.grid import Experiment, _evaluate_setting, _result_name, _train
+    from lit_attention.runs.grid import Experiment, _evaluate_setting, _result_name, _train
 
     start = time.perf_counter()
     extra = [*cell.data_args(), *_needed_args(cell, cells, out, log), *cell.fit_args]
@@ -96,7 +96,7 @@ def _evaluate_on_validation(folder: Path) -> None:
     from lit_attention.eval.episodes import VALIDATION_SEED
     from lit_attention.eval.progress import episode_bar
     from lit_attention.eval.relabel import VALIDATION_EPISODES
-    from lit_attention.evaluation import evaluate_checkpoint
+    from lit_attention.runs.evaluation import evaluate_checkpoint
 
     out = folder / f"result_{VALIDATION}.json"
     if out.is_file():
@@ -125,7 +125,7 @@ def _needed_args(cell: Cell, cells: Sequence[Cell], out: Path, log) -> list[str]
 
 
 def _run_dagger(cell: Cell, extra: list[str], folder: Path, label: str, log) -> None:
-    from lit_attention.dagger import DaggerConfig, run_dagger
+    from lit_attention.runs.dagger import DaggerConfig, run_dagger
 
     config = DaggerConfig(
         configs=(str(cell.config), *map(str, cell.overrides)),
@@ -155,7 +155,7 @@ def render_docs(records_file: Path, out: Path, docs: Path, readme: Path | None, 
     import shutil
     import tempfile
 
-    from lit_attention.eval.tables import write_report
+    from lit_attention.report.tables import write_report
 
     paths = [p for p in (out, records_file) if p.exists()]
     with tempfile.TemporaryDirectory(dir=docs.parent) as tmp:
@@ -214,7 +214,7 @@ def _work(cells: Sequence[Cell], pending: Sequence[tuple[Cell, list[str]]], out:
     """Run the pending cells here, one after another, or those a shared study hands this
     worker (its cells are every cell of the selection, so that a worker joining later, which
     finds more of them held, joins the same study; a held one is passed over)."""
-    from lit_attention.grid import HEARTBEAT_SECONDS, _work_shared
+    from lit_attention.runs.grid import HEARTBEAT_SECONDS, _work_shared
 
     todo = dict(pending)
     if storage is None:
@@ -258,7 +258,7 @@ def _run_workers(plan, cells: Sequence[Cell], out: Path, only, jobs: int, storag
         "MKL_NUM_THREADS": threads,
         "PYTHONUNBUFFERED": "1",
     }  # fmt: skip  (each worker's lines as they come)
-    from lit_attention.grid import HEARTBEAT_SECONDS
+    from lit_attention.runs.grid import HEARTBEAT_SECONDS
 
     # The study (and a SQLite file's tables) made once here: two workers making them at once
     # would collide.
@@ -277,7 +277,7 @@ def _run_workers(plan, cells: Sequence[Cell], out: Path, only, jobs: int, storag
                 w.terminate()
     failed = [w.returncode for w in workers if w.returncode]
     if failed:
-        from lit_attention.grid import ExperimentError
+        from lit_attention.runs.grid import ExperimentError
 
         raise ExperimentError(f"{len(failed)} of {jobs} plan workers failed (exit {failed[0]}); "
                               "their errors are above; rerun to resume")  # fmt: skip

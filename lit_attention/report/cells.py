@@ -6,10 +6,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from lit_attention.eval.records import MISSING as NO_ARGUMENT
-from lit_attention.eval.records import Record
-from lit_attention.eval.report import mcnemar_p
-from lit_attention.eval.table_spec import (
+from lit_attention.report.records import MISSING as NO_ARGUMENT
+from lit_attention.report.records import Record
+from lit_attention.report.statistics import mcnemar_p
+from lit_attention.report.table_spec import (
     GIVEN,
     ROLLOUT_SELECTED,
     Column,

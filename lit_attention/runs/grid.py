@@ -6,8 +6,8 @@ best checkpoint evaluated under every test-distractor setting, then one results 
 A run is built in ``OUT/NAME/seedN.partial/`` and renamed ``seedN/`` once its ``result.json``
 exists, so a folder without ``.partial`` is always complete. Rerunning the same grid skips the
 finished runs, resumes a killed one from its ``last.ckpt`` and restarts one killed before its
-first epoch from scratch. Runs are fitted in this process, through :mod:`lit_attention.training`
-like every other fit.
+first epoch from scratch. Runs are fitted in this process, through
+:mod:`lit_attention.runs.training` like every other fit.
 
 With ``storage`` (an Optuna RDB URL, as the sweeps use) the grid's cells (config x override x
 seed) are the trials of a study that any number of workers on any number of machines share,
@@ -30,13 +30,13 @@ from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 
-from lit_attention.config_errors import config_error_line
+from lit_attention.common.errors import config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import test_episodes
 from lit_attention.eval.progress import episode_bar
-from lit_attention.eval.report import aggregate, load_results, markdown_table
-from lit_attention.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
+from lit_attention.report.statistics import aggregate, load_results, markdown_table
+from lit_attention.runs.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
 
 
 class ExperimentError(RuntimeError):
@@ -113,7 +113,7 @@ def run_grid(
 def _check_config(experiment: Experiment, extra: Sequence[str], settings: Sequence[str]) -> None:
     """Refuse a config that cannot be parsed, or a test-distractor setting its dataset's task
     does not offer, before any run of the grid trains."""
-    from lit_attention.training import check_fit
+    from lit_attention.runs.training import check_fit
 
     args = [*experiment.config_args(), *extra]
     try:
@@ -198,7 +198,7 @@ def _grid_study(definition: dict, url: str, heartbeat: int):
     every cell queued once."""
     import optuna
 
-    from lit_attention.study import SweepError
+    from lit_attention.runs.study import SweepError
 
     digest = hashlib.sha256(json.dumps(definition, sort_keys=True).encode()).hexdigest()[:12]
     try:
@@ -260,7 +260,7 @@ def _beating(storage, trial_id: int, seconds: int) -> Iterator[None]:
 
 def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log) -> Path:
     """The finished run folder of one seed, training (or resuming) it if needed."""
-    from lit_attention.training import result_line
+    from lit_attention.runs.training import result_line
 
     run_dir = out / experiment.name / f"seed{seed}"
     partial = run_dir.with_name(run_dir.name + ".partial")
@@ -284,7 +284,7 @@ def _fit_and_test(experiment: Experiment, seed: int, out: Path, extra, label: st
                   partial: Path, log) -> None:  # fmt: skip
     """Train one seed in ``partial`` (resuming its ``last.ckpt``, reusing a finished fit)
     and test its best checkpoint into ``partial/result.json``."""
-    from lit_attention.training import FIT_FINISHED, build_fit, run_folder_args
+    from lit_attention.runs.training import FIT_FINISHED, build_fit, run_folder_args
 
     last = partial / "checkpoints" / "last.ckpt"
     resume = last if last.is_file() else None

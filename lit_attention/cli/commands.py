@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lit_attention.config_errors import UsageError, config_error_line
+from lit_attention.common.errors import UsageError, config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.config import GenerationConfig, default_demos, default_distractors
 from lit_attention.data.generate import generate_dataset
@@ -74,7 +74,7 @@ def inspect(args: argparse.Namespace) -> int:
 def evaluate(args: argparse.Namespace) -> int:
     from lit_attention.data.writing import check_writable
     from lit_attention.eval.progress import episode_bar
-    from lit_attention.evaluation import evaluate_checkpoint
+    from lit_attention.runs.evaluation import evaluate_checkpoint
 
     check_writable(args.out, "--out")
     summary = evaluate_checkpoint(
@@ -108,7 +108,7 @@ def evaluate(args: argparse.Namespace) -> int:
 
 
 def reproduce(args: argparse.Namespace) -> int:
-    from lit_attention.grid import HEARTBEAT_SECONDS, run_grid
+    from lit_attention.runs.grid import HEARTBEAT_SECONDS, run_grid
 
     if bool(args.plan) == bool(args.config):
         raise UsageError("reproduce takes --plan PLAN or --config FILE ... (one of them)")
@@ -139,7 +139,7 @@ def reproduce(args: argparse.Namespace) -> int:
 
 
 def _reproduce_plan(args: argparse.Namespace) -> int:
-    from lit_attention.plan_run import DOCS_RECORDS, PROJECT_ROOT, run_plan
+    from lit_attention.runs.plan_run import DOCS_RECORDS, PROJECT_ROOT, run_plan
 
     grid_only = [("--override", args.override), ("--heartbeat", args.heartbeat is not None),
                  ("extra fit arguments", args.extra)]  # fmt: skip
@@ -157,7 +157,7 @@ def _reproduce_plan(args: argparse.Namespace) -> int:
 
 
 def report(args: argparse.Namespace) -> int:
-    from lit_attention.eval.tables import write_report
+    from lit_attention.report.tables import write_report
 
     data_root = Path(args.data_root) if args.data_root else None
     readme = Path(args.readme) if args.readme else None
@@ -168,7 +168,7 @@ def report(args: argparse.Namespace) -> int:
 
 
 def dagger(args: argparse.Namespace) -> int:
-    from lit_attention.dagger import DaggerConfig, run_dagger
+    from lit_attention.runs.dagger import DaggerConfig, run_dagger
 
     config = DaggerConfig(
         configs=tuple(args.config), rounds=args.rounds, episodes=args.episodes, beta=args.beta,
@@ -186,7 +186,7 @@ def dagger(args: argparse.Namespace) -> int:
 
 
 def sweep(args: argparse.Namespace) -> int:
-    from lit_attention.sweeps import run_sweep
+    from lit_attention.runs.sweeps import run_sweep
 
     try:
         run_sweep(
@@ -232,7 +232,7 @@ def user_errors() -> tuple[type[BaseException], ...]:
     bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
     (``OSError``: a full disk, an unwritable directory), failed rollouts and failed runs of
     a grid."""
-    from lit_attention.grid import ExperimentError
+    from lit_attention.runs.grid import ExperimentError
 
     return UsageError, ValueError, OSError, RolloutError, ExperimentError
 

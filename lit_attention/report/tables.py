@@ -22,21 +22,21 @@ from pathlib import Path
 import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
-from lit_attention.eval.cells import cell_records, paired_lines, retest_lines
-from lit_attention.eval.claims import render_claims
-from lit_attention.eval.costs import render_costs
-from lit_attention.eval.dart_choice import render_dart_choice
-from lit_attention.eval.headline import HEADLINE
-from lit_attention.eval.record_store import RECORDS_FILE, load_all, write_store
-from lit_attention.eval.records import Record
-from lit_attention.eval.report import wilson_interval
-from lit_attention.eval.table_spec import (
+from lit_attention.report.cells import cell_records, paired_lines, retest_lines
+from lit_attention.report.claims import render_claims
+from lit_attention.report.costs import render_costs
+from lit_attention.report.dart_choice import render_dart_choice
+from lit_attention.report.headline import HEADLINE
+from lit_attention.report.record_store import RECORDS_FILE, load_all, write_store
+from lit_attention.report.records import Record
+from lit_attention.report.statistics import wilson_interval
+from lit_attention.report.table_spec import (
     THESIS_PROTOCOL,
     Protocol,
     Row,
     TableSpec,
 )
-from lit_attention.eval.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLE_ALIASES, TABLES
+from lit_attention.report.thesis_tables import COSTS_TABLE, REPORT_TABLES, TABLE_ALIASES, TABLES
 from lit_attention.sim.textures import TEXTURES
 
 MISSING = "-"
@@ -241,7 +241,7 @@ def write_report(
 def _figures(spec: TableSpec, records: list[Record], protocol: Protocol, stem: Path) -> list[Path]:
     """The threshold curves of every filled column and, over training fractions, the success
     curve (table 5.1), as PNG files beside the table."""
-    from lit_attention.eval.table_figures import fraction_figure, threshold_figure
+    from lit_attention.report.table_figures import fraction_figure, threshold_figure
 
     if spec.metric:  # the curves are of test episodes
         return []

@@ -21,9 +21,9 @@ from pathlib import Path
 
 import yaml
 
-from lit_attention.eval.records import NEUTRAL_OVERRIDES, Record
-from lit_attention.eval.table_spec import ROLLOUT_SELECTED, distractor_mode
-from lit_attention.eval.tested import ON_VALIDATION
+from lit_attention.report.records import NEUTRAL_OVERRIDES, Record
+from lit_attention.report.table_spec import ROLLOUT_SELECTED, distractor_mode
+from lit_attention.report.tested import ON_VALIDATION
 from lit_attention.sim.textures import TEXTURES
 
 UNTESTED = "figures"  # a group's test setting for runs judged on validation figures (a DSAE)
@@ -266,7 +266,7 @@ def _matches(record: Record, cell: Cell, setting: str) -> bool:
 def _given(record: Record, name: str, value: object) -> bool:
     """Whether the run's model had argument ``name`` set to ``value`` (:data:`ANY_VALUE`:
     to anything but None)."""
-    from lit_attention.eval.records import MISSING
+    from lit_attention.report.records import MISSING
 
     found = record.hyperparameter(name)
     return found not in (None, MISSING) if value == ANY_VALUE else found == value

@@ -17,9 +17,9 @@ from pathlib import Path
 
 import yaml
 
-from lit_attention.checkpoints import init_kwargs, read_checkpoint
-from lit_attention.eval.table_spec import ROLLOUT_SELECTED, Protocol
-from lit_attention.eval.tested import condition_of, episodes_key
+from lit_attention.common.checkpoints import init_kwargs, read_checkpoint
+from lit_attention.report.table_spec import ROLLOUT_SELECTED, Protocol
+from lit_attention.report.tested import condition_of, episodes_key
 from lit_attention.sim.textures import TEXTURES
 
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary

@@ -1,0 +1,2 @@
+"""The small pieces every layer shares: content hashes, one-line user errors, checkpoint
+reading and the training precision policy."""
