@@ -16,7 +16,7 @@ from typing import Any
 
 import lightning as L
 
-from lit_attention.precision import compute_device
+from lit_attention.common.precision import compute_device
 
 STATE_KEY = "seconds"
 DEVICE_KEY = "device"
