@@ -105,3 +105,36 @@ def test_a_reader_that_stops_early_gets_no_error(tiny_dataset):
     result = subprocess.run(["bash", "-o", "pipefail", "-c", command], capture_output=True,
                             text=True, cwd=ROOT)  # fmt: skip
     assert result.stderr == "" and result.returncode == 0
+
+
+REFUSAL_BUDGET = 1.5
+"""A refusal may take at most this many times the good path of ``inspect`` (about half a
+second): bad input is answered before the training stack is imported."""
+
+
+def _seconds(args: list[str]) -> tuple[float, subprocess.CompletedProcess]:
+    import time
+
+    best, result = float("inf"), None
+    for _ in range(2):  # the faster of two: a busy machine slows one, not the ratio
+        start = time.perf_counter()
+        result = subprocess.run([sys.executable, "-m", "lit_attention", *args],
+                                capture_output=True, text=True, timeout=120)  # fmt: skip
+        best = min(best, time.perf_counter() - start)
+    return best, result
+
+
+def test_refusals_answer_at_once(tiny_dataset, tmp_path):
+    good, result = _seconds(["inspect", str(tiny_dataset), "--no-verify"])
+    assert result.returncode == 0
+    refusals = [
+        ["generate", "--expert-noise", "-1", "--out", str(tmp_path / "x")],
+        ["evaluate", "--ckpt", str(tmp_path / "missing.ckpt"), "--out", str(tmp_path / "r.json")],
+        ["evaluate", "--ckpt", __file__, "--data", str(tmp_path / "nowhere"),
+         "--out", str(tmp_path / "r.json")],
+        ["inspect", str(tmp_path / "nowhere")],
+    ]  # fmt: skip
+    for args in refusals:
+        seconds, result = _seconds(args)
+        assert result.returncode == 2 and result.stderr.startswith("error: "), args
+        assert seconds <= REFUSAL_BUDGET * good, f"{args[0]} took {seconds:.2f} s ({good:.2f})"

@@ -7,6 +7,7 @@ import re
 import shutil
 import subprocess
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -151,6 +152,21 @@ def test_checkpoint_of_another_family_is_refused(trained_run, tiny_dataset, tmp_
     assert error == (
         "error: checkpoint holds a HardAttentionPolicy model, not a FullImagePolicy; "
         "load it with its own class or `lit-attention evaluate`"
+    )
+
+
+def test_a_policy_is_refused_on_another_tasks_dataset(trained_run, tmp_path, capsys):
+    from lit_attention.data.generate import generate_dataset
+    from tests.test_disc_task import TINY_DISC
+
+    disc = generate_dataset(replace(TINY_DISC, demos=1, test_trajectories=1), tmp_path / "disc")
+    (ckpt,) = (trained_run / "checkpoints").glob("best-*.ckpt")
+    out = tmp_path / "result.json"
+    code = main(["evaluate", "--ckpt", str(ckpt), "--data", str(disc), "--out", str(out)])
+    assert code == 2 and not out.exists()
+    assert capsys.readouterr().err.strip() == (
+        f"error: the policy was trained on the reaching task but {disc} holds the "
+        "disc-insertion task; evaluate it on a dataset of its own task"
     )
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from lit_attention.common.errors import UsageError, config_error_line
+from lit_attention.common.errors import ExperimentError, UsageError, config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.config import GenerationConfig, default_demos, default_distractors
 from lit_attention.data.generate import generate_dataset
@@ -72,11 +72,16 @@ def inspect(args: argparse.Namespace) -> int:
 
 
 def evaluate(args: argparse.Namespace) -> int:
+    from lit_attention.common.checkpoints import check_checkpoint_file
     from lit_attention.data.writing import check_writable
+
+    check_checkpoint_file(args.ckpt, "--ckpt")  # the cheap refusals before the training stack
+    if args.data is not None:
+        open_dataset(args.data, verify=False)
+    check_writable(args.out, "--out")
     from lit_attention.eval.progress import episode_bar
     from lit_attention.runs.evaluation import evaluate_checkpoint
 
-    check_writable(args.out, "--out")
     summary = evaluate_checkpoint(
         args.ckpt, data=args.data, trajectories=args.trajectories,
         test_distractors=args.test_distractors, test_seed=args.test_seed,
@@ -232,8 +237,6 @@ def user_errors() -> tuple[type[BaseException], ...]:
     bad input (``ValueError``, which covers bad datasets and checkpoints), the file system
     (``OSError``: a full disk, an unwritable directory), failed rollouts and failed runs of
     a grid."""
-    from lit_attention.runs.grid import ExperimentError
-
     return UsageError, ValueError, OSError, RolloutError, ExperimentError
 
 

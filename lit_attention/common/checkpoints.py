@@ -12,8 +12,6 @@ import zipfile
 from pathlib import Path
 from typing import Any
 
-import torch
-
 SUMMARY_KEY = "validation_summary"
 """A checkpoint entry: headline validation figures of the epoch it was saved at (plain
 floats), printed after ``fit`` by models that have no closed-loop evaluation (the DSAE)."""
@@ -23,9 +21,9 @@ class CheckpointError(ValueError):
     """A checkpoint that is missing, unreadable or unsafe to load."""
 
 
-def read_checkpoint(path: str | Path, option: str = "checkpoint") -> dict[str, Any]:
-    """The checkpoint's dictionary, loaded onto the CPU with ``weights_only=True``; a missing
-    file's error names the ``option`` that gave the path."""
+def check_checkpoint_file(path: str | Path, option: str = "checkpoint") -> Path:
+    """``path``, refused in one line naming ``option`` where it is a folder or missing
+    (cheap: a command checks it before it imports the training stack)."""
     path = Path(path)
     if path.is_dir():
         found = sorted(str(p) for p in path.glob("**/*.ckpt"))[:3]
@@ -33,6 +31,15 @@ def read_checkpoint(path: str | Path, option: str = "checkpoint") -> dict[str, A
         raise CheckpointError(f"{option} {path} is a directory; pass a checkpoint file{hint}")
     if not path.is_file():
         raise CheckpointError(f"{option} {path} does not exist")
+    return path
+
+
+def read_checkpoint(path: str | Path, option: str = "checkpoint") -> dict[str, Any]:
+    """The checkpoint's dictionary, loaded onto the CPU with ``weights_only=True``; a missing
+    file's error names the ``option`` that gave the path."""
+    import torch  # here: checking a path must not cost torch's import
+
+    path = check_checkpoint_file(path, option)
     try:
         checkpoint = torch.load(path, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as error:

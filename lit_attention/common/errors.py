@@ -22,6 +22,11 @@ class UsageError(Exception):
     """A user-facing error reported as one line."""
 
 
+class ExperimentError(RuntimeError):
+    """A run of a grid or a plan that failed; the message says which and where to look.
+    Here, not beside the grid, so that reporting any error imports no Lightning."""
+
+
 _CLASS_OPTION = re.compile(
     r"Problem with given class_path '([\w.]+)':\s*Option '(\w+)' is not accepted"
 )

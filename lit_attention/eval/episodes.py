@@ -46,6 +46,17 @@ def check_render_settings(trained_on: dict | None, dataset: Dataset) -> None:
     )
 
 
+def check_task(trained_task: dict | None, dataset: Dataset) -> None:
+    """Refuse to evaluate a policy on another task than its training data's (a reaching
+    policy on disc insertion would run, and score nothing); ``None`` skips the check."""
+    kind = (trained_task or {}).get("kind")
+    if kind is not None and kind != dataset.task.kind:
+        raise ValueError(
+            f"the policy was trained on the {kind} task but {dataset.root} holds the "
+            f"{dataset.task.kind} task; evaluate it on a dataset of its own task"
+        )
+
+
 _SEED_ROLES = {"seed": "demonstration", "test_seed": "test"}
 
 

@@ -16,7 +16,12 @@ from lit_attention import keys
 from lit_attention.common.checkpoints import SUMMARY_KEY, read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
-from lit_attention.eval.episodes import check_render_settings, check_seed_apart, test_episodes
+from lit_attention.eval.episodes import (
+    check_render_settings,
+    check_seed_apart,
+    check_task,
+    test_episodes,
+)
 from lit_attention.eval.metrics import summarise
 from lit_attention.eval.progress import StartBar
 from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
@@ -62,6 +67,7 @@ def evaluate_checkpoint(
     if root is None:
         raise ValueError(f"{ckpt} does not name its dataset; pass --data DIR")
     dataset = open_dataset(root)
+    check_task(_datamodule_state(checkpoint).get("task"), dataset)
     check_render_settings(_datamodule_state(checkpoint).get("render_settings"), dataset)
     task = dataset.task.with_steps(steps)
     if test_seed is not None:

@@ -30,17 +30,13 @@ from contextlib import contextmanager, suppress
 from dataclasses import dataclass
 from pathlib import Path
 
-from lit_attention.common.errors import config_error_line
+from lit_attention.common.errors import ExperimentError, config_error_line
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import test_episodes
 from lit_attention.eval.progress import episode_bar
 from lit_attention.report.statistics import aggregate, load_results, markdown_table
 from lit_attention.runs.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
-
-
-class ExperimentError(RuntimeError):
-    """A run of a grid that failed; the message says which and where to look."""
 
 
 @dataclass(frozen=True)

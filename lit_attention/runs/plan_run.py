@@ -277,7 +277,7 @@ def _run_workers(plan, cells: Sequence[Cell], out: Path, only, jobs: int, storag
                 w.terminate()
     failed = [w.returncode for w in workers if w.returncode]
     if failed:
-        from lit_attention.runs.grid import ExperimentError
+        from lit_attention.common.errors import ExperimentError
 
         raise ExperimentError(f"{len(failed)} of {jobs} plan workers failed (exit {failed[0]}); "
                               "their errors are above; rerun to resume")  # fmt: skip
