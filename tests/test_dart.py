@@ -117,7 +117,7 @@ def test_the_datamodule_refuses_a_dataset_of_another_noise(noisy_dataset, tiny_d
 def test_bad_noise_is_one_error_line(noise, tmp_path):
     out = tmp_path / "x"
     command = [sys.executable, "-m", "lit_attention", "generate", "--expert-noise", noise,
-               "--demos", "1", "--out", str(out)]  # fmt: skip
+               "--demos", "8", "--out", str(out)]  # fmt: skip
     result = subprocess.run(command, capture_output=True, text=True, timeout=60)
     assert result.returncode == 2
     errors = [line for line in result.stderr.splitlines() if line.startswith("error:")]

@@ -241,10 +241,10 @@ def test_bad_inputs_exit_nonzero_with_one_line(tmp_path, tiny_dataset):
     blocker = tmp_path / "a_file"
     blocker.write_text("not a directory")
     _assert_one_line_error(
-        _cli("generate", "--demos", "1", "--out", str(blocker / "sub")), "not writable"
+        _cli("generate", "--demos", "8", "--out", str(blocker / "sub")), "not writable"
     )
     _assert_one_line_error(
-        _cli("generate", "--demos", "1", "--out", str(tiny_dataset)),
+        _cli("generate", "--demos", "8", "--out", str(tiny_dataset)),
         "already exists",
         "--overwrite",
     )

@@ -53,7 +53,7 @@ def trained_ckpt(tiny_dataset, tmp_path_factory) -> Path:
 
 # --- seeds ---------------------------------------------------------------------------------
 def test_generate_refuses_equal_demonstration_and_test_seeds(tmp_path, capsys):
-    args = ["generate", "--demos", "1", "--seed", "5", "--test-seed", "5", "--quiet"]
+    args = ["generate", "--demos", "8", "--seed", "5", "--test-seed", "5", "--quiet"]
     assert main([*args, "--out", str(tmp_path / "d")]) == 2
     assert "--seed and --test-seed are both 5" in one_error(capsys)
     assert not (tmp_path / "d").exists()
@@ -398,7 +398,6 @@ def test_the_manifest_records_the_task(tiny_dataset):
 
 
 def test_evaluate_reads_the_checkpoint_once(trained_ckpt, tmp_path, monkeypatch):
-    from lit_attention.common import checkpoints
     from lit_attention.runs.evaluation import evaluate_checkpoint
 
     loads = []
@@ -408,7 +407,7 @@ def test_evaluate_reads_the_checkpoint_once(trained_ckpt, tmp_path, monkeypatch)
         loads.append(kwargs.get("weights_only"))
         return original(*args, **kwargs)
 
-    monkeypatch.setattr(checkpoints.torch, "load", counting)
+    monkeypatch.setattr(torch, "load", counting)  # checkpoints.read_checkpoint loads with it
     evaluate_checkpoint(trained_ckpt, trajectories=1, out=tmp_path / "r.json")
     assert loads == [True]
 

@@ -54,7 +54,10 @@ def test_help_shows_the_defaults():
         if name == "generate"
     ]  # fmt: skip
     text = " ".join(generate.format_help().split())
-    assert "number of demonstrations (default: 150 for reaching, 39 for disc insertion)" in text
+    assert (
+        "number of demonstrations, at least 8 (a dataset is split 80/10/10 by "
+        "demonstrations; default: 150 for reaching, 39 for disc insertion)"
+    ) in text
     assert "seed of the demonstrations (default: 0)" in text
 
 
@@ -138,3 +141,13 @@ def test_refusals_answer_at_once(tiny_dataset, tmp_path):
         seconds, result = _seconds(args)
         assert result.returncode == 2 and result.stderr.startswith("error: "), args
         assert seconds <= REFUSAL_BUDGET * good, f"{args[0]} took {seconds:.2f} s ({good:.2f})"
+
+
+def test_generate_refuses_fewer_demonstrations_than_fit_needs(tmp_path):
+    out = tmp_path / "few"
+    _, result = _seconds(["generate", "--demos", "4", "--out", str(out)])
+    assert result.returncode == 2 and not out.exists()
+    assert result.stderr.strip() == (
+        "error: --demos 4 is too few to train on: a dataset is split 80/10/10 by "
+        "demonstrations, so at least 8 are needed"
+    )

@@ -58,7 +58,7 @@ def generate_error(args: list[str], out: Path) -> str:
     import sys
 
     result = subprocess.run(
-        [sys.executable, "-m", "lit_attention", "generate", *args, "--demos", "1",
+        [sys.executable, "-m", "lit_attention", "generate", *args, "--demos", "8",
          "--out", str(out)],
         capture_output=True, text=True,
     )  # fmt: skip

@@ -13,4 +13,3 @@ data:
     task_kind: disc-insertion
     scene: disc_insertion
     distractors: none
-    demos: 39

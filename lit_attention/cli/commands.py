@@ -10,6 +10,7 @@ from lit_attention.common.errors import ExperimentError, UsageError, config_erro
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.config import GenerationConfig, default_demos, default_distractors
 from lit_attention.data.generate import generate_dataset
+from lit_attention.data.splits import minimum_demos
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.rollout import RolloutError
 
@@ -44,6 +45,11 @@ def generate(args: argparse.Namespace) -> int:
         textures=args.textures,
     )
     config.validate()  # before the bar: a bad value ends in one line
+    if config.demos < minimum_demos():  # what fit needs, refused before anything is made
+        raise UsageError(
+            f"--demos {config.demos} is too few to train on: a dataset is split 80/10/10 by "
+            f"demonstrations, so at least {minimum_demos()} are needed"
+        )
     desc = f"generate {config.task.scene}"
     with demo_bar(desc, config.demos, disable=args.quiet) as progress:
         root = generate_dataset(

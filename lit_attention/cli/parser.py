@@ -1,13 +1,6 @@
-"""The ``lit-attention`` command: the argparse front end, holding no library logic.
-
-Subcommands: ``generate`` and ``inspect`` (datasets), ``fit``, ``validate`` and ``test``
-(handed to the LightningCLI of :mod:`lit_attention.runs.training`, also reachable as ``lightning
-fit ...``), ``evaluate`` (closed-loop evaluation of a checkpoint), ``reproduce`` (configs x
-seeds, tabulated), ``report`` (the thesis's tables from results), ``dagger`` (DAgger rounds),
-``sweep`` and ``rl-crop``. Bad input ends with a
-one-line ``error: ...`` on stderr and a non-zero exit status, leaving whatever is on disk
-untouched.
-"""
+"""The ``lit-attention`` command: the argparse front end (each subcommand's thin call is in
+:mod:`lit_attention.cli.commands`; ``fit``, ``validate`` and ``test`` go to the LightningCLI
+of :mod:`lit_attention.runs.training`). Bad input ends in one ``error: ...`` line, exit 2."""
 
 from __future__ import annotations
 
@@ -20,14 +13,21 @@ from typing import NoReturn
 from lit_attention.cli import commands
 from lit_attention.common.errors import LIGHTNING_COMMANDS, config_error_line, one_line
 from lit_attention.data.config import GENERATION_DEFAULTS
+from lit_attention.data.splits import minimum_demos
 from lit_attention.eval.episodes import TEST_DISTRACTORS
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES
 from lit_attention.report.thesis_tables import REPORT_TABLES
 from lit_attention.sim import disc_insertion
 from lit_attention.sim.expert import MAX_NOISE
 from lit_attention.sim.scenes import DISTRACTOR_MODES, SCENES, TARGET_PLACEMENTS
-from lit_attention.sim.task import TASK_KINDS
+from lit_attention.sim.task import MAX_SUPERSAMPLE, TASK_KINDS
 from lit_attention.sim.textures import TEXTURES
+
+DESCRIPTION = (
+    "Imitation learning with visual attention for robot control: record expert "
+    "demonstrations in PyBullet, train behavioural-cloning policies with and without "
+    "attention, evaluate them closed-loop, and reproduce the thesis's tables."
+)
 
 
 class OneLineErrors(argparse.ArgumentParser):
@@ -50,7 +50,7 @@ class DefaultsHelp(argparse.ArgumentDefaultsHelpFormatter):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = OneLineErrors(prog="lit-attention", description=__doc__.splitlines()[0])
+    parser = OneLineErrors(prog="lit-attention", description=DESCRIPTION)
     seed = commands.seed_value
     subcommands = parser.add_subparsers(dest="command", required=True)
 
@@ -74,12 +74,13 @@ def build_parser() -> argparse.ArgumentParser:
     )  # fmt: skip
     gen.add_argument(
         "--demos", type=int,
-        help=f"number of demonstrations (default: {d.demos} for reaching, "
+        help=f"number of demonstrations, at least {minimum_demos()} (a dataset is split "
+        f"80/10/10 by demonstrations; default: {d.demos} for reaching, "
         f"{disc_insertion.DEMONSTRATIONS} for disc insertion)",
     )  # fmt: skip
-    gen.add_argument(
-        "--test-trajectories", type=int, default=d.test_trajectories, help="held-out test episodes"
-    )
+    gen.add_argument("--test-trajectories", type=int, default=d.test_trajectories,
+                     help="held-out test episodes (0: none; evaluate then needs "
+                     "--test-seed)")  # fmt: skip
     gen.add_argument("--seed", type=seed, default=d.seed, help="seed of the demonstrations")
     gen.add_argument("--test-seed", type=seed, default=d.test_seed, help="seed of the tests")
     gen.add_argument("--textures", default=d.textures, help=f"one of {', '.join(TEXTURES)}: the "
@@ -88,7 +89,8 @@ def build_parser() -> argparse.ArgumentParser:
     gen.add_argument("--height", type=int, default=d.height, help="image height in pixels")
     gen.add_argument(
         "--supersample", type=int, default=d.supersample,
-        help="render k times larger, then area-resize",
+        help=f"render k times larger, then area-resize: 1..{MAX_SUPERSAMPLE} (5: the thesis's "
+        "640x480 stored at 128x96)",
     )  # fmt: skip
     gen.add_argument(
         "--expert-noise", type=float, default=d.expert_noise, metavar="ALPHA",
