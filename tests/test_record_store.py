@@ -114,3 +114,22 @@ def test_a_copied_result_is_one_evaluation_in_the_store():
     copy = replace(run, path=run.path.with_name("result_none.json"))  # the grid's copy
     assert merge_records([run, copy], []) == [run]
     assert merge_records([run], [copy]) == [run]
+
+
+def test_a_result_evaluate_wrote_elsewhere_is_read_through_its_checkpoints_run(tmp_path):
+    run = tmp_path / "runs" / "attention_coord_32x24" / "version_0"
+    write_run(run, "attention_coord_32x24", 3, [True, False, True])
+    (run / "checkpoints").mkdir()
+    checkpoint = run / "checkpoints" / "best-epoch=1.ckpt"
+    import torch
+
+    torch.save({"hyper_parameters": {}}, checkpoint)
+    result = json.loads((run / "result.json").read_text())
+    (run / "result.json").unlink()
+    elsewhere = tmp_path / "evaluations" / "c32.json"
+    elsewhere.parent.mkdir()
+    elsewhere.write_text(json.dumps({**result, "checkpoint": str(checkpoint)}))
+    from lit_attention.report.records import load_records
+
+    (record,), skipped = load_records([elsewhere])
+    assert skipped == [] and (record.model, record.seed) == ("attention_coord_32x24", 3)

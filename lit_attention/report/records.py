@@ -183,7 +183,8 @@ def _tested_generator(
 
 
 def _run_description(path: Path, result: dict) -> dict | None:
-    """Model, seed and protocol from the run's ``config.yaml`` (a fit or a grid cell) or its
+    """Model, seed and protocol from the run's ``config.yaml`` (a fit or a grid cell; for a
+    result ``evaluate`` wrote elsewhere, the one of its checkpoint's run folder) or its
     ``rounds.json`` (DAgger)."""
     rounds = path.parent / "rounds.json"
     if "rounds" in result and rounds.is_file():
@@ -199,6 +200,9 @@ def _run_description(path: Path, result: dict) -> dict | None:
         if path.parent.name != "round_0":
             return None
         return {**_dagger_description(dagger_rounds)[0], "protocol": "bc"}
+    checkpoint = None if config_path.is_file() else _result_checkpoint(path, result)
+    if checkpoint is not None:  # `evaluate --out` elsewhere: the checkpoint's own run folder
+        config_path = checkpoint.parent.parent / "config.yaml"
     if not config_path.is_file():
         return None
     config = yaml.safe_load(config_path.read_text())
