@@ -9,6 +9,7 @@ round added all join the training split.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import asdict, replace
 from pathlib import Path
 
@@ -29,7 +30,11 @@ from lit_attention import keys
 from lit_attention.data.cache import Dataset as CacheDataset
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.data.config import GENERATION_DEFAULTS, default_demos, default_distractors
-from lit_attention.data.generate import generate_dataset
+from lit_attention.data.generate import (
+    GenerationInterrupted,
+    generate_dataset,
+    generation_notice,
+)
 from lit_attention.data.splits import TRAIN_BLOCK, minimum_demos, split_demos
 from lit_attention.data.writing import atomic_save_npy
 from lit_attention.eval.progress import demo_bar
@@ -163,11 +168,19 @@ class DemonstrationDataModule(L.LightningDataModule):
             raise DatasetError(
                 f"no dataset at {self.root} and cannot generate one: {error}"
             ) from None
+        print(generation_notice(self.generation, self.root, self.workers), file=sys.stderr)
         desc = f"generate {self.root}"
-        with demo_bar(desc, self.generation.demos) as progress:
-            generate_dataset(
-                self.generation, self.root, workers=self.workers, resume=True, progress=progress
-            )
+        try:
+            with demo_bar(desc, self.generation.demos) as progress:
+                generate_dataset(
+                    self.generation, self.root, workers=self.workers, resume=True,
+                    progress=progress,
+                )  # fmt: skip
+        except KeyboardInterrupt:
+            raise GenerationInterrupted(
+                f"interrupted while generating {self.root}; the same command resumes it (the "
+                "finished demonstrations are kept)"
+            ) from None
 
     def open(self) -> CacheDataset:
         """The dataset at ``root``, checked against the generation options."""

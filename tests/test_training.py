@@ -431,13 +431,39 @@ def test_ctrl_c_during_a_fit_says_how_to_continue(
     config = tiny_config(ROOT / "configs/attention_coord_32x24.yaml", tiny_dataset, tmp_path)
     if command == "fit":
         args = ["fit", *config]
-        hint = "continue with --ckpt_path RUN/checkpoints/last.ckpt"
+        hint = (
+            "a fit that saved an epoch continues with --ckpt_path "
+            "RUN/checkpoints/last.ckpt (RUN: its run folder)"
+        )
     else:
         args = ["reproduce", "--config", config[1], "--override", config[3], "--seeds", "0",
                 "--out", str(tmp_path / "results")]  # fmt: skip
         hint = "rerun with the same command to continue"
     assert main(args) == 130
     assert capsys.readouterr().err.strip().splitlines()[-1] == f"error: interrupted; {hint}"
+
+
+def test_a_missing_dataset_is_announced_and_its_interrupted_generation_resumes(
+    tmp_path, capsys, monkeypatch
+):
+    from lit_attention.data import generate
+
+    def ctrl_c(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("datamodules.demonstrations.generate_dataset", ctrl_c)
+    typo = tmp_path / "scene_1"
+    args = ["fit", "--config", str(ROOT / "configs/attention_coord_32x24.yaml"),
+            "--data.root", str(typo), "--trainer.logger", "false"]  # fmt: skip
+    assert main(args) == 130
+    err = capsys.readouterr().err
+    assert f"no dataset at {typo}: generating 150 demonstrations (reaching scene1, scene " in err
+    assert "about 194 MB and " in err and "Ctrl-C stops it, and the same command resumes it" in err
+    assert err.strip().splitlines()[-1] == (
+        f"error: interrupted while generating {typo}; the same command resumes it (the "
+        "finished demonstrations are kept)"
+    )
+    assert generate.FRAMES_PER_DEMO * 150 == 5250  # the thesis's Scene 1 frames
 
 
 def test_a_dataset_without_test_trajectories_is_refused_before_training(tmp_path, capsys):

@@ -238,6 +238,17 @@ def rl_crop(args: argparse.Namespace) -> int:
     return 0
 
 
+def fit_interrupted(stop: BaseException) -> str:
+    """What to do after Ctrl-C stopped a fit: resume its dataset's generation, or the fit."""
+    from lit_attention.data.generate import GenerationInterrupted
+
+    cause = stop if isinstance(stop, GenerationInterrupted) else stop.__context__
+    if isinstance(cause, GenerationInterrupted):
+        return str(cause)
+    return ("interrupted; a fit that saved an epoch continues with --ckpt_path "
+            "RUN/checkpoints/last.ckpt (RUN: its run folder)")  # fmt: skip
+
+
 def user_errors() -> tuple[type[BaseException], ...]:
     """What every command reports as one ``error:`` line (exit 2) instead of a traceback:
     bad input (``ValueError``, which covers bad datasets and checkpoints), the file system

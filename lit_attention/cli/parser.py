@@ -294,8 +294,7 @@ def _run_lightning(args: Sequence[str] | None) -> int:
     except (KeyboardInterrupt, SystemExit) as stop:
         if not interrupted(stop):
             raise
-        print("error: interrupted; continue with --ckpt_path RUN/checkpoints/last.ckpt",
-              file=sys.stderr)  # fmt: skip
+        print(f"error: {commands.fit_interrupted(stop)}", file=sys.stderr)
         return 130
     return 0
 

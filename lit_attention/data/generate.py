@@ -122,6 +122,26 @@ def _check_destination(root: Path, overwrite: bool, resume: bool) -> Path:
     return partial
 
 
+FRAMES_PER_DEMO = 35  # a reaching demonstration with its backtrack frames (5,250 / 150)
+SECONDS_PER_FRAME = 0.008  # TinyRenderer at 128x96 on one core, the expert's step included
+
+
+class GenerationInterrupted(KeyboardInterrupt):
+    """Ctrl-C while a fit generated its dataset: the message says how to resume it."""
+
+
+def generation_notice(config: GenerationConfig, out: Path, workers: int) -> str:
+    """What generating ``out`` will make and roughly cost, said before it starts (a typo in a
+    dataset path would otherwise start a long generation unannounced)."""
+    frames = config.demos * FRAMES_PER_DEMO
+    megabytes = frames * config.width * config.height * 3 / 1e6
+    seconds = frames * SECONDS_PER_FRAME * config.supersample**2 / max(1, workers)
+    what = f"{config.task_kind} {config.scene}, {config.distractors} distractors"
+    return (f"no dataset at {out}: generating {config.demos} demonstrations ({what}) there, "
+            f"about {megabytes:.0f} MB and {seconds:.0f} s with {workers} worker(s); Ctrl-C "
+            "stops it, and the same command resumes it")  # fmt: skip
+
+
 def generate_dataset(
     config: GenerationConfig,
     out: str | Path,
