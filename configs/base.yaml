@@ -22,6 +22,7 @@ trainer:
     class_path: lightning.pytorch.loggers.TensorBoardLogger
     init_args:
       save_dir: runs
+      default_hp_metric: false  # no placeholder hp_metric: the runs log their own figures
   callbacks:
     - class_path: lightning.pytorch.callbacks.EarlyStopping
       init_args:

@@ -92,14 +92,17 @@ def test_a_fit_shows_none_of_the_known_warnings_nor_tips(tiny_dataset, tmp_path,
     import logging
     import re
 
-    from lit_attention.runs.training import KNOWN_WARNINGS
+    from callbacks.quiet import KNOWN_WARNINGS, LIBRARY_LINES
 
     caplog.set_level(logging.INFO)
     args = tiny_config(COORD, tiny_dataset, tmp_path)
     assert main(["fit", *args, "--trainer.fast_dev_run", "1"]) == 0
     shown = [str(w.message) for w in recwarn]
     assert not [m for m in shown if any(re.search(known, m) for known in KNOWN_WARNINGS)]
-    assert "GPU available" in caplog.text and "Tip:" not in caplog.text
+    # Lightning's own info lines are captured (the parameter count is one), its noise is not
+    assert "HardAttentionPolicy: 128,150 trainable parameters" in caplog.text
+    assert not [line for line in LIBRARY_LINES if line in caplog.text]
+    assert "FLOPs" not in caplog.text and "model summary" not in " ".join(shown)
 
 
 def test_a_reader_that_stops_early_gets_no_error(tiny_dataset):

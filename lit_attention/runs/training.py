@@ -11,10 +11,8 @@ way so that every fit is configured, checked and evaluated by the same code.
 from __future__ import annotations
 
 import json
-import logging
 import shutil
 import sys
-import warnings
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
@@ -24,6 +22,7 @@ from lightning.pytorch.cli import LightningCLI, SaveConfigCallback
 from callbacks.clock import FitClock
 from callbacks.folders import run_folder
 from callbacks.guard import NonFiniteError, NonFiniteGuard
+from callbacks.quiet import ParameterCount, QuietProgressBar, quiet_known_warnings
 from callbacks.rollout import TAG as ROLLOUT_TAG
 from callbacks.rollout import RolloutEvaluation
 from lit_attention.common.errors import LIGHTNING_COMMANDS, UsageError
@@ -79,6 +78,13 @@ class LitAttentionCLI(LightningCLI):
     """Checks and wires the parsed config, saves it with each run and, after ``fit``,
     evaluates the best checkpoint closed-loop on all the dataset's test trajectories
     when a ``RolloutEvaluation`` callback is configured (writing ``result.json``)."""
+
+    def _instantiate_trainer(self, config: dict, callbacks: list) -> L.Trainer:
+        if config.get("enable_progress_bar") is False:  # Lightning refuses a bar told to hide
+            defaults = self.trainer_defaults["callbacks"]
+            bars = [c for c in defaults if not isinstance(c, QuietProgressBar)]
+            self.trainer_defaults = {**self.trainer_defaults, "callbacks": bars}
+        return super()._instantiate_trainer(config, callbacks)
 
     def before_instantiate_classes(self) -> None:
         config = self.config[self.subcommand] if self.subcommand else self.config
@@ -255,37 +261,6 @@ def figures_line(best: str, out: Path | None) -> str:
     return f"best checkpoint {best}; {text}" + (f"; wrote {out}" if out else "")
 
 
-KNOWN_WARNINGS = (
-    # the policies move their flat dict batches themselves (BasePolicy.transfer_batch_to_device)
-    r"You have overridden `transfer_batch_to_device` in `LightningModule`",
-    # frozen parts (a DSAE encoder, an RL agent) stay in eval mode by design
-    r"Found \d+ module\(s\) in eval mode at the start of training",
-    # the models log epoch means themselves; a small dataset has fewer batches than 50
-    r"The number of training batches \(\d+\) is smaller than the logging interval",
-    # Lightning's own call into torch's pytree, deprecated by this torch
-    r"`isinstance\(treespec, LeafSpec\)` is deprecated",
-    # the project's commands (reproduce, sweep, dagger, main([...])) pass their own arguments
-    r"LightningCLI's args parameter is intended to run from within Python",
-    # Lightning's own calls into jsonargparse, deprecated by this jsonargparse
-    r"\s*(``instantiate_classes``|skip_none parameter) was deprecated in v4",
-)
-"""Lightning's warnings about this project's own choices, silenced for its runs only."""
-
-
-class _DropTips(logging.Filter):
-    def filter(self, record: logging.LogRecord) -> bool:
-        return not record.getMessage().startswith("💡 Tip:")  # advertising another package
-
-
-def quiet_known_warnings() -> None:
-    """Silence :data:`KNOWN_WARNINGS` (as Lightning issues them) and Lightning's tips."""
-    for message in KNOWN_WARNINGS:
-        warnings.filterwarnings("ignore", message=message, module=r"lightning\.")
-    logger = logging.getLogger("lightning.pytorch.utilities.rank_zero")
-    if not any(isinstance(f, _DropTips) for f in logger.filters):
-        logger.addFilter(_DropTips())
-
-
 class _ParsedOnly(LitAttentionCLI):
     """Parses and checks a fit's config and builds its model, DataModule and callbacks (their
     constructors check their values and find their frozen parts), not the trainer."""
@@ -321,7 +296,10 @@ def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = 
         seed_everything_default=0,
         save_config_callback=RunConfig,
         save_config_kwargs={"overwrite": True},
-        trainer_defaults={"callbacks": [NonFiniteGuard(), FitClock()]},
+        trainer_defaults={
+            "callbacks": [NonFiniteGuard(), FitClock(), QuietProgressBar(), ParameterCount()],
+            "enable_model_summary": False,  # ParameterCount's line instead of the table
+        },
         parser_kwargs=parser,
         args=args,
         run=run,
