@@ -154,3 +154,26 @@ def test_generate_refuses_fewer_demonstrations_than_fit_needs(tmp_path):
         "error: --demos 4 is too few to train on: a dataset is split 80/10/10 by "
         "demonstrations, so at least 8 are needed"
     )
+
+
+def test_configs_are_named_from_any_directory(tiny_dataset, tmp_path, monkeypatch):
+    from lit_attention.runs.training import shipped_config, with_shipped_configs
+
+    monkeypatch.chdir(tmp_path)  # outside the checkout
+    coord = str(ROOT / "configs" / "attention_coord_32x24.yaml")
+    for given in ("attention_coord_32x24", "attention_coord_32x24.yaml",
+                  "configs/attention_coord_32x24.yaml"):  # fmt: skip
+        assert shipped_config(given) == coord
+    assert shipped_config("meta/dsae") == str(ROOT / "configs" / "meta" / "dsae.yaml")
+    (tmp_path / "mine.yaml").write_text("{}")
+    assert with_shipped_configs(["fit", "--config", "mine.yaml", "--config=quickstart"]) == [
+        "fit", "--config", "mine.yaml", f"--config={ROOT / 'configs' / 'quickstart.yaml'}"
+    ]  # fmt: skip
+    args = ["fit", "--config", "configs/attention_coord_32x24.yaml", *tiny_config_args(
+        tiny_dataset, tmp_path), "--trainer.fast_dev_run", "1"]  # fmt: skip
+    assert main(args) == 0
+
+
+def tiny_config_args(dataset, tmp_path) -> list[str]:
+    """The tiny override alone (the model config is named by the test)."""
+    return tiny_config(ROOT / "configs" / "attention_coord_32x24.yaml", dataset, tmp_path)[2:]

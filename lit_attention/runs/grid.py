@@ -74,8 +74,14 @@ def run_grid(
     checkpoint under every test-distractor setting, and tabulate; returns the table rows.
     With ``storage`` the cells are shared with other workers of the same grid (``worker_only``:
     work, and leave the table to the others)."""
+    from lit_attention.runs.training import shipped_config
+
     out = Path(out)
-    experiments = [Experiment(Path(c), Path(o) if o else None) for c in configs for o in overrides]
+    experiments = [
+        Experiment(Path(shipped_config(str(c))), Path(shipped_config(str(o))) if o else None)
+        for c in configs
+        for o in overrides
+    ]
     for path in [e.config for e in experiments] + [e.override for e in experiments]:
         if path is not None and not path.is_file():
             raise ValueError(f"config {path} does not exist")

@@ -275,12 +275,35 @@ class _ParsedOnly(LitAttentionCLI):
         self.datamodule = self.parser.instantiate_classes(self.config)["data"]
 
 
+def shipped_config(value: str) -> str:
+    """A ``--config`` value as given where it names a file, else the project's config it names
+    from any directory (``attention_coord_32x24``, ``meta/dsae.yaml``, ``configs/X.yaml``)."""
+    if Path(value).exists():
+        return value
+    candidates = [CONFIG_DIR / value, CONFIG_DIR / f"{value}.yaml", CONFIG_DIR.parent / value]
+    return str(next((c for c in candidates if c.is_file()), value))
+
+
+def with_shipped_configs(args: Sequence[str]) -> list[str]:
+    """``args`` with each ``--config`` value resolved by :func:`shipped_config`."""
+    resolved = list(args)
+    for index, arg in enumerate(resolved):
+        if arg.startswith("--config="):
+            resolved[index] = "--config=" + shipped_config(arg.split("=", 1)[1])
+        elif index and resolved[index - 1] == "--config":
+            resolved[index] = shipped_config(arg)
+    return resolved
+
+
 def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = LitAttentionCLI):
     """Run the LightningCLI (``args`` includes the subcommand; ``None`` reads ``sys.argv``).
 
     Any LightningModule and DataModule of the package can be named by ``class_path``; the
     shared ``configs/base.yaml`` is read before the ``--config`` files."""
     quiet_known_warnings()
+    if args is None:  # DDP relaunches sys.argv as it is
+        sys.argv[1:] = with_shipped_configs(sys.argv[1:])
+    args = None if args is None else with_shipped_configs(args)
     defaults = [str(BASE_CONFIG)] if BASE_CONFIG.is_file() else []
     # An abbreviated option (--trainer.max_epoch) is refused, not taken for the one it
     # starts: a misspelt key must not silently set another.
@@ -308,11 +331,9 @@ def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = 
 
 def run_folder_args(save_dir: str | Path, name: str, version: str) -> list[str]:
     """Fit arguments that put a run's logs and checkpoints in ``SAVE_DIR/NAME/VERSION``."""
-    return [
-        "--trainer.logger.init_args.save_dir", str(save_dir),
-        "--trainer.logger.init_args.name", name,
-        "--trainer.logger.init_args.version", version,
-    ]  # fmt: skip
+    options = {"save_dir": str(save_dir), "name": name, "version": version}
+    return [arg for key, value in options.items()
+            for arg in (f"--trainer.logger.init_args.{key}", value)]  # fmt: skip
 
 
 def build_fit(args: Sequence[str]) -> LitAttentionCLI:
