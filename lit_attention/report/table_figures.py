@@ -1,5 +1,6 @@
 """The report's figures: success against the distance threshold (thesis fig. 5.4) per table
-column, and success against the fraction of data trained on (table 5.1)."""
+column, 0.5 to 45 cm with the pooled episodes' Wilson 95% band, and success against the
+fraction of data trained on (table 5.1), each row's markers dodged so none hides another."""
 
 from __future__ import annotations
 
@@ -11,9 +12,11 @@ import numpy as np
 
 from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.report.records import Record
+from lit_attention.report.statistics import wilson_interval
 from lit_attention.report.table_spec import TableSpec
 
-THRESHOLDS_CM = np.arange(0.5, 30.01, 0.5)
+THRESHOLDS_CM = np.arange(0.5, 45.01, 0.5)  # the success-vs-threshold curve's 0.5..45 cm
+DODGE = 0.4  # percent of data between rows' markers at one fraction, so none hides another
 LEGEND_WIDTH = 34  # characters a legend line holds inside a 4-inch panel at small size
 
 
@@ -43,7 +46,10 @@ def threshold_figure(spec: TableSpec, cells: dict, title: str, out: Path) -> Pat
                 label = textwrap.fill(
                     f"{row.label} (n {len(runs)})", LEGEND_WIDTH, break_on_hyphens=False
                 )
-                axis.plot(THRESHOLDS_CM, np.mean(curves, axis=0), label=label)
+                (line,) = axis.plot(THRESHOLDS_CM, np.mean(curves, axis=0), label=label)
+                low, high = _pooled_interval(runs)
+                axis.fill_between(THRESHOLDS_CM, low, high, color=line.get_color(), alpha=0.15,
+                                  linewidth=0)  # fmt: skip
         axis.set(title=column.label, xlabel="threshold (cm)", ylabel="success (%)", ylim=(0, 100))
         axis.legend(fontsize="small")
     figure.suptitle(textwrap.fill(title, 40 * len(columns)), fontsize="small")
@@ -54,11 +60,12 @@ def fraction_figure(spec: TableSpec, cells: dict, title: str, out: Path) -> Path
     """Success rate (%) against the fraction of training data, mean +/- std over seeds."""
     figure, (axis,) = _figure(1)
     drawn = False
-    for row in spec.rows:
+    for index, row in enumerate(spec.rows):
         points = [(c.train_fraction, [100 * r.success_rate for r in cells[(row.label, c.label)]])
                   for c in spec.columns if cells.get((row.label, c.label))]  # fmt: skip
         if points:
-            x = [100 * f for f, _ in points]
+            dodge = DODGE * (index - (len(spec.rows) - 1) / 2)
+            x = [100 * f + dodge for f, _ in points]
             bars = axis.errorbar(x, [np.mean(v) for _, v in points],
                                  yerr=[np.std(v) for _, v in points], marker="o", capsize=3,
                                  label=row.label)  # fmt: skip
@@ -72,6 +79,14 @@ def fraction_figure(spec: TableSpec, cells: dict, title: str, out: Path) -> Path
     axis.set_title(textwrap.fill(title, 50), fontsize="small")
     axis.legend(fontsize="small", title="dotted: the thesis")
     return _save(figure, out)
+
+
+def _pooled_interval(runs: list[Record]) -> tuple[np.ndarray, np.ndarray]:
+    """The Wilson 95% interval (%) of the pooled episodes' success at each threshold."""
+    distances = np.concatenate([np.array(r.final_distances) * 100 for r in runs])
+    bounds = [wilson_interval(int(np.sum(distances < t)), len(distances)) for t in THRESHOLDS_CM]
+    low, high = np.array(bounds).T
+    return 100 * low, 100 * high
 
 
 def _save(figure, out: Path) -> Path:
