@@ -2,9 +2,11 @@
 # pass after any model config (a later --config wins), e.g.
 #   lit-attention fit --config configs/attention_coord_64x48.yaml --config configs/disc_insertion/none.yaml
 #   lit-attention reproduce --config configs/full_128x96.yaml --config configs/attention_coord_64x48.yaml \
-#       --config configs/attention_coord_32x24.yaml --override configs/disc_insertion/none.yaml \
-#       --override configs/disc_insertion/random.yaml --test-distractors none random --seeds 0 1 2 \
-#       --out results/disc_insertion -- --config configs/overrides/rollouts_after_fit_only.yaml
+#       --config configs/attention_coord_32x24.yaml --test-distractors none random --seeds 0 1 2 \
+#       --out results/disc-none -- --config configs/disc_insertion/none.yaml \
+#       --config configs/overrides/rollouts_after_fit_only.yaml
+# (after `--`: as an --override it would name a row of its own, in no table), or table 9.5
+# whole: lit-attention reproduce --plan configs/plans/thesis.yaml --only 9.5
 # The dataset is generated on first use (39 demonstrations, about 1,290 frames: original code
 # section 2) or by lit-attention generate --task disc-insertion --distractors none --demos 39 --out data/disc-none.
 data:
