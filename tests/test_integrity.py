@@ -148,7 +148,7 @@ def test_the_lightning_entry_point_exits_non_zero(tiny_dataset, tmp_path, monkey
     "extra, message",
     [
         (["--model.windw_width", "3"],
-         "unknown key 'HardAttentionPolicy.windw_width'; did you mean 'window_width'?"),
+         "unknown key 'model.windw_width'; did you mean 'window_width'?"),
         (["--trainer.max_epochz", "3"],
          "unknown key 'trainer.max_epochz'; did you mean 'max_epochs'?"),
         (["--model.window_width", "abc"], "window_width: Expected a <class 'int'>"),
@@ -165,7 +165,9 @@ def test_a_misspelt_key_in_a_config_file_is_named(tiny_dataset, tmp_path, capsys
     bad.write_text("trainer:\n  max_epoch: 3\n")
     args = [*tiny_config(COORD, tiny_dataset, tmp_path), "--config", str(bad)]
     assert main(["fit", *args]) == 2
-    assert one_error(capsys) == "error: unknown key 'trainer.max_epoch'; did you mean 'max_epochs'?"
+    assert one_error(capsys) == (
+        f"error: unknown key 'trainer.max_epoch'; did you mean 'max_epochs'? (in {bad})"
+    )
 
 
 def test_a_config_that_is_not_yaml_is_named_with_its_line(tiny_dataset, tmp_path, capsys):

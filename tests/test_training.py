@@ -320,7 +320,7 @@ def test_reproduce_names_an_unknown_key_before_any_run_trains(
             "--", "--model.test_episode", "2"]  # fmt: skip
     assert main(args) != 0
     (line,) = capsys.readouterr().err.strip().splitlines()
-    assert ": unknown key 'HardAttentionPolicy.test_episode'" in line, line
+    assert ": unknown key 'model.test_episode'" in line, line
     assert line.endswith("; no run was started") and not out.exists()
     typo = tmp_path / "typo.yaml"
     typo.write_text("trainer:\n  max_epoch: 1\n")  # a typo in a config file, not after --

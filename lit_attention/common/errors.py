@@ -56,6 +56,16 @@ def _unknown(owner: str, key: str, candidates: list[str]) -> str:
     return f"unknown key '{owner}.{key}'; {hint}"
 
 
+def _config_section(class_path: str) -> str:
+    """Where a class's arguments stand in a config: ``model``, ``data``, or its class name
+    (a callback's, whose list has no key to name)."""
+    if class_path.startswith("lit_attention.models."):
+        return "model"
+    if class_path.startswith("datamodules."):
+        return "data"
+    return class_path.rsplit(".", 1)[-1]
+
+
 def _unknown_dotted(dotted: str) -> str | None:
     section, _, rest = dotted.partition(".")
     key = rest.rsplit(".", 1)[-1]
@@ -69,7 +79,7 @@ def explain(error: BaseException) -> str | None:
     text = str(error)
     if match := _CLASS_OPTION.search(text):
         path, key = match.groups()
-        return _unknown(path.rsplit(".", 1)[-1], key, _parameters(path))
+        return _unknown(_config_section(path), key, _parameters(path))
     if (match := _GROUP_NOT_ACCEPTED.search(text)) and (
         message := _unknown_dotted(".".join(match.groups()))
     ):
@@ -104,16 +114,43 @@ def config_error_line(error: BaseException, argv: Sequence[str] = ()) -> str:
     file that does not parse (among ``argv``'s ``--config`` files) its name and line."""
     if "Problems parsing config" in str(error) and (broken := _broken_config(argv)):
         return broken
-    return explain(error) or one_line(error)
+    message = explain(error) or one_line(error)
+    if message.startswith("unknown key '") and (where := _file_with_key(argv, message)):
+        message += f" (in {where})"
+    return message
+
+
+def _config_files(argv: Sequence[str]) -> list[Path]:
+    paths = [b for a, b in zip(argv, argv[1:], strict=False) if a == "--config"]
+    paths += [a.removeprefix("--config=") for a in argv if a.startswith("--config=")]
+    return [Path(p) for p in paths if Path(p).is_file()]
+
+
+def _file_with_key(argv: Sequence[str], message: str) -> Path | None:
+    """The last ``--config`` file of ``argv`` that sets the unknown key (a later file wins)."""
+    import yaml
+
+    key = message.split("'")[1].rsplit(".", 1)[-1]
+
+    def holds(node: object) -> bool:
+        if isinstance(node, dict):
+            return key in node or any(holds(v) for v in node.values())
+        return isinstance(node, list) and any(holds(v) for v in node)
+
+    found = None
+    for path in _config_files(argv):
+        try:
+            found = path if holds(yaml.safe_load(path.read_text())) else found
+        except yaml.YAMLError:
+            continue
+    return found
 
 
 def _broken_config(argv: Sequence[str]) -> str | None:
     """The first ``--config`` file of ``argv`` that is not valid YAML, with the problem."""
     import yaml
 
-    paths = [b for a, b in zip(argv, argv[1:], strict=False) if a == "--config"]
-    paths += [a.removeprefix("--config=") for a in argv if a.startswith("--config=")]
-    for path in (Path(p) for p in paths if Path(p).is_file()):
+    for path in _config_files(argv):
         try:
             yaml.safe_load(path.read_text())
         except yaml.YAMLError as error:
