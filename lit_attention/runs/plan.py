@@ -24,6 +24,8 @@ import yaml
 from lit_attention.report.records import NEUTRAL_OVERRIDES, Record
 from lit_attention.report.table_spec import ROLLOUT_SELECTED, distractor_mode
 from lit_attention.report.tested import ON_VALIDATION
+from lit_attention.sim.disc_insertion import EPISODE_STEPS as DISC_STEPS
+from lit_attention.sim.env import EPISODE_STEPS as REACHING_STEPS
 from lit_attention.sim.textures import TEXTURES
 
 UNTESTED = "figures"  # a group's test setting for runs judged on validation figures (a DSAE)
@@ -34,6 +36,7 @@ FIT_OVERHEAD = 1.6
 """A fit's wall clock over its fit clock at the kept checkpoint (the patience epochs past it,
 their per-epoch rollouts, the test): measured on the plan's own cells, 1.3-2.0x."""
 STEP_SECONDS = 0.02  # one rollout step on one core: a 128x96 render, physics, one act
+TEST_EPISODES = 100  # a dataset's test trajectories (the thesis's)
 UNMEASURED_FIT_SECONDS = 1800.0  # a model no record has timed: a guess, said to be one
 SELECT_ON_ROLLOUTS = "select_on_rollouts"  # the override whose runs fill the closed-loop rows
 _GROUP_KEYS = {
@@ -283,30 +286,35 @@ def estimate_seconds(cell: Cell, settings: Sequence[str], records: Sequence[Reco
     """Seconds on one core for the cell's missing ``settings``, and where the figure comes
     from: the plan's own finished cells of the model, else the records' fit clocks (table
     9.6) times :data:`FIT_OVERHEAD` plus the rollouts, else a guess."""
-    key = _cost_key(cell)
-    fits = 1 + (int(cell.dagger.get("rounds", 0)) if cell.kind == "dagger" else 0)
-    if measured.get(key):
-        return fits * float(sum(measured[key]) / len(measured[key])), "measured"
+    if measured.get(key := _cost_key(cell)):
+        return _fits(cell) * float(sum(measured[key]) / len(measured[key])), "measured"
     clocks = [r.training_seconds for r in records
               if r.model.removesuffix(ROLLOUT_SELECTED) == cell.config.stem
               and (r.scene == "disc_insertion") == cell.is_disc and r.training_seconds]  # fmt: skip
-    steps = 33 if cell.is_disc else 29
-    rollouts = len([s for s in settings if s != UNTESTED]) * 100 * steps * STEP_SECONDS
+    episodes = 0
     if cell.kind == "dagger":  # each round's collection and validation episodes
-        rounds = int(cell.dagger.get("rounds", 0))
-        rollouts += rounds * (int(cell.dagger.get("episodes", 40)) + 50) * steps * STEP_SECONDS
+        episodes = int(cell.dagger["rounds"]) * (int(cell.dagger["episodes"]) + 50)
+    rollouts = _rollout_seconds(cell, settings) + episodes * _steps(cell) * STEP_SECONDS
     if clocks:
-        fit = FIT_OVERHEAD * sum(clocks) / len(clocks)
-        return fits * fit + rollouts, "table 9.6"
-    return fits * UNMEASURED_FIT_SECONDS + rollouts, "guess"
+        return _fits(cell) * FIT_OVERHEAD * sum(clocks) / len(clocks) + rollouts, "table 9.6"
+    return _fits(cell) * UNMEASURED_FIT_SECONDS + rollouts, "guess"
 
 
 def missing_cost(cell: Cell, settings, records, measured, out: Path) -> tuple[float, str]:
-    """A missing cell's cost: only its rollouts where its run folder is still here."""
+    """A missing cell's cost: only its tests where its run folder is still here."""
     if (run_dir(out, cell) / "result.json").is_file():
-        steps = 33 if cell.is_disc else 29
-        return len(settings) * 100 * steps * STEP_SECONDS, "tests only"
+        return _rollout_seconds(cell, settings), "tests only"
     return estimate_seconds(cell, settings, records, measured)
+
+
+def _steps(cell: Cell) -> int:
+    return DISC_STEPS if cell.is_disc else REACHING_STEPS
+
+
+def _rollout_seconds(cell: Cell, settings: Sequence[str]) -> float:
+    """The test episodes of ``settings`` (100 each; none for a DSAE's figures)."""
+    tests = len([s for s in settings if s != UNTESTED])
+    return tests * TEST_EPISODES * _steps(cell) * STEP_SECONDS
 
 
 def _cost_key(cell: Cell) -> str:
