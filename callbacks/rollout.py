@@ -23,7 +23,7 @@ from callbacks.folders import run_folder
 from lit_attention.data.cache import open_dataset
 from lit_attention.data.writing import atomic_write_bytes
 from lit_attention.eval.episodes import VALIDATION_SEED, validation_episodes
-from lit_attention.eval.metrics import EpisodeResult, summarise
+from lit_attention.eval.metrics import EpisodeResult, summarise_task
 from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.rollout import EPISODE_TIMEOUT_S, RolloutRunner
 from lit_attention.eval.visualise import (
@@ -142,7 +142,7 @@ class RolloutEvaluation(L.Callback):
         )
         results = self.runner.run(pl_module, self.specs, advance)
         task = self.runner.task
-        summary = summarise(results, task.success_distance, task.judged_by_distance)
+        summary = summarise_task(results, task)
         print(  # only rank 0 gets here
             f"validation rollouts epoch {trainer.current_epoch}: success "
             f"{summary['success_rate']:.2f}, final distance "

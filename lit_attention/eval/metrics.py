@@ -92,6 +92,11 @@ def failure_phases(
     return phases
 
 
+def summarise_task(results: list[EpisodeResult], task) -> dict:
+    """:func:`summarise` by the task's own success rule (every rollout's summary)."""
+    return summarise(results, task.success_distance, task.judged_by_distance)
+
+
 def summarise(
     results: list[EpisodeResult],
     success_distance: float = SUCCESS_DISTANCE,

@@ -42,7 +42,7 @@ from lit_attention.eval.episodes import (
     draw_episodes,
     validation_episodes,
 )
-from lit_attention.eval.metrics import summarise
+from lit_attention.eval.metrics import summarise_task
 from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
 from lit_attention.eval.rollout import evaluate_policy
@@ -249,7 +249,7 @@ def _validation_rollouts(checkpoint: str, data: Path, config: DaggerConfig, work
         workers,
         episode_bar("validation episodes", leave=False)(len(episodes)),
     )
-    summary = summarise(results, dataset.task.success_distance, dataset.task.judged_by_distance)
+    summary = summarise_task(results, dataset.task)
     return {
         "val_success_rate": summary["success_rate"],
         "val_final_distance": summary["mean_final_distance"],

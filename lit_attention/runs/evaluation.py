@@ -22,7 +22,7 @@ from lit_attention.eval.episodes import (
     check_task,
     test_episodes,
 )
-from lit_attention.eval.metrics import summarise
+from lit_attention.eval.metrics import summarise_task
 from lit_attention.eval.progress import StartBar
 from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
 from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
@@ -75,7 +75,7 @@ def evaluate_checkpoint(
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     advance = progress(len(episodes)) if progress else None
     results = evaluate_policy(policy, task, episodes, workers, advance)
-    summary = summarise(results, task.success_distance, task.judged_by_distance)
+    summary = summarise_task(results, task)
     summary.update(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
