@@ -264,16 +264,27 @@ groups:
     data: scene1-dart04
     configs: [full_128x96, attention_coord_64x48, attention_coord_32x24]
     overrides: [overrides/select_on_rollouts]
+  # DAgger starts from the level validation chose (dart_choice.md): DART 0.6 for CoordConv
+  # 32x24; DART 0.4 for the others until their validation runs are in.
   - &dagger
-    name: dagger-dart04-warm
+    name: dagger-dart06-warm-coord32
     tables: [drift]
     kind: dagger
+    data: scene1-dart06
+    configs: [attention_coord_32x24+overrides/rollouts_after_fit_only]
+    dagger: {rounds: 4, episodes: 40, warm_start: true}
+  - <<: *dagger
+    name: dagger-dart04-warm
     data: scene1-dart04
+    configs: [attention_coord_64x48+overrides/rollouts_after_fit_only,
+              full_128x96+overrides/rollouts_after_fit_only]
+  - <<: *dagger
+    name: dagger-disc-dart04-warm
+    tables: [drift, disc]
+    data: disc-none-dart04
     configs: [attention_coord_32x24+overrides/rollouts_after_fit_only,
               attention_coord_64x48+overrides/rollouts_after_fit_only,
               full_128x96+overrides/rollouts_after_fit_only]
-    dagger: {rounds: 4, episodes: 40, warm_start: true}
-  - {<<: *dagger, name: dagger-disc-dart04-warm, tables: [drift, disc], data: disc-none-dart04}
   - {<<: *dart, name: disc-dart04, tables: [drift, disc], data: disc-none-dart04, configs: [attention_coord_32x24, attention_coord_64x48, full_128x96]}
 
   # --- our own: the target placed anew in every episode (docs/task.md)
