@@ -18,7 +18,7 @@ from pathlib import Path
 import yaml
 
 from lit_attention.common.checkpoints import init_kwargs, read_checkpoint
-from lit_attention.report.table_spec import ROLLOUT_SELECTED, Protocol
+from lit_attention.report.table_spec import ROLLOUT_SELECTED, Protocol, dagger_protocol
 from lit_attention.report.tested import condition_of, episodes_key
 from lit_attention.sim.textures import TEXTURES
 
@@ -189,9 +189,7 @@ def _run_description(path: Path, result: dict) -> dict | None:
     rounds = path.parent / "rounds.json"
     if "rounds" in result and rounds.is_file():
         run, definition = _dagger_description(rounds)
-        variant = ["dagger"] + (["warm start"] if definition.get("warm_start") else [])
-        variant += [f"beta {definition['beta']:g}"] if definition.get("beta") else []
-        return {**run, "protocol": ", ".join(variant)}
+        return {**run, "protocol": dagger_protocol(definition)}
     config_path = path.parent / "config.yaml"
     dagger_rounds = path.parent.parent.parent / "rounds.json"
     if path.parent.parent.name == "rounds" and dagger_rounds.is_file():

@@ -81,3 +81,11 @@ noise, target placement, render supersampling, textures."""
 
 # behavioural cloning on the thesis's demonstrations, the target fixed, textures as by default
 THESIS_PROTOCOL: Protocol = ("bc", 0.0, "fixed", 1, TEXTURES[0])
+
+
+def dagger_protocol(definition: dict) -> str:
+    """A DAgger run's protocol as its records name it (``dagger, warm start, beta 0.5``),
+    from its definition's ``warm_start`` and ``beta``."""
+    variant = ["dagger"] + (["warm start"] if definition.get("warm_start") else [])
+    variant += [f"beta {definition['beta']:g}"] if definition.get("beta") else []
+    return ", ".join(variant)

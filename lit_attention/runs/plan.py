@@ -22,7 +22,7 @@ from pathlib import Path
 import yaml
 
 from lit_attention.report.records import NEUTRAL_OVERRIDES, Record
-from lit_attention.report.table_spec import ROLLOUT_SELECTED, distractor_mode
+from lit_attention.report.table_spec import ROLLOUT_SELECTED, dagger_protocol, distractor_mode
 from lit_attention.report.tested import ON_VALIDATION
 from lit_attention.sim.disc_insertion import EPISODE_STEPS as DISC_STEPS
 from lit_attention.sim.env import EPISODE_STEPS as REACHING_STEPS
@@ -103,14 +103,7 @@ class Cell:
     @property
     def protocol(self) -> tuple:
         """The records' training protocol (:attr:`Record.training_protocol`) of its runs."""
-        if self.kind == "dagger":
-            kind = ", ".join(
-                ["dagger"]
-                + (["warm start"] if self.dagger.get("warm_start") else [])
-                + ([f"beta {self.dagger['beta']:g}"] if self.dagger.get("beta") else [])
-            )
-        else:
-            kind = "bc"
+        kind = dagger_protocol(self.dagger) if self.kind == "dagger" else "bc"
         return (kind, float(self.data.get("expert_noise", 0.0)),
                 self.data.get("target_placement", "fixed"), int(self.data.get("supersample", 1)),
                 self.data.get("textures", TEXTURES[0]))  # fmt: skip
