@@ -26,7 +26,6 @@ import io
 import logging
 import statistics
 import sys
-import time
 import warnings
 from collections.abc import Callable
 
@@ -34,6 +33,7 @@ import lightning as L
 import torch
 from budgets import EPOCH_ROLLOUT_OVERHEAD, check, exit_code, no_dataset
 
+from callbacks.clock import EpochClock
 from callbacks.rollout import RolloutEvaluation
 from datamodules.demonstrations import DemonstrationDataModule
 from lit_attention.common.precision import default_precision
@@ -41,6 +41,7 @@ from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.baselines import FullImagePolicy
 from lit_attention.models.hard_attention import HardAttentionPolicy
+from lit_attention.runs.training import measuring_trainer
 
 EPOCHS = 3  # the first warms up (and starts the rollout pool); the later two are averaged
 WORKERS = 2  # configs/base.yaml
@@ -53,19 +54,6 @@ FAMILIES: dict[str, Callable[[], BasePolicy]] = {
 }
 
 
-class EpochTimer(L.Callback):
-    """Wall time of each epoch: training, validation and the rollouts that follow it."""
-
-    def __init__(self):
-        self.seconds: list[float] = []
-
-    def on_train_epoch_start(self, trainer, pl_module) -> None:
-        self._start = time.perf_counter()
-
-    def on_train_epoch_end(self, trainer, pl_module) -> None:  # after validation in 2.x
-        self.seconds.append(time.perf_counter() - self._start)
-
-
 def epoch_seconds(
     make: Callable[[], BasePolicy], data: str, episodes: int, max_batches: int | None
 ) -> list[float]:
@@ -74,7 +62,7 @@ def epoch_seconds(
     model = make()
     datamodule = DemonstrationDataModule(root=data)
     datamodule.use(model.data_request())  # what the CLI wires
-    timer = EpochTimer()
+    timer = EpochClock()
     callbacks: list[L.Callback] = []
     if episodes:
         callbacks.append(
@@ -83,13 +71,9 @@ def epoch_seconds(
                 data_root=data,
             )
         )  # fmt: skip
-    precision, _ = default_precision("cpu", type(model))
-    trainer = L.Trainer(
-        max_epochs=EPOCHS, limit_train_batches=max_batches, accelerator="cpu", devices=1,
-        precision=precision, logger=False, callbacks=[*callbacks, timer],
-        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-        num_sanity_val_steps=0,
-    )  # fmt: skip
+    trainer = measuring_trainer(
+        model, [*callbacks, timer], max_epochs=EPOCHS, limit_train_batches=max_batches
+    )
     with contextlib.redirect_stdout(io.StringIO()):  # the callback's per-epoch success lines
         trainer.fit(model, datamodule=datamodule)
     if len(timer.seconds) != EPOCHS:

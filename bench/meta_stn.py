@@ -25,35 +25,20 @@ import lightning as L
 import torch
 from budgets import META_STN_EPOCH, check, exit_code, no_dataset
 
+from callbacks.clock import EpochClock
 from datamodules.demonstrations import DemonstrationDataModule
 from datamodules.meta import MetaDataModule
 from lit_attention import keys
-from lit_attention.common.precision import default_precision
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.models.meta_stn import MetaSTNPolicy
 from lit_attention.nn.meta import adapted_parameters
-
-
-class EpochClock(L.Callback):
-    def __init__(self):
-        self.seconds: list[float] = []
-
-    def on_train_epoch_start(self, trainer, pl_module) -> None:
-        self._start = time.perf_counter()
-
-    def on_train_epoch_end(self, trainer, pl_module) -> None:
-        self.seconds.append(time.perf_counter() - self._start)
+from lit_attention.runs.training import measuring_trainer
 
 
 def epoch_seconds(model: L.LightningModule, datamodule: L.LightningDataModule) -> float:
     clock = EpochClock()
-    precision, _ = default_precision("cpu", type(model))
-    trainer = L.Trainer(
-        max_epochs=2, limit_val_batches=0, accelerator="cpu", devices=1, precision=precision,
-        logger=False, callbacks=[clock], enable_checkpointing=False, enable_progress_bar=False,
-        enable_model_summary=False, num_sanity_val_steps=0,
-    )  # fmt: skip
+    trainer = measuring_trainer(model, [clock], max_epochs=2, limit_val_batches=0)
     trainer.fit(model, datamodule=datamodule)
     return clock.seconds[-1]
 

@@ -30,7 +30,6 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
-import lightning as L
 import torch
 from budgets import (
     TRAIN_OVERHEAD,
@@ -41,6 +40,7 @@ from budgets import (
     no_dataset,
 )
 
+from callbacks.clock import EpochClock
 from datamodules.demonstrations import DemonstrationDataModule
 from datamodules.samplers import batch_loader
 from lit_attention.common.precision import BF16_MIXED, default_precision
@@ -48,6 +48,7 @@ from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
 from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
 from lit_attention.models.hard_attention import HardAttentionPolicy
+from lit_attention.runs.training import measuring_trainer
 
 
 @dataclass(frozen=True)
@@ -101,32 +102,13 @@ def bare_loop(model, optimiser, loader, batches: int, bf16: bool) -> float:
     return samples / (time.perf_counter() - start)
 
 
-class EpochTimer(L.Callback):
-    """Wall time and samples of each training epoch (the loop itself, without set-up)."""
-
-    def __init__(self):
-        self.rates: list[float] = []
-
-    def on_train_epoch_start(self, trainer, pl_module) -> None:
-        self._samples, self._start = 0, time.perf_counter()
-
-    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
-        self._samples += len(batch["action"])
-
-    def on_train_epoch_end(self, trainer, pl_module) -> None:
-        self.rates.append(self._samples / (time.perf_counter() - self._start))
-
-
 def lightning_loop(model, datamodule, batches: int, precision: str) -> float:
-    timer = EpochTimer()
-    trainer = L.Trainer(
-        max_epochs=2, limit_train_batches=batches, limit_val_batches=0, accelerator="cpu",
-        devices=1, precision=precision, logger=False, callbacks=[timer],
-        enable_checkpointing=False, enable_progress_bar=False, enable_model_summary=False,
-        num_sanity_val_steps=0,
-    )  # fmt: skip
+    clock = EpochClock()
+    trainer = measuring_trainer(
+        model, [clock], max_epochs=2, limit_train_batches=batches, limit_val_batches=0
+    )
     trainer.fit(model, datamodule=datamodule)
-    return timer.rates[-1]  # the first epoch warms up like the bare loops' warm-up
+    return clock.rates()[-1]  # the first epoch warms up like the bare loops' warm-up
 
 
 def measure(name: str, family: Family, data: str, repeats: int) -> list[bool]:

@@ -12,10 +12,12 @@ precision, so a record says where it came from. A fit resumed elsewhere names bo
 from __future__ import annotations
 
 import time
+from collections.abc import Sequence
 from typing import Any
 
 import lightning as L
 
+from lit_attention import keys
 from lit_attention.common.precision import compute_device
 
 STATE_KEY = "seconds"
@@ -55,3 +57,31 @@ class FitClock(L.Callback):
 def _joined(before: str | None, now: str) -> str:
     """``now``, after what a resumed-from checkpoint recorded where that was another."""
     return now if before in (None, now) else f"{before}, then {now}"
+
+
+class EpochClock(L.Callback):
+    """Wall time and samples of each training epoch: the loop, its validation and whatever
+    runs at the epoch's end (the rollouts), without the fit's set-up."""
+
+    def __init__(self) -> None:
+        self.seconds: list[float] = []
+        self.samples: list[int] = []
+
+    def on_train_epoch_start(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self._start, self._samples = time.perf_counter(), 0
+
+    def on_train_batch_end(self, trainer, pl_module, outputs, batch, batch_idx) -> None:
+        self._samples += _samples(batch)
+
+    def on_train_epoch_end(self, trainer: L.Trainer, pl_module: L.LightningModule) -> None:
+        self.seconds.append(time.perf_counter() - self._start)  # after validation in 2.x
+        self.samples.append(self._samples)
+
+    def rates(self) -> list[float]:
+        """Samples per second of each epoch."""
+        return [n / s for n, s in zip(self.samples, self.seconds, strict=True)]
+
+
+def _samples(batch: dict | Sequence) -> int:
+    """Demonstration steps in a batch; a (train, meta) pair of MetaSTN's counts its first."""
+    return len(batch[keys.ACTION]) if isinstance(batch, dict) else _samples(batch[0])

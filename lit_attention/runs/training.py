@@ -347,3 +347,20 @@ def check_fit(args: Sequence[str]) -> L.LightningDataModule:
     or data), returning its DataModule: a grid finds a misspelt key, a wrong type, a bad value
     or a missing frozen part in any of its configs before its first run trains."""
     return cli_main(list(args), run=False, cli_class=_ParsedOnly).datamodule
+
+
+def measuring_trainer(
+    model: L.LightningModule, callbacks: Sequence[L.Callback], max_epochs: int, **limits
+) -> L.Trainer:
+    """A CPU trainer in the precision a fit of ``model`` would choose, without the fit's
+    logging, checkpoints, progress bar and sanity check: what a benchmark's Lightning arm
+    times. ``limits`` are further ``Trainer`` arguments (``limit_train_batches``, ...)."""
+    from lit_attention.common.precision import default_precision
+
+    quiet_known_warnings()
+    precision, _ = default_precision("cpu", type(model))
+    return L.Trainer(
+        max_epochs=max_epochs, accelerator="cpu", devices=1, precision=precision, logger=False,
+        callbacks=list(callbacks), enable_checkpointing=False, enable_progress_bar=False,
+        enable_model_summary=False, num_sanity_val_steps=0, **limits,
+    )  # fmt: skip
