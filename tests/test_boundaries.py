@@ -36,7 +36,7 @@ LAYERS = (
     ("lit_attention.models",),
     ("datamodules",),
     ("callbacks",),
-    ("lit_attention.runs", "lit_attention.runs.evaluation"),
+    ("lit_attention.runs", "lit_attention.runs.evaluation", "lit_attention.runs.configs"),
     ("lit_attention.runs.training",),
     ("lit_attention.runs.study",),
     ("lit_attention.runs.grid", "lit_attention.runs.sweeps", "lit_attention.runs.dagger",

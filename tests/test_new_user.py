@@ -157,7 +157,7 @@ def test_generate_refuses_fewer_demonstrations_than_fit_needs(tmp_path):
 
 
 def test_configs_are_named_from_any_directory(tiny_dataset, tmp_path, monkeypatch):
-    from lit_attention.runs.training import shipped_config, with_shipped_configs
+    from lit_attention.runs.configs import shipped_config, with_shipped_configs
 
     monkeypatch.chdir(tmp_path)  # outside the checkout
     coord = str(ROOT / "configs" / "attention_coord_32x24.yaml")
@@ -177,3 +177,25 @@ def test_configs_are_named_from_any_directory(tiny_dataset, tmp_path, monkeypatc
 def tiny_config_args(dataset, tmp_path) -> list[str]:
     """The tiny override alone (the model config is named by the test)."""
     return tiny_config(ROOT / "configs" / "attention_coord_32x24.yaml", dataset, tmp_path)[2:]
+
+
+@pytest.mark.slow
+def test_the_wheel_ships_the_configs_and_finds_them_by_name(tmp_path):
+    import zipfile
+
+    wheels = tmp_path / "wheels"
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "-q", "--no-deps", "--no-build-isolation",
+         "-w", str(wheels), str(ROOT)], check=True, capture_output=True,
+    )  # fmt: skip
+    site = tmp_path / "site"
+    with zipfile.ZipFile(next(wheels.glob("*.whl"))) as wheel:
+        wheel.extractall(site)  # what pip install puts in site-packages
+    names = "from lit_attention.runs.configs import shipped_config as s; " \
+        "print(s('attention_coord_32x24')); print(s('plans/thesis.yaml'))"  # fmt: skip
+    found = subprocess.run(
+        [sys.executable, "-c", names], cwd=tmp_path, env={"PYTHONPATH": str(site)},
+        capture_output=True, text=True, check=True,
+    ).stdout.split()  # fmt: skip
+    assert found == [str(site / "configs" / "attention_coord_32x24.yaml"),
+                     str(site / "configs" / "plans" / "thesis.yaml")]  # fmt: skip

@@ -74,7 +74,7 @@ def run_grid(
     checkpoint under every test-distractor setting, and tabulate; returns the table rows.
     With ``storage`` the cells are shared with other workers of the same grid (``worker_only``:
     work, and leave the table to the others)."""
-    from lit_attention.runs.training import shipped_config
+    from lit_attention.runs.configs import shipped_config
 
     out = Path(out)
     experiments = [

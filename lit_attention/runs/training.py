@@ -28,9 +28,8 @@ from callbacks.rollout import RolloutEvaluation
 from lit_attention.common.errors import LIGHTNING_COMMANDS, UsageError
 from lit_attention.data.writing import atomic_write_json
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
+from lit_attention.runs.configs import BASE_CONFIG, with_shipped_configs
 
-CONFIG_DIR = Path(__file__).resolve().parents[2] / "configs"
-BASE_CONFIG = CONFIG_DIR / "base.yaml"
 """Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
 FIT_FINISHED = "fit_finished.json"
 """In a run's folder once its fit has finished: what :meth:`LitAttentionCLI.fit_once` kept."""
@@ -273,26 +272,6 @@ class _ParsedOnly(LitAttentionCLI):
 
     def instantiate_classes(self) -> None:
         self.datamodule = self.parser.instantiate_classes(self.config)["data"]
-
-
-def shipped_config(value: str) -> str:
-    """A ``--config`` value as given where it names a file, else the project's config it names
-    from any directory (``attention_coord_32x24``, ``meta/dsae.yaml``, ``configs/X.yaml``)."""
-    if Path(value).exists():
-        return value
-    candidates = [CONFIG_DIR / value, CONFIG_DIR / f"{value}.yaml", CONFIG_DIR.parent / value]
-    return str(next((c for c in candidates if c.is_file()), value))
-
-
-def with_shipped_configs(args: Sequence[str]) -> list[str]:
-    """``args`` with each ``--config`` value resolved by :func:`shipped_config`."""
-    resolved = list(args)
-    for index, arg in enumerate(resolved):
-        if arg.startswith("--config="):
-            resolved[index] = "--config=" + shipped_config(arg.split("=", 1)[1])
-        elif index and resolved[index - 1] == "--config":
-            resolved[index] = shipped_config(arg)
-    return resolved
 
 
 def cli_main(args: list[str] | None = None, run: bool = True, cli_class: type = LitAttentionCLI):
