@@ -19,7 +19,7 @@ from lit_attention.data.cache import open_dataset
 from lit_attention.eval.episodes import draw_episodes
 from lit_attention.eval.relabel import ExpertMixture, collect
 from lit_attention.preprocess import DataRequest, InputSpec
-from lit_attention.runs.dagger import ROUNDS, DaggerConfig, DaggerError, run_dagger
+from lit_attention.runs.dagger import ROUNDS, ROUNDS_TABLE, DaggerConfig, DaggerError, run_dagger
 from lit_attention.sim.expert import ExpertPolicy, expert_action
 from lit_attention.sim.scenes import get_scene
 from tests.tiny import tiny_override
@@ -107,6 +107,8 @@ def test_dagger_resumes_at_the_round_it_was_in(dagger_run):
     assert summary["episodes_count"] == 3 and len(summary["rounds"]) == 3
     assert "test trajectories after round 2" in lines[-1]
     assert all(row["val_success_rate"] * 2 in (0, 1, 2) for row in state["rounds"])  # 2 episodes
+    table = (out / ROUNDS_TABLE).read_text().splitlines()
+    assert len(table) == 2 + 3 and table[-1].startswith("| 2 | ")  # a header and each round
 
 
 def test_dagger_refuses_other_options_in_a_runs_folder(dagger_run):

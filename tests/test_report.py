@@ -39,3 +39,15 @@ def test_a_row_pools_every_runs_episodes_with_its_interval():
     low, high = (v / 100 for v in row["pooled_success"]["interval_pct"])
     assert (low, high) == pytest.approx(wilson_interval(14, 20))
     assert f"| 14/20 [{100 * low:.1f}, {100 * high:.1f}] |" in markdown_table([row])
+
+
+def test_every_command_states_a_test_with_its_interval():
+    from lit_attention.report.summaries import test_line
+
+    line = test_line({"success_rate": 0.5, "episodes_count": 100, "mean_final_distance": 0.0123},
+                     "best.ckpt", "out/result.json")  # fmt: skip
+    low, high = wilson_interval(50, 100)
+    assert line == (
+        f"success rate 0.500 [{low:.3f}, {high:.3f}] over 100 test episodes, checkpoint "
+        "best.ckpt; mean final distance 1.23 cm; wrote out/result.json"
+    )

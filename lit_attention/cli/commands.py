@@ -86,6 +86,7 @@ def evaluate(args: argparse.Namespace) -> int:
         open_dataset(args.data, verify=False)
     check_writable(args.out, "--out")
     from lit_attention.eval.progress import episode_bar
+    from lit_attention.report.summaries import test_line
     from lit_attention.runs.evaluation import evaluate_checkpoint
 
     summary = evaluate_checkpoint(
@@ -94,10 +95,7 @@ def evaluate(args: argparse.Namespace) -> int:
         workers=args.workers, steps=args.steps, out=args.out,
         progress=episode_bar("evaluate", disable=args.quiet), films=args.films,
     )  # fmt: skip
-    print(
-        f"success rate {summary['success_rate']:.3f} over {summary['episodes_count']} episodes, "
-        f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {args.out}"
-    )
+    print(test_line(summary, wrote=args.out))
     if args.films:
         stem = Path(args.out).with_suffix("")
         count = min(args.films, summary["episodes_count"])  # one per episode at most

@@ -35,7 +35,7 @@ from callbacks.rollout import RolloutEvaluation
 from lit_attention.common.checkpoints import read_checkpoint
 from lit_attention.data.aggregate import aggregate
 from lit_attention.data.cache import Dataset, open_dataset
-from lit_attention.data.writing import atomic_write_json
+from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import (
     VALIDATION_SEED,
     check_seed_apart,
@@ -47,10 +47,12 @@ from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
 from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.models.base import policy_from_checkpoint
+from lit_attention.report.summaries import dagger_round_line, dagger_rounds_table, test_line
 from lit_attention.runs.evaluation import RESULT, evaluate_checkpoint
 from lit_attention.runs.training import build_fit, run_folder_args
 
 ROUNDS = "rounds.json"
+ROUNDS_TABLE = "rounds.md"  # the same rounds as a Markdown table
 
 
 class DaggerError(ValueError):
@@ -116,6 +118,7 @@ def run_dagger(
         state["rounds"].append(row)
         _log_round(out, row, log)  # first: a kill between logs a round twice, never not at all
         atomic_write_json(out / ROUNDS, state)
+        atomic_write_bytes(out / ROUNDS_TABLE, dagger_rounds_table(state["rounds"]).encode())
     return _final_test(state, out, workers, log)
 
 
@@ -262,17 +265,7 @@ def _log_round(out: Path, row: dict, log: Callable[[str], None]) -> None:
     with SummaryWriter(str(out / "rounds")) as writer:
         for tag in ("val_success_rate", "val_loss", "expert_labels", "training_frames"):
             writer.add_scalar(f"dagger/{tag}", row[tag], row["round"])
-    log(_row_line(row))
-
-
-def _row_line(row: dict) -> str:
-    return (
-        f"round {row['round']}: {row['expert_labels']} expert-labelled frames "
-        f"({row['training_frames']} in training, {row['added_demos']} added demonstrations), "
-        f"validation episodes {row['val_success_rate']:.2f} "
-        f"({row['val_final_distance'] * 100:.1f} cm), val/loss {row['val_loss']:.5f}, "
-        f"{row['epochs']} epochs, best {row['checkpoint']}"
-    )
+    log(dagger_round_line(row))
 
 
 def _final_test(state: dict, out: Path, workers: int, log: Callable[[str], None]) -> dict:
@@ -293,9 +286,5 @@ def _final_test(state: dict, out: Path, workers: int, log: Callable[[str], None]
     )  # fmt: skip
     summary["rounds"] = state["rounds"]
     atomic_write_json(path, summary)  # again, with the rounds (and its films beside it)
-    log(
-        f"test trajectories after round {last['round']}: success "
-        f"{summary['success_rate']:.3f} ({summary['episodes_count']} episodes), mean final "
-        f"distance {summary['mean_final_distance'] * 100:.2f} cm; wrote {path} and {out / ROUNDS}"
-    )
+    log(f"test trajectories after round {last['round']}: {test_line(summary, wrote=path)}")
     return summary

@@ -262,7 +262,7 @@ def _beating(storage, trial_id: int, seconds: int) -> Iterator[None]:
 
 def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log) -> Path:
     """The finished run folder of one seed, training (or resuming) it if needed."""
-    from lit_attention.runs.training import result_line
+    from lit_attention.report.summaries import test_line
 
     run_dir = out / experiment.name / f"seed{seed}"
     partial = run_dir.with_name(run_dir.name + ".partial")
@@ -278,7 +278,7 @@ def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log)
         shutil.rmtree(run_dir)
     os.replace(partial, run_dir)  # the paths printed from here on are the final ones
     summary = json.loads((run_dir / RESULT).read_text())
-    log(f"{label}: " + result_line(summary, summary["checkpoint"], run_dir / RESULT))
+    log(f"{label}: final " + test_line(summary, summary["checkpoint"], run_dir / RESULT))
     return run_dir
 
 

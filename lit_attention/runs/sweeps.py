@@ -33,6 +33,7 @@ from optuna.trial import TrialState
 
 from callbacks.guard import NonFiniteError
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
+from lit_attention.report.summaries import sweep_table
 from lit_attention.runs.study import (
     COUNTED,
     SWEEPS,
@@ -259,9 +260,9 @@ def summarise(study: optuna.Study, space: Space, out: Path, evaluate: bool, log)
         result = json.loads(result_path.read_text())
         summary["best_success_rate"] = result["success_rate"]
     atomic_write_json(out / "sweep.json", summary)
-    atomic_write_bytes(out / "results.md", _table(summary).encode())
+    atomic_write_bytes(out / "results.md", sweep_table(summary).encode())
     _plots(study, space, out)
-    log(_table(summary) + f"wrote {out / 'results.md'}")
+    log(sweep_table(summary) + f"wrote {out / 'results.md'}")
     return summary
 
 
@@ -271,24 +272,6 @@ def _trial_row(trial: optuna.trial.FrozenTrial) -> dict:
         "params": trial.params, "window": trial.user_attrs.get("window"),
         "epochs": trial.user_attrs.get("epochs"), "seconds": trial.user_attrs.get("seconds"),
     }  # fmt: skip
-
-
-def _table(summary: dict) -> str:
-    lines = [
-        "| trial | state | parameters | val/loss | epochs | seconds |",
-        "|---|---|---|---|---|---|",
-    ]
-    for row in summary["trials"]:
-        window = row["window"]
-        params = f"{window[0]}x{window[1]}" if window else row["params"]
-        value = "-" if row["value"] is None else f"{row['value']:.5f}"
-        lines.append(f"| {row['number']} | {row['state']} | {params} | {value} | "
-                     f"{row['epochs'] if row['epochs'] is not None else '-'} | "
-                     f"{row['seconds'] if row['seconds'] is not None else '-'} |")  # fmt: skip
-    best = f"best: trial {summary['best_trial']}, val/loss {summary['best_value']:.5f}"
-    if "best_success_rate" in summary:
-        best += f", closed-loop success {summary['best_success_rate']:.3f} (best_result.json)"
-    return "\n".join(lines) + f"\n\n{best}\n"
 
 
 def _plots(study: optuna.Study, space: Space, out: Path) -> None:

@@ -28,6 +28,7 @@ from callbacks.rollout import RolloutEvaluation
 from lit_attention.common.errors import LIGHTNING_COMMANDS, UsageError
 from lit_attention.data.writing import atomic_write_json
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
+from lit_attention.report.summaries import test_line
 from lit_attention.runs.configs import BASE_CONFIG, with_shipped_configs
 
 """Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
@@ -183,7 +184,7 @@ class LitAttentionCLI(LightningCLI):
         if self.rollouts() is None:  # a DSAE, say: its best checkpoint and what it recorded
             print(figures_line(best, out))
             return
-        print(result_line(self.test_best(out), best, out))
+        print("final " + test_line(self.test_best(out), best, out))
 
     def rollouts(self) -> RolloutEvaluation | None:
         return next((c for c in self.trainer.callbacks if isinstance(c, RolloutEvaluation)), None)
@@ -238,16 +239,6 @@ def _remove_if_untrained(folder: Path) -> None:
     dataset, say), so that failed tries neither leave empty runs nor use up version numbers."""
     if folder.is_dir() and not any(folder.rglob("*.ckpt")):
         shutil.rmtree(folder)
-
-
-def result_line(summary: dict, best: str | Path, out: Path | None) -> str:
-    """The test trajectories' result of a fit, in one line."""
-    return (
-        f"final success rate {summary['success_rate']:.3f} "
-        f"({summary['episodes_count']} test episodes, best checkpoint {best}); "
-        f"mean final distance {summary['mean_final_distance'] * 100:.2f} cm"
-        + (f"; wrote {out}" if out else "")
-    )
 
 
 def figures_line(best: str, out: Path | None) -> str:
