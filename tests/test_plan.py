@@ -37,7 +37,7 @@ def _plan(tmp_path: Path, groups: list[dict], datasets: dict | None = None) -> P
     """A plan in tmp beside a copy of the configs it names (``configs/plans/p.yaml``)."""
     configs = tmp_path / "configs"
     (configs / "plans").mkdir(parents=True)
-    for name in ("attention_coord_32x24", "full_128x96"):
+    for name in ("attention_coord_32x24", "full_128x96", "dsae"):
         shutil.copy(ROOT / "configs" / f"{name}.yaml", configs)
     (configs / "overrides").mkdir()
     shutil.copy(ROOT / "configs/overrides/select_on_rollouts.yaml", configs / "overrides")
@@ -235,3 +235,21 @@ def test_workers_sharing_a_plan_run_each_missing_cell_once(tmp_path, monkeypatch
     plan_run._work(cells, pending, tmp_path, storage, log=lambda _: None)
     plan_run._work(cells, pending, tmp_path, storage, log=lambda _: None)  # a second worker
     assert ran == ["g/attention_coord_32x24 seed 0", "g/attention_coord_32x24 seed 2"]
+
+
+def test_a_plan_trains_a_dsae_cell_and_keeps_its_validation_figures(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    tiny = {"scene": "scene1", "distractors": "scene", "demos": 8, "test_trajectories": 2,
+            "image_width": 64, "image_height": 48}  # fmt: skip
+    groups = [{"name": "d", "tables": ["6.1"], "data": "tiny", "seeds": [0], "configs": ["dsae"],
+               "test": ["figures"], "fit_args": ["--trainer.max_epochs", "1",
+                                                 "--trainer.enable_progress_bar", "false"]}]  # fmt: skip
+    plan = _plan(tmp_path, groups, {"tiny": tiny})
+    store, docs, out = tmp_path / "records.jsonl", tmp_path / "results", tmp_path / "out"
+    lines: list[str] = []
+    ran = run_plan(plan, out, records_file=store, docs=docs, readme=None, log=lines.append)
+    assert ran == ["d/dsae seed 0"]
+    result = json.loads((out / "d" / "dsae" / "seed0" / "result.json").read_text())
+    assert "val/loss" in result["figures"] and "success_rate" not in result
+    assert any("best checkpoint" in line and "val/loss" in line for line in lines), lines
+    assert run_plan(plan, out, records_file=store, docs=docs, readme=None, log=print) == []

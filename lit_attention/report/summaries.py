@@ -1,7 +1,7 @@
 """What the run commands print and write about their own results: a test's one line (after
-`fit`, `evaluate`, each grid cell and DAgger's last round), DAgger's rounds and a sweep's
-trials. Written here once, beside the tables ``report`` renders, so every command states a
-result the same way."""
+`fit`, `evaluate`, each grid cell and DAgger's last round), a DSAE's figures, DAgger's rounds
+and a sweep's trials. Written here once, beside the tables ``report`` renders, so every
+command states a result the same way."""
 
 from __future__ import annotations
 
@@ -18,6 +18,16 @@ def test_line(summary: dict, checkpoint: object | None = None, wrote: object | N
         f"success rate {summary['success_rate']:.3f} [{low:.3f}, {high:.3f}] over {episodes} "
         f"test episodes{where}; mean final distance {summary['mean_final_distance'] * 100:.2f} cm"
         + (f"; wrote {wrote}" if wrote is not None else "")
+    )
+
+
+def figures_line(summary: dict, wrote: object | None = None) -> str:
+    """A run without a closed-loop test (a DSAE) in one line: its best checkpoint and the
+    validation figures it recorded (``summary``: ``runs.evaluation.checkpoint_result``'s)."""
+    figures = summary["figures"]
+    text = ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"
+    return f"best checkpoint {summary['checkpoint']}; {text}" + (
+        f"; wrote {wrote}" if wrote is not None else ""
     )
 
 

@@ -36,7 +36,12 @@ from lit_attention.data.writing import atomic_write_bytes, atomic_write_json
 from lit_attention.eval.episodes import test_episodes
 from lit_attention.eval.progress import episode_bar
 from lit_attention.report.statistics import aggregate, load_results, markdown_table
-from lit_attention.runs.evaluation import DEFAULT_SETTING, RESULT, evaluate_checkpoint
+from lit_attention.runs.evaluation import (
+    DEFAULT_SETTING,
+    RESULT,
+    checkpoint_result,
+    evaluate_checkpoint,
+)
 
 
 @dataclass(frozen=True)
@@ -262,7 +267,7 @@ def _beating(storage, trial_id: int, seconds: int) -> Iterator[None]:
 
 def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log) -> Path:
     """The finished run folder of one seed, training (or resuming) it if needed."""
-    from lit_attention.report.summaries import test_line
+    from lit_attention.report.summaries import figures_line, test_line
 
     run_dir = out / experiment.name / f"seed{seed}"
     partial = run_dir.with_name(run_dir.name + ".partial")
@@ -278,7 +283,10 @@ def _train(experiment: Experiment, seed: int, out: Path, extra, label: str, log)
         shutil.rmtree(run_dir)
     os.replace(partial, run_dir)  # the paths printed from here on are the final ones
     summary = json.loads((run_dir / RESULT).read_text())
-    log(f"{label}: final " + test_line(summary, summary["checkpoint"], run_dir / RESULT))
+    if "success_rate" in summary:
+        log(f"{label}: final " + test_line(summary, summary["checkpoint"], run_dir / RESULT))
+    else:
+        log(f"{label}: " + figures_line(summary, run_dir / RESULT))
     return run_dir
 
 
@@ -303,10 +311,12 @@ def _fit_and_test(experiment: Experiment, seed: int, out: Path, extra, label: st
     try:
         cli = build_fit(args)
         best = cli.fit_once(resume)["best"]
-        if not best or cli.rollouts() is None:
-            raise ExperimentError("a grid's config needs a ModelCheckpoint with a monitor and "
-                                  "a RolloutEvaluation callback")  # fmt: skip
-        cli.test_best(partial / RESULT, best)
+        if not best:
+            raise ExperimentError("a grid's config needs a ModelCheckpoint with a monitor")
+        if cli.rollouts() is None:  # a DSAE: judged on the validation figures it recorded
+            checkpoint_result(best, partial / RESULT)
+        else:
+            cli.test_best(partial / RESULT, best)
     except Exception as error:  # any failure of one run stops the grid with its name
         reason = config_error_line(error, args)
         where = f"; see {partial}" if partial.exists() else ""  # a bad config writes nothing

@@ -28,7 +28,7 @@ from callbacks.rollout import RolloutEvaluation
 from lit_attention.common.errors import LIGHTNING_COMMANDS, UsageError
 from lit_attention.data.writing import atomic_write_json
 from lit_attention.policy import TRUSTED_PACKAGES, import_class, is_trusted
-from lit_attention.report.summaries import test_line
+from lit_attention.report.summaries import figures_line, test_line
 from lit_attention.runs.configs import BASE_CONFIG, with_shipped_configs
 
 """Data, trainer and callbacks shared by every model config: LightningCLI reads it first."""
@@ -182,7 +182,9 @@ class LitAttentionCLI(LightningCLI):
             return
         out = Path(folder) / "result.json" if folder else None
         if self.rollouts() is None:  # a DSAE, say: its best checkpoint and what it recorded
-            print(figures_line(best, out))
+            from lit_attention.runs.evaluation import checkpoint_result
+
+            print(figures_line(checkpoint_result(best, out), out))
             return
         print("final " + test_line(self.test_best(out), best, out))
 
@@ -240,15 +242,6 @@ def _remove_if_untrained(folder: Path) -> None:
     if folder.is_dir() and not any(folder.rglob("*.ckpt")):
         shutil.rmtree(folder)
 
-
-def figures_line(best: str, out: Path | None) -> str:
-    """The best checkpoint of a fit without rollouts and the figures it recorded, in one line;
-    they go to ``out`` as ``result.json`` (not None)."""
-    from lit_attention.runs.evaluation import checkpoint_result
-
-    figures = checkpoint_result(best, out)["figures"]
-    text = ", ".join(f"{name} {value:.4g}" for name, value in figures.items()) or "no figures"
-    return f"best checkpoint {best}; {text}" + (f"; wrote {out}" if out else "")
 
 
 class _ParsedOnly(LitAttentionCLI):
