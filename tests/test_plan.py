@@ -241,9 +241,9 @@ def test_a_plan_trains_a_dsae_cell_and_keeps_its_validation_figures(tmp_path, mo
     monkeypatch.chdir(tmp_path)
     tiny = {"scene": "scene1", "distractors": "scene", "demos": 8, "test_trajectories": 2,
             "image_width": 64, "image_height": 48}  # fmt: skip
+    quick = ["--trainer.max_epochs", "1", "--trainer.enable_progress_bar", "false"]
     groups = [{"name": "d", "tables": ["6.1"], "data": "tiny", "seeds": [0], "configs": ["dsae"],
-               "test": ["figures"], "fit_args": ["--trainer.max_epochs", "1",
-                                                 "--trainer.enable_progress_bar", "false"]}]  # fmt: skip
+               "test": ["figures"], "fit_args": quick}]  # fmt: skip
     plan = _plan(tmp_path, groups, {"tiny": tiny})
     store, docs, out = tmp_path / "records.jsonl", tmp_path / "results", tmp_path / "out"
     lines: list[str] = []

@@ -40,15 +40,12 @@ from lit_attention.eval.episodes import (
     VALIDATION_SEED,
     check_seed_apart,
     draw_episodes,
-    validation_episodes,
 )
-from lit_attention.eval.metrics import summarise_task
 from lit_attention.eval.progress import episode_bar
 from lit_attention.eval.relabel import DAGGER_SEED, VALIDATION_EPISODES, collect
-from lit_attention.eval.rollout import evaluate_policy
 from lit_attention.models.base import policy_from_checkpoint
 from lit_attention.report.summaries import dagger_round_line, dagger_rounds_table, test_line
-from lit_attention.runs.evaluation import RESULT, evaluate_checkpoint
+from lit_attention.runs.evaluation import RESULT, evaluate_checkpoint, evaluate_on_validation
 from lit_attention.runs.training import build_fit, run_folder_args
 
 ROUNDS = "rounds.json"
@@ -242,17 +239,7 @@ def _train_round(
 
 
 def _validation_rollouts(checkpoint: str, data: Path, config: DaggerConfig, workers: int) -> dict:
-    dataset = open_dataset(data, verify=False)
-    episodes = validation_episodes(dataset, config.val_episodes, VALIDATION_SEED)
-    policy = policy_from_checkpoint(read_checkpoint(checkpoint))
-    results = evaluate_policy(
-        policy,
-        dataset.task,
-        episodes,
-        workers,
-        episode_bar("validation episodes", leave=False)(len(episodes)),
-    )
-    summary = summarise_task(results, dataset.task)
+    summary = evaluate_on_validation(checkpoint, data, config.val_episodes, workers)
     return {
         "val_success_rate": summary["success_rate"],
         "val_final_distance": summary["mean_final_distance"],

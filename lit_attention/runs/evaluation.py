@@ -17,13 +17,15 @@ from lit_attention.common.checkpoints import SUMMARY_KEY, read_checkpoint
 from lit_attention.data.cache import Dataset, open_dataset
 from lit_attention.data.writing import atomic_write_bytes, atomic_write_json, write_png
 from lit_attention.eval.episodes import (
+    VALIDATION_SEED,
     check_render_settings,
     check_seed_apart,
     check_task,
     test_episodes,
 )
 from lit_attention.eval.metrics import summarise_task
-from lit_attention.eval.progress import StartBar
+from lit_attention.eval.progress import StartBar, episode_bar
+from lit_attention.eval.relabel import VALIDATION_EPISODES
 from lit_attention.eval.rollout import RolloutRunner, evaluate_policy
 from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
 from lit_attention.models.base import policy_from_checkpoint, stored_policy_class
@@ -88,6 +90,23 @@ def evaluate_checkpoint(
         atomic_write_json(Path(out), summary)
         write_films(policy, task, episodes[:films], Path(out))
     return summary
+
+
+def evaluate_on_validation(
+    ckpt: str | Path,
+    data: str | Path,
+    episodes: int = VALIDATION_EPISODES,
+    workers: int = 1,
+    out: str | Path | None = None,
+) -> dict:
+    """A checkpoint on ``episodes`` validation episodes (seed 7, never a test trajectory):
+    what DAgger's rounds and the plan's choices between runs (a family's DART level) are
+    judged on. The same episodes as the rollout callback's, through :func:`evaluate_checkpoint`
+    (``out``: where its ``result.json`` payload goes; ``None`` writes nothing)."""
+    return evaluate_checkpoint(
+        ckpt, data=data, trajectories=episodes, test_seed=VALIDATION_SEED, workers=workers,
+        out=out, progress=episode_bar("validation episodes", leave=False),
+    )  # fmt: skip
 
 
 def tested_on(dataset: Dataset) -> dict:

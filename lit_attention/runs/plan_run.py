@@ -93,20 +93,12 @@ def run_cell(cell: Cell, settings: Sequence[str], cells: Sequence[Cell], out: Pa
 def _evaluate_on_validation(folder: Path) -> None:
     """The run's best checkpoint on the validation episodes (what the plan's choices between
     runs, such as a family's DART level, are made on), once."""
-    from lit_attention.eval.episodes import VALIDATION_SEED
-    from lit_attention.eval.progress import episode_bar
-    from lit_attention.eval.relabel import VALIDATION_EPISODES
-    from lit_attention.runs.evaluation import evaluate_checkpoint
+    from lit_attention.runs.evaluation import evaluate_on_validation
 
     out = folder / f"result_{VALIDATION}.json"
-    if out.is_file():
-        return
-    main = json.loads((folder / "result.json").read_text())
-    evaluate_checkpoint(
-        main["checkpoint"], data=main["data"], trajectories=VALIDATION_EPISODES,
-        test_seed=VALIDATION_SEED, out=out,
-        progress=episode_bar("validation episodes", leave=False),
-    )  # fmt: skip
+    if not out.is_file():
+        main = json.loads((folder / "result.json").read_text())
+        evaluate_on_validation(main["checkpoint"], main["data"], out=out)
 
 
 def _needed_args(cell: Cell, cells: Sequence[Cell], out: Path, log) -> list[str]:

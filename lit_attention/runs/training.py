@@ -243,7 +243,6 @@ def _remove_if_untrained(folder: Path) -> None:
         shutil.rmtree(folder)
 
 
-
 class _ParsedOnly(LitAttentionCLI):
     """Parses and checks a fit's config and builds its model, DataModule and callbacks (their
     constructors check their values and find their frozen parts), not the trainer."""
