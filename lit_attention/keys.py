@@ -27,6 +27,9 @@ CAMERA_POSE: Final = "camera_pose"
 TARGET_POINT: Final = "target_point"
 """The expert's goal in the world frame, float32 (3,): an observation key only (privileged:
 the analytic expert reads it, no policy does; with random target placement it moves)."""
+TARGET_MASK: Final = "target_mask"
+"""The target object's pixels in the image, bool (H, W), from the renderer's segmentation
+buffer: an observation key only, asked for by grounding metrics (no policy reads it)."""
 DEMO_INDEX: Final = "demo_index"
 """Index of the demonstration a sample belongs to, int32."""
 STEP_INDEX: Final = "step_index"
