@@ -26,13 +26,26 @@ class Policy(Protocol):
 @dataclass(frozen=True)
 class Gaze:
     """Where a policy looked at one step: the window it read (``box``, ``(x0, y0, x1, y1)`` in
-    the observation's image pixels) or the attention map it weighted the image with
+    the observation's image pixels), the attention map it weighted the image with
     (``attention``, ``(h, w)``; ``threshold``: for a mask, the level above which a region
-    counts as attended)."""
+    counts as attended), the keypoints it acted on (``keypoints``, ``(k, 2)`` image pixels),
+    or, for a network without any of these, its input-gradient saliency (``attention`` with
+    ``saliency`` true: where the action is sensitive to the image, not a map it computed)."""
 
     box: np.ndarray | None = None
     attention: np.ndarray | None = None
     threshold: float | None = None
+    keypoints: np.ndarray | None = None
+    saliency: bool = False
+
+    @property
+    def kind(self) -> str:
+        """``window``, ``keypoints``, ``saliency`` or ``attention``: how grounding reads it."""
+        if self.box is not None:
+            return "window"
+        if self.keypoints is not None:
+            return "keypoints"
+        return "saliency" if self.saliency else "attention"
 
 
 @runtime_checkable

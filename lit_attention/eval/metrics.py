@@ -8,6 +8,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from lit_attention.eval.grounding import grounding_summary
 from lit_attention.sim.env import SUCCESS_DISTANCE
 from lit_attention.sim.expert import SLOWDOWN_RADIUS
 
@@ -29,6 +30,7 @@ class EpisodeResult:
     start_yaw: float = 0.0  # the start pose's yaw offset (rad)
     distances: tuple[float, ...] = ()  # to the target point, at the start and after each step
     failure: str | None = None  # the environment's reason, where it gives one (disc insertion)
+    grounding: dict | None = None  # where the policy looked (eval.grounding), when measured
 
     def to_dict(self) -> dict:
         out = asdict(self)
@@ -121,5 +123,8 @@ def summarise(
         "success_by_start_yaw": success_by_start_yaw(results),
         "failures_by_phase": failure_phases(results, success_distance) if by_distance else None,
         "failures_by_reason": dict(Counter(r.failure for r in results if r.failure)),
+        "grounding": grounding_summary(
+            [r.grounding for r in results], [r.success for r in results]
+        ),
         "episodes": [r.to_dict() for r in results],
     }

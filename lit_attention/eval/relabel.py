@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from lit_attention import keys
-from lit_attention.eval.rollout import run_episode
+from lit_attention.eval.closed_loop import run_episode
 from lit_attention.policy import Policy
 from lit_attention.sim.expert import Demonstration, ExpertPolicy
 from lit_attention.sim.layout import episode_rng

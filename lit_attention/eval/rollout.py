@@ -22,14 +22,18 @@ from concurrent.futures import FIRST_COMPLETED, CancelledError, Future, ProcessP
 from concurrent.futures import TimeoutError as FutureTimeoutError
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from lit_attention.eval.metrics import EpisodeResult, episode_result
+from lit_attention.eval.closed_loop import run_episode
+from lit_attention.eval.metrics import EpisodeResult
 from lit_attention.eval.snapshots import PolicySnapshot, snapshot_of
 from lit_attention.policy import Policy
 from lit_attention.sim.env import ReachingEnv
 from lit_attention.sim.scenes import EpisodeSpec
 from lit_attention.sim.task import Task, make_env
+
+if TYPE_CHECKING:
+    from lit_attention.sim.perturb import Perturbation
 
 _WATCH_S = 0.25  # how often the parent reads the workers' episode start times
 
@@ -46,40 +50,24 @@ class RolloutError(RuntimeError):
     """An evaluation that could not complete (workers died twice, or an episode hung)."""
 
 
-def run_episode(
-    env: ReachingEnv,
-    policy: Policy,
-    spec: EpisodeSpec,
-    steps: int,
-    on_frame: Callable[[dict], None] | None = None,
-) -> EpisodeResult:
-    """Run ``steps`` actions of ``policy`` from ``spec``; ``on_frame`` sees every observation.
-    Success is the environment's verdict after the last step."""
-    obs = env.reset(spec)
-    policy.reset()
-    distances, info = [env.distance()], {"success": False}
-    for _ in range(steps):
-        if on_frame is not None:
-            on_frame(obs)
-        obs, info = env.step(policy.act(obs))
-        distances.append(info["distance"])
-    if on_frame is not None:
-        on_frame(obs)
-    return episode_result(
-        distances, info["success"], start_yaw=spec.start_offset[5], failure=info.get("failure")
-    )
-
-
 _WORKER: dict = {}
 
 
-def _init_worker(task: Task, clock) -> None:
+def _environment(task: Task, perturbation: Perturbation | None, grounding: bool) -> ReachingEnv:
+    """The environment of ``task``, perturbed and rendering the target's mask as asked."""
+    if perturbation is None and not grounding:
+        return make_env(task)
+    return make_env(task, perturbation=perturbation, segmentation=grounding)
+
+
+def _init_worker(task: Task, clock, perturbation: Perturbation | None, grounding: bool) -> None:
     import torch
 
     torch.set_num_threads(1)
-    _WORKER["env"] = make_env(task)
+    _WORKER["env"] = _environment(task, perturbation, grounding)
     _WORKER["task"] = task
     _WORKER["clock"] = clock
+    _WORKER["grounding"] = grounding
 
 
 def _policy(snapshot: PolicySnapshot, token: str) -> Policy:
@@ -99,7 +87,7 @@ def _run_chunk(
     results = []
     for spec in specs:
         clock[slot] = time.time()
-        results.append(run_episode(env, policy, spec, steps))
+        results.append(run_episode(env, policy, spec, steps, grounding=_WORKER["grounding"]))
     return results
 
 
@@ -126,12 +114,21 @@ class RolloutRunner:
     flight run again, once; an evaluation that fails kills the pool, so no worker outlives it.
     """
 
-    def __init__(self, task: Task, workers: int = 1, episode_timeout: float = EPISODE_TIMEOUT_S):
+    def __init__(
+        self,
+        task: Task,
+        workers: int = 1,
+        episode_timeout: float = EPISODE_TIMEOUT_S,
+        perturbation: Perturbation | None = None,
+        grounding: bool = False,
+    ):
         if workers < 1:
             raise ValueError(f"workers must be at least 1, got {workers}")
         if episode_timeout <= 0:
             raise ValueError(f"episode_timeout must be positive, got {episode_timeout}")
         self.task = task
+        self.perturbation = perturbation  # an evaluation-only change of the episodes
+        self.grounding = grounding  # render the target's mask; say where the policy looked
         self.workers = workers
         self.episode_timeout = episode_timeout
         self._pool: ProcessPoolExecutor | None = None
@@ -248,7 +245,7 @@ class RolloutRunner:
                 self.workers,
                 mp_context=context,
                 initializer=_init_worker,
-                initargs=(self.task, self._clock),
+                initargs=(self.task, self._clock, self.perturbation, self.grounding),
             )
         return self._pool
 
@@ -266,7 +263,7 @@ class RolloutRunner:
         """This process's environment; a policy in training mode is put back in it after
         (``act`` switches to eval mode, as BatchNorm must be for control)."""
         if self._env is None:
-            self._env = make_env(self.task)
+            self._env = _environment(self.task, self.perturbation, self.grounding)
         was_training = getattr(policy, "training", False)
         try:
             yield self._env
@@ -277,7 +274,8 @@ class RolloutRunner:
     def _run_inline(self, policy, episodes, progress) -> Iterator[EpisodeResult]:
         with self._inline(policy) as env:
             for spec in episodes:
-                yield run_episode(env, policy, spec, self.task.episode_steps)
+                yield run_episode(env, policy, spec, self.task.episode_steps,
+                                  grounding=self.grounding)  # fmt: skip
                 if progress:
                     progress(1)
 
@@ -310,11 +308,15 @@ def evaluate_policy(
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
     episode_timeout: float = EPISODE_TIMEOUT_S,
+    perturbation: Perturbation | None = None,
+    grounding: bool = False,
 ) -> list[EpisodeResult]:
     """Run every episode of ``task`` with ``policy`` (anything that acts), in order.
 
     ``workers > 1`` runs them in that many processes; ``progress(n)`` is called as episodes
-    finish. Summarise the results with :func:`lit_attention.eval.metrics.summarise`.
+    finish. ``perturbation`` changes every episode the same evaluation-only way
+    (:mod:`lit_attention.sim.perturb`); ``grounding`` records where the policy looked.
+    Summarise the results with :func:`lit_attention.eval.metrics.summarise`.
     """
-    with RolloutRunner(task, workers, episode_timeout) as runner:
+    with RolloutRunner(task, workers, episode_timeout, perturbation, grounding) as runner:
         return runner.run(policy, episodes, progress)

@@ -253,6 +253,12 @@ class BasePolicy(L.LightningModule):
         boxes = [self.window(obs) for obs in observations]
         return [None if box is None else Gaze(box=box) for box in boxes]
 
+    def grounding_gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        """Where the policy looked, for grounding (saliency where it has no gaze of its own)."""
+        from lit_attention.models.saliency import grounding_gazes
+
+        return grounding_gazes(self, observations)
+
     def observation_centre(self, observation: dict[str, Any]) -> np.ndarray:
         """:meth:`window_centres` of one observation: ``(1, 2)``."""
         image = np.asarray(observation[keys.IMAGE])[None]
@@ -330,6 +336,9 @@ class SequencePolicy(BasePolicy):
 
     def reset(self) -> None:
         self._state = None
+
+    def grounding_gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        return self.gazes(observations)  # no saliency: it would need the state at each step
 
     @torch.no_grad()
     def act(self, observation: dict[str, Any]) -> np.ndarray:

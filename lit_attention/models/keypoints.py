@@ -12,13 +12,18 @@ privileged input.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
 import torch
 
 from lit_attention import keys
 from lit_attention.models.base import BasePolicy
-from lit_attention.nn.dsae import ActionHead
+from lit_attention.nn.dsae import ActionHead, keypoint_pixels
 from lit_attention.nn.frozen import DSAE_INPUT, frozen_dsae, weights_key
-from lit_attention.preprocess import DataRequest
+from lit_attention.policy import Gaze
+from lit_attention.preprocess import BASE_SIZE, DataRequest
 
 KEYPOINT_LEARNING_RATE = 1e-3  # keypoint controller: Adam 1e-3 (original code section 4)
 
@@ -51,6 +56,8 @@ class KeypointPolicy(BasePolicy):
         self.encoder, self.hparams["dsae"] = frozen_dsae(dsae_checkpoint, dsae, keypoints)
         self.head = ActionHead(self.encoder.latent_dim, hidden_layers=2)
         self.input_spec = DSAE_INPUT
+        self._features: torch.Tensor | None = None  # the latest act()'s keypoints (1, 2k)
+        self.keypoint_history: list[np.ndarray] = []  # (k, 2) image pixels of every act()
 
     @property
     def feature_key(self) -> str:
@@ -74,8 +81,25 @@ class KeypointPolicy(BasePolicy):
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         x = batch[keys.INPUT]
         if x.dim() == 4:  # raw frames (act, rollouts): encode them first
-            x = self.frozen_features(x)
+            x = self._features = self.frozen_features(x)
         return self.head(x)
+
+    def reset(self) -> None:
+        super().reset()
+        self.keypoint_history = []
+
+    def act(self, observation: dict[str, Any]) -> np.ndarray:
+        """One step; its keypoints are kept, in the observation's pixels, for the gazes."""
+        action = super().act(observation)
+        height, width = np.asarray(observation[keys.IMAGE]).shape[:2]
+        points = keypoint_pixels(self._features, *BASE_SIZE)[0].cpu().numpy()
+        self.keypoint_history.append(points * [width / BASE_SIZE[0], height / BASE_SIZE[1]])
+        return action
+
+    def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+        """The keypoints of every ``act`` of the episode, in order (none after the last)."""
+        shown = [Gaze(keypoints=k) for k in self.keypoint_history[: len(observations)]]
+        return [*shown, *[None] * (len(observations) - len(shown))]
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         parameters = list(self.head.parameters())
