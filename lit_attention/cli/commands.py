@@ -60,6 +60,25 @@ def generate(args: argparse.Namespace) -> int:
     return 0
 
 
+def robustness(args: argparse.Namespace) -> int:
+    from lit_attention.common.checkpoints import check_checkpoint_file
+
+    for ckpt in args.ckpt:
+        check_checkpoint_file(ckpt, "--ckpt")
+    if args.trajectories < 1:
+        raise UsageError(f"--trajectories must be at least 1, got {args.trajectories}")
+    if args.workers < 1:
+        raise UsageError(f"--workers must be at least 1, got {args.workers}")
+    from lit_attention.runs.robustness import run_robustness
+
+    run_robustness(
+        args.ckpt, args.out, factors=args.factors, strengths=args.strengths,
+        trajectories=args.trajectories, workers=args.workers, data=args.data, seed=args.seed,
+        quiet=args.quiet,
+    )  # fmt: skip
+    return 0
+
+
 def inspect(args: argparse.Namespace) -> int:
     import json
 

@@ -11,6 +11,7 @@ from collections.abc import Sequence
 from typing import NoReturn
 
 from lit_attention.cli import commands
+from lit_attention.cli.evaluation_args import add_evaluate, add_robustness
 from lit_attention.common.errors import LIGHTNING_COMMANDS, config_error_line, one_line
 from lit_attention.data.config import GENERATION_DEFAULTS
 from lit_attention.data.splits import minimum_demos
@@ -115,25 +116,8 @@ def build_parser() -> argparse.ArgumentParser:
     ins.add_argument("--no-verify", action="store_true", help="skip checksum verification")
     ins.set_defaults(func=commands.inspect)
 
-    ev = subcommands.add_parser("evaluate", help="closed-loop evaluation of a checkpoint")
-    ev.add_argument("--ckpt", required=True, help="checkpoint written by `fit`")
-    ev.add_argument("--data", help="dataset directory (default: the one the model trained on)")
-    ev.add_argument("--trajectories", type=int, help="number of test trajectories (default: all)")
-    ev.add_argument("--test-distractors", default="dataset", help=", ".join(TEST_DISTRACTORS))
-    ev.add_argument(
-        "--test-seed", type=seed,
-        help="draw fresh test trajectories from this seed (not the dataset's demonstration seed)",
-    )  # fmt: skip
-    ev.add_argument("--workers", type=int, default=1, help="rollout processes")
-    ev.add_argument("--steps", type=int, help="actions per episode (default: the dataset's task)")
-    ev.add_argument("--out", required=True, help="where to write result.json")
-    ev.add_argument(
-        "--films", type=int, default=0,
-        help="also record the first K episodes as OUT-STEM_film_NN.gif and .png filmstrips, "
-        "with the policy's window or attention drawn",
-    )  # fmt: skip
-    ev.add_argument("--quiet", action="store_true", help="no progress bar")
-    ev.set_defaults(func=commands.evaluate)
+    add_evaluate(subcommands, seed)
+    add_robustness(subcommands)
 
     rep = subcommands.add_parser(
         "reproduce", help="train configs over several seeds and tabulate mean +/- std"

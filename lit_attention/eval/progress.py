@@ -18,12 +18,20 @@ StartBar = Callable[[int], Advance]
 
 def episode_bar(desc: str, disable: bool = False, leave: bool = True) -> StartBar:
     """A :data:`StartBar` whose tqdm bar closes itself when its episodes are done."""
+    return _bar(desc, "episode", disable, leave)
 
+
+def cell_bar(desc: str, total: int, disable: bool = False) -> Advance:
+    """A tqdm bar over ``total`` cells of a suite (``robustness``), advanced as each ends."""
+    return _bar(desc, "cell", disable, True)(total)
+
+
+def _bar(desc: str, unit: str, disable: bool, leave: bool) -> StartBar:
     def start(total: int) -> Advance:
         from tqdm import tqdm
 
         interval = 0.1 if sys.stderr.isatty() else LOG_INTERVAL_S  # a log keeps a few lines
-        bar = tqdm(total=total, unit="episode", desc=desc, disable=disable, leave=leave,
+        bar = tqdm(total=total, unit=unit, desc=desc, disable=disable, leave=leave,
                    mininterval=interval)  # fmt: skip
 
         def advance(count: int) -> None:

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import time
 from collections.abc import Sequence
+from dataclasses import asdict
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,6 +33,9 @@ from lit_attention.eval.visualise import filmstrip, gif_bytes, policy_frames
 from lit_attention.models.base import policy_from_checkpoint, stored_policy_class
 
 RESULT = "result.json"
+if TYPE_CHECKING:
+    from lit_attention.sim.perturb import Perturbation
+
 INFERENCE_CALLS = 20  # timed act() calls behind result.json's inference_ms
 OBSERVED = (keys.IMAGE, keys.TARGET_PIXEL, keys.RELATIVE_POSE, keys.CAMERA_POSE)
 DEFAULT_SETTING = "dataset"
@@ -54,13 +59,17 @@ def evaluate_checkpoint(
     out: str | Path | None = RESULT,
     progress: StartBar | None = None,
     films: int = 0,
+    perturbation: Perturbation | None = None,
+    grounding: bool = False,
 ) -> dict:
     """Closed-loop evaluation of a checkpoint on its dataset's test trajectories (or fresh
     ones from ``test_seed``); writes (to ``out``, unless ``None``) and returns the
     ``result.json`` payload. The checkpoint
     is read once, safely; a dataset rendered unlike the training frames is refused. With
     ``films`` the first that many episodes are also recorded (:func:`write_films`);
-    ``progress(count)`` starts a bar once the inputs are checked."""
+    ``progress(count)`` starts a bar once the inputs are checked. ``perturbation`` runs the
+    same episodes changed the evaluation-only way it names (:mod:`lit_attention.sim.perturb`;
+    the result records it); ``grounding`` records where the policy looked at every step."""
     if films < 0:
         raise ValueError(f"films must be >= 0, got {films}")
     checkpoint = read_checkpoint(ckpt, option="--ckpt")
@@ -76,8 +85,12 @@ def evaluate_checkpoint(
         _check_seed_apart_from_training(checkpoint, root, test_seed)
     episodes = test_episodes(dataset, trajectories, test_distractors, test_seed)
     advance = progress(len(episodes)) if progress else None
-    results = evaluate_policy(policy, task, episodes, workers, advance)
+    results = evaluate_policy(
+        policy, task, episodes, workers, advance, perturbation=perturbation, grounding=grounding
+    )
     summary = summarise_task(results, task)
+    if perturbation is not None:
+        summary["perturbation"] = {**asdict(perturbation), "description": perturbation.describe()}
     summary.update(
         checkpoint=str(ckpt), data=str(root), steps=task.episode_steps,
         test_distractors=test_distractors, test_seed=test_seed,
