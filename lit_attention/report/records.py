@@ -19,7 +19,7 @@ import yaml
 
 from lit_attention.common.checkpoints import init_kwargs, read_checkpoint
 from lit_attention.report.table_spec import ROLLOUT_SELECTED, Protocol, dagger_protocol
-from lit_attention.report.tested import condition_of, episodes_key
+from lit_attention.report.tested import condition_of, episodes_key, perturbed
 from lit_attention.sim.textures import TEXTURES
 
 RESULT_GLOBS = ("result.json", "result_*.json")  # not a grid's results.json summary
@@ -66,6 +66,8 @@ class Record:
     precision: str | None = None  # the fit's Lightning precision (None: likewise)
     demos: int | None = None  # the training dataset's demonstrations (None: not recorded)
     max_epochs: int | None = None  # the fit's epoch cap (None: not recorded)
+    perturbation: str | None = None  # "FACTOR STRENGTH" of a robustness cell (sim.perturb)
+    grounding: dict | None = None  # where the policy looked (eval.grounding), when measured
 
     @property
     def reduced(self) -> bool:
@@ -165,6 +167,8 @@ def _read_record(path: Path, data_root: Path | None) -> Record | None:
         precision=training.get("precision"),
         demos=generator.get("demos"),
         max_epochs=run.get("max_epochs"),
+        perturbation=perturbed(result),
+        grounding=result.get("grounding"),
     )
 
 
@@ -244,11 +248,9 @@ def _kept_on_rollouts(config: dict) -> bool:
     """Whether the run kept its checkpoint on a closed-loop figure (``val_rollout/...``, as
     ``configs/overrides/select_on_rollouts.yaml`` does), not on ``val/loss``."""
     callbacks = (config.get("trainer") or {}).get("callbacks") or []
-    monitors = [
-        str((c.get("init_args") or {}).get("monitor") or "")
-        for c in callbacks
-        if isinstance(c, dict) and str(c.get("class_path", "")).endswith("ModelCheckpoint")
-    ]
+    checkpoints = [c for c in callbacks if isinstance(c, dict)
+                   and str(c.get("class_path", "")).endswith("ModelCheckpoint")]  # fmt: skip
+    monitors = [str((c.get("init_args") or {}).get("monitor") or "") for c in checkpoints]
     return any(m.startswith(ROLLOUT_METRICS) for m in monitors)
 
 

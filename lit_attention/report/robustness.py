@@ -109,3 +109,47 @@ def heatmap_png(rows: Sequence[dict]) -> bytes:
     buffer = io.BytesIO()
     figure.savefig(buffer, format="png", dpi=150)
     return buffer.getvalue()
+
+
+ROBUSTNESS_PAGE = "robustness.md"
+ROBUSTNESS_FIGURE = "robustness.png"
+
+
+def _run_name(record) -> str:
+    data = f"DART {record.expert_noise:g}" if record.expert_noise else "thesis data"
+    protocol = "" if record.protocol == "bc" else f", {record.protocol}"
+    return f"{record.model} seed {record.seed} ({record.scene}, {data}{protocol})"
+
+
+def records_measured(records: Sequence) -> list[Measured]:
+    """The robustness cells among ``records``: every record in a folder that holds a
+    perturbed one (``robustness`` writes a checkpoint's cells into one folder)."""
+    folders = {r.path.parent for r in records if r.perturbation}
+    measured = []
+    for record in records:
+        if record.path.parent not in folders:
+            continue
+        factor, _, strength = (record.perturbation or f"{UNPERTURBED} 0").rpartition(" ")
+        result = {"episodes": [{"success": o} for o in record.outcomes],
+                  "grounding": record.grounding}  # fmt: skip
+        measured.append((_run_name(record), factor, int(strength), result))
+    return measured
+
+
+def render_robustness(records: Sequence) -> tuple[str, bytes | None]:
+    """``docs/results/robustness.md`` and its heatmap from the records (none: a page saying
+    how to measure them)."""
+    rows = robustness_rows(records_measured(records))
+    heading = "## Robustness: each run under every perturbation factor and strength\n\n"
+    if not rows:
+        return heading + "No robustness records yet: run `lit-attention robustness --ckpt ... " \
+            "--out DIR`, then `lit-attention report DIR ...`.\n", None  # fmt: skip
+    note = (
+        "Each run's test trajectories unperturbed and under each factor (the same start "
+        "offsets), the drop in points from unperturbed with the exact McNemar test of the "
+        "paired episodes; *on target*: the mean share of an episode's steps where the policy "
+        "looked at the target (its window, attention map, keypoints or input-gradient "
+        "saliency against the target's mask); then the success of the episodes that kept "
+        f"the target and of those that lost it.\n\n![heatmap]({ROBUSTNESS_FIGURE})\n\n"
+    )
+    return heading + note + robustness_table(rows), heatmap_png(rows)

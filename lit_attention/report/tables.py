@@ -29,6 +29,7 @@ from lit_attention.report.dart_choice import render_dart_choice
 from lit_attention.report.headline import HEADLINE
 from lit_attention.report.record_store import RECORDS_FILE, load_all, write_store
 from lit_attention.report.records import Record
+from lit_attention.report.robustness import ROBUSTNESS_FIGURE, ROBUSTNESS_PAGE, render_robustness
 from lit_attention.report.statistics import wilson_interval
 from lit_attention.report.table_spec import (
     THESIS_PROTOCOL,
@@ -227,9 +228,13 @@ def write_report(
     if COSTS_TABLE in keys:
         atomic_write_bytes(out / "table_9_6.md", render_costs(records).encode())
         written.append(out / "table_9_6.md")
+    page, heatmap = render_robustness(records)
+    atomic_write_bytes(out / ROBUSTNESS_PAGE, page.encode())
+    if heatmap is not None:
+        atomic_write_bytes(out / ROBUSTNESS_FIGURE, heatmap)
     atomic_write_bytes(out / DART_CHOICE, render_dart_choice(records).encode())
     atomic_write_bytes(out / CLAIMS, render_claims(records).encode())
-    written += [out / DART_CHOICE, out / CLAIMS]
+    written += [out / DART_CHOICE, out / CLAIMS, out / ROBUSTNESS_PAGE]
     atomic_write_bytes(out / "index.md", _index(keys, records, skipped).encode())
     write_store(out / RECORDS_FILE, records)
     written += [out / "index.md", out / RECORDS_FILE]

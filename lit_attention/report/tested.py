@@ -32,10 +32,19 @@ def condition_of(result: dict, tested: dict, trained: dict) -> tuple[str, str]:
         condition += f" on {tested['scene']}"
     if result.get("test_seed") == VALIDATION_SEED:
         condition += ON_VALIDATION
+    if perturbed(result):
+        condition += f", perturbed: {perturbed(result)}"
     steps = result.get("steps")
     if steps is not None and steps != (result.get("tested_on") or {}).get("episode_steps", steps):
         condition += f", {steps} steps"
     return condition, fresh
+
+
+def perturbed(result: dict) -> str | None:
+    """``FACTOR STRENGTH`` of a test run under a perturbation (``robustness``), else None:
+    such a test is a condition of its own, in no thesis table."""
+    change = result.get("perturbation")
+    return f"{change['factor']} {change['strength']}" if change else None
 
 
 START_DECIMALS = 4  # 0.1 mm and 1e-4 rad: a start's identity, not its last float bits
