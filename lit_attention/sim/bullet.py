@@ -16,6 +16,7 @@ import cv2
 import numpy as np
 
 from lit_attention.sim.camera_robot import CameraIntrinsics, CameraRobot
+from lit_attention.sim.lighting import Lighting
 
 
 def _import_pybullet_quietly():
@@ -45,10 +46,6 @@ pybullet = _import_pybullet_quietly()
 
 RENDERER = "tiny_renderer"
 """Recorded in every manifest; TinyRenderer runs on the CPU without a display."""
-LIGHT_DIRECTION = (0.4, -0.3, 1.0)
-"""Fixed light so shadows fall the same way in every scene."""
-LIGHT_DISTANCE = 4.0
-"""Distance of the shadow-casting light from the origin."""
 
 
 @dataclass(frozen=True)
@@ -189,6 +186,7 @@ class BulletWorld:
             raise ValueError(f"supersample must be an integer >= 1, got {supersample}")
         self.intrinsics = intrinsics
         self.supersample = supersample
+        self.lighting = Lighting()  # the project's light (:mod:`lit_attention.sim.lighting`)
         self.client = pybullet.connect(pybullet.DIRECT)
         self._projection = pybullet.computeProjectionMatrixFOV(
             intrinsics.fov_deg,
@@ -252,6 +250,10 @@ class BulletWorld:
             )
         return body
 
+    def set_texture(self, body: int, texture: int) -> None:
+        """Give ``body`` another texture (loaded by :meth:`load_texture`)."""
+        pybullet.changeVisualShape(body, -1, textureUniqueId=texture, physicsClientId=self.client)
+
     def move(self, body: int, position, yaw: float = 0.0) -> None:
         pybullet.resetBasePositionAndOrientation(
             body,
@@ -275,8 +277,7 @@ class BulletWorld:
             viewMatrix=camera.view_matrix(),
             projectionMatrix=self._projection,
             shadow=1,
-            lightDirection=list(LIGHT_DIRECTION),
-            lightDistance=LIGHT_DISTANCE,
+            **self.lighting.camera_image_args(),
             renderer=pybullet.ER_TINY_RENDERER,
             flags=flags,
             physicsClientId=self.client,

@@ -116,6 +116,13 @@ class CameraRobot:
         self.position = self.position + self.dt * action[:3]
         self.euler = self.euler + self.dt * action[3:]
 
+    def mounted(self, offset: np.ndarray, rotation: np.ndarray) -> CameraRobot:
+        """The camera that sits ``offset`` (m) from this one and is turned by ``rotation``
+        (3x3), both in this camera's frame: this pose seen through a mounting error."""
+        own = self.rotation
+        position = self.position + own @ np.asarray(offset, dtype=np.float64)
+        return CameraRobot(position, matrix_to_euler(own @ rotation), self.dt)
+
     def to_camera_frame(self, points_world: np.ndarray) -> np.ndarray:
         """World points ``(..., 3)`` expressed in the camera frame."""
         return (np.asarray(points_world) - self.position) @ self.rotation

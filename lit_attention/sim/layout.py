@@ -112,23 +112,32 @@ def place_distractors(
 def _try_layout(distractors, rng, occupied_xy) -> tuple[PlacedDistractor, ...] | None:
     occupied = [np.asarray(xy) for xy in occupied_xy]
     placed = []
-    half_x, half_y = TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2
     for distractor in distractors:
-        reach = max(distractor.size) / 2
-        clearance = max(distractor.size) + CLEARANCE
-        for _ in range(_MAX_PLACEMENT_TRIES):
-            xy = rng.uniform([-half_x + reach, -half_y + reach], [half_x - reach, half_y - reach])
-            if all(np.linalg.norm(xy - other) >= clearance for other in occupied):
-                break
-        else:
+        one = free_place(distractor, occupied, rng)
+        if one is None:
             return None
-        occupied.append(xy)
-        yaw = float(rng.uniform(0.0, 2.0 * np.pi))
-        position = (float(xy[0]), float(xy[1]), distractor.size[2] / 2.0)
-        placed.append(
-            PlacedDistractor(distractor.shape, distractor.size, distractor.colour, position, yaw)
-        )
+        occupied.append(np.asarray(one.position[:2]))
+        placed.append(one)
     return tuple(placed)
+
+
+def free_place(
+    distractor: Distractor, occupied: list[np.ndarray], rng: np.random.Generator
+) -> PlacedDistractor | None:
+    """``distractor`` resting on the table at least ``max(size) + 5 cm`` (in xy) from every
+    point of ``occupied``, yaw ~ U(0, 2 pi); ``None`` when no such place is drawn in 500 tries."""
+    half_x, half_y = TABLE_SIZE[0] / 2, TABLE_SIZE[1] / 2
+    reach = max(distractor.size) / 2
+    clearance = max(distractor.size) + CLEARANCE
+    for _ in range(_MAX_PLACEMENT_TRIES):
+        xy = rng.uniform([-half_x + reach, -half_y + reach], [half_x - reach, half_y - reach])
+        if all(np.linalg.norm(xy - other) >= clearance for other in occupied):
+            yaw = float(rng.uniform(0.0, 2.0 * np.pi))
+            position = (float(xy[0]), float(xy[1]), distractor.size[2] / 2.0)
+            return PlacedDistractor(
+                distractor.shape, distractor.size, distractor.colour, position, yaw
+            )
+    return None
 
 
 def sample_distractors(
