@@ -5,7 +5,8 @@ nominal start pose plus the spec's offset; ``env.step(action)`` moves the comman
 by one 50 ms step of ``action`` (world-frame velocity and Euler rates), solves IK once and
 simulates 50 ms of joint position control, then renders the wrist camera. Observations have
 the reaching environment's keys, dtypes and shapes; ``info`` adds the verdict's reason.
-The task's numbers and rules live in :mod:`lit_attention.sim.disc_insertion`.
+The task's numbers and rules live in :mod:`lit_attention.sim.disc_insertion`; an
+evaluation-only perturbation (:mod:`lit_attention.sim.perturb`) changes what is rendered.
 """
 
 from __future__ import annotations
@@ -32,6 +33,8 @@ from lit_attention.sim.camera_robot import (
     wrap_angle,
 )
 from lit_attention.sim.expert import MAX_NOISE, MAX_STEPS, Demonstration, perturbed
+from lit_attention.sim.perturb import DISC_INSERTION, Perturbation, rendering_intrinsics
+from lit_attention.sim.perturb_env import EnvPerturbation
 from lit_attention.sim.scenes import (
     FLOOR_Z,
     TABLE_SIZE,
@@ -54,12 +57,21 @@ class DiscInsertionEnv:
         intrinsics: CameraIntrinsics | None = None,
         supersample: int = 1,
         success_distance: float = task.SUCCESS_XY,
+        perturbation: Perturbation | None = None,
+        segmentation: bool = False,
     ):
         self.success_distance = success_distance
         self.scene = task.DISC_SCENE
         self.intrinsics = intrinsics or CameraIntrinsics()
-        self.frame_intrinsics = task.frame_intrinsics(self.intrinsics)
+        self.perturbation = perturbation
+        self.segmentation = segmentation  # observations carry keys.TARGET_MASK (the peg's)
+        rendering = rendering_intrinsics(self.intrinsics, perturbation, DISC_INSERTION)
+        self.frame_intrinsics = task.frame_intrinsics(rendering)
         self.world = BulletWorld(self.frame_intrinsics, supersample=supersample)
+        keep_clear = (tuple(task.ARM_BASE[:2]),)  # as the task's own random distractors
+        self._perturber = EnvPerturbation(
+            perturbation, DISC_INSERTION, self.world, self.scene, keep_clear=keep_clear
+        )
         self.camera = CameraRobot(np.zeros(3), np.zeros(3))
         self.peg = self._build_static_scene()
         ring = Ring(task.HOLE_RADIUS, task.DISC_RADIUS, task.DISC_THICKNESS, task.RING_BOXES)
@@ -73,9 +85,11 @@ class DiscInsertionEnv:
     def _build_static_scene(self) -> int:
         world = self.world
         floor = world.load_texture(floor_texture())
-        world.add_box(FLOOR_SIZE, (0.0, 0.0, FLOOR_Z - FLOOR_SIZE[2] / 2), texture=floor)
+        floor_centre = (0.0, 0.0, FLOOR_Z - FLOOR_SIZE[2] / 2)
+        self.floor_body = world.add_box(FLOOR_SIZE, floor_centre, texture=floor)
         table = world.load_texture(table_texture(self.scene))
-        add_static_box(world, TABLE_SIZE, (0.0, 0.0, -TABLE_SIZE[2] / 2), texture=table)
+        table_centre = (0.0, 0.0, -TABLE_SIZE[2] / 2)
+        self.table_body = add_static_box(world, TABLE_SIZE, table_centre, texture=table)
         peg_centre = (*task.TARGET_POINT[:2], task.PEG_HEIGHT / 2)
         return add_static_cylinder(
             world, task.PEG_RADIUS, task.PEG_HEIGHT, peg_centre, rgba=task.PEG_RGBA
@@ -134,7 +148,9 @@ class DiscInsertionEnv:
 
     # --- episode API --------------------------------------------------------------------
     def reset(self, spec: EpisodeSpec, render: bool = True) -> dict[str, Any]:
-        """Start an episode: its distractors, and the arm holding the disc at the start."""
+        """Start an episode: its distractors (as the perturbation changes them), and the arm
+        holding the disc at the start."""
+        spec = self._perturber.begin(spec, self.table_body, self.floor_body)
         self._place_distractors(spec.distractors)
         start = task.NOMINAL_START + np.asarray(spec.start_offset, dtype=np.float64)
         self.arm.reset(start[:3], euler_to_matrix(start[3:]), task.REST_POSE)
@@ -206,21 +222,33 @@ class DiscInsertionEnv:
             keys.TARGET_POINT: self.target_point.astype(np.float32),
         }
         if render:
-            obs[keys.IMAGE] = self._crop(self.world.render(self.camera))
+            obs.update(self._render())
         return obs
+
+    def _render(self) -> dict[str, np.ndarray]:
+        """The image and, with ``segmentation``, the peg's pixels from the same render."""
+        camera = self._perturber.camera(self.camera)
+        if not self.segmentation:
+            image = self._crop(self.world.render(camera))
+            return {keys.IMAGE: self._perturber.image(image, self.steps)}
+        image, mask = (self._crop(a) for a in self.world.render(camera, segmentation=True))
+        image = self._perturber.image(image, self.steps)
+        return {keys.IMAGE: image, keys.TARGET_MASK: mask == self.peg}
 
     def _crop(self, frame: np.ndarray) -> np.ndarray:
         return np.ascontiguousarray(frame[: self.intrinsics.height])
 
     def target_pixel(self) -> np.ndarray:
-        """Projection of the target point into the current (cropped) image, ``(x, y)``."""
-        points = self.camera.to_camera_frame(self.target_point)
+        """Projection of the target point into the current (cropped) image, ``(x, y)``, by the
+        camera that renders it (a perturbed mount or field of view moves it along)."""
+        points = self._perturber.camera(self.camera).to_camera_frame(self.target_point)
         return self.frame_intrinsics.project(points)
 
     def render_segmentation(self) -> tuple[np.ndarray, np.ndarray]:
-        """Image and body-id mask of the current view (for checks and visualisations)."""
+        """Image (before any image factor) and body-id mask of the current view (for checks
+        and visualisations)."""
         self._update_camera()
-        image, mask = self.world.render(self.camera, segmentation=True)
+        image, mask = self.world.render(self._perturber.camera(self.camera), segmentation=True)
         return self._crop(image), self._crop(mask)
 
     def close(self) -> None:

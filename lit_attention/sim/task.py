@@ -22,6 +22,7 @@ from lit_attention.sim.env import EPISODE_STEPS, SUCCESS_DISTANCE, ReachingEnv
 from lit_attention.sim.expert import Demonstration, ExpertPolicy, demonstrate, in_slowdown_radius
 from lit_attention.sim.layout import add_random_distractors, sample_distractors
 from lit_attention.sim.layout import sample_episode as sample_reaching_episode
+from lit_attention.sim.perturb import DISC_INSERTION, REACHING, TASK_KINDS, Perturbation
 from lit_attention.sim.scenes import (
     DISTRACTOR_MODES,
     TARGET_PLACEMENTS,
@@ -33,9 +34,6 @@ from lit_attention.sim.textures import TEXTURES
 
 MAX_SUPERSAMPLE = 5
 """The thesis rendered 640x480 and stored 128x96 (section 4): 5x oversampling, the most allowed."""
-REACHING = "reaching"
-DISC_INSERTION = "disc-insertion"
-TASK_KINDS = (REACHING, DISC_INSERTION)
 DISC_DISTRACTOR_MODES = ("none", "random")  # the thesis's disc datasets: none or four random
 
 
@@ -206,12 +204,18 @@ class Task:
         return cls(**known)
 
 
-def make_env(task: Task) -> Any:
-    """The environment of ``task``: the only way the project builds one."""
+def make_env(
+    task: Task, perturbation: Perturbation | None = None, segmentation: bool = False
+) -> Any:
+    """The environment of ``task``: the only way the project builds one. ``perturbation``
+    (:func:`lit_attention.sim.perturb.perturbation`, evaluation only) changes what every
+    episode renders; ``segmentation`` adds the target's pixels (``keys.TARGET_MASK``, the
+    peg's for disc insertion) to every rendered observation. A perturbation the task does not
+    offer raises a one-line ``ValueError``."""
     if task.kind == DISC_INSERTION:
         from lit_attention.sim.disc_env import DiscInsertionEnv  # loads the arm's URDF
 
-        return DiscInsertionEnv(task.intrinsics, task.supersample, task.success_distance)
-    return ReachingEnv(
-        task.scene, task.intrinsics, task.supersample, task.success_distance, task.textures
-    )
+        return DiscInsertionEnv(task.intrinsics, task.supersample, task.success_distance,
+                                perturbation, segmentation)  # fmt: skip
+    return ReachingEnv(task.scene, task.intrinsics, task.supersample, task.success_distance,
+                       task.textures, perturbation, segmentation)  # fmt: skip
