@@ -40,8 +40,9 @@ LAYERS = (
     ("lit_attention.runs.training",),
     ("lit_attention.runs.study",),
     ("lit_attention.runs.grid", "lit_attention.runs.sweeps", "lit_attention.runs.dagger",
-     "lit_attention.runs.plan", "lit_attention.runs.plan_run"),
+     "lit_attention.runs.plan", "lit_attention.runs.plan_run", "lit_attention.runs.robustness"),
     ("lit_attention.cli", "lit_attention.cli.parser", "lit_attention.cli.commands",
+     "lit_attention.cli.evaluation_args",
      "lit_attention.__main__"),
     ("bench", "docs"),  # the scripts: they may use anything, nothing uses them
 )  # fmt: skip

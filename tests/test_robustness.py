@@ -48,8 +48,11 @@ def test_the_suite_measures_each_cell_once_with_grounding(crop_ckpt, tmp_path, m
     records = [read_record(p) for p in find_results([out])]
     assert {r.perturbation for r in records} == {None, "light_direction 1", "light_direction 3",
                                                  "occlusion 1", "occlusion 3"}  # fmt: skip
-    assert all(r.test_distractors.endswith(f"perturbed: {r.perturbation}")
-               for r in records if r.perturbation)  # a condition of its own, in no thesis cell
+    assert all(
+        r.test_distractors.endswith(f"perturbed: {r.perturbation}")
+        for r in records
+        if r.perturbation
+    )  # a condition of its own, in no thesis cell
     write_report([out], tmp_path / "report", log=lines.append)
     page = (tmp_path / "report" / "robustness.md").read_text()
     assert "| light_direction | 3 |" in page and (tmp_path / "report" / "robustness.png").is_file()

@@ -232,6 +232,7 @@ def write_report(
     atomic_write_bytes(out / ROBUSTNESS_PAGE, page.encode())
     if heatmap is not None:
         atomic_write_bytes(out / ROBUSTNESS_FIGURE, heatmap)
+        written.append(out / ROBUSTNESS_FIGURE)
     atomic_write_bytes(out / DART_CHOICE, render_dart_choice(records).encode())
     atomic_write_bytes(out / CLAIMS, render_claims(records).encode())
     written += [out / DART_CHOICE, out / CLAIMS, out / ROBUSTNESS_PAGE]
