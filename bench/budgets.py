@@ -53,6 +53,10 @@ SWEEP_TWO_WORKERS = 1.2
 # plain pass and second-order meta steps) on Scene 1: MetaSTN costs at most 15 such epochs.
 META_STN_EPOCH = 1 / 15
 
+# bench/robustness.py: plain `evaluate` of a checkpoint / the robustness suite over as many
+# episodes (every factor and strength, with grounding): the suite costs at most 1.2x (issue).
+ROBUSTNESS_OVERHEAD = 1.2
+
 MISSED_EXIT = 1  # a budget was missed
 NO_DATA_EXIT = 2  # the benchmark's dataset is missing or unreadable
 

@@ -46,7 +46,8 @@ class RolloutMetrics(Metric):
 
     def __init__(self) -> None:
         super().__init__()
-        for name in ("successes", "final_distance", "min_distance", "episodes"):
+        for name in ("successes", "final_distance", "min_distance", "episodes", "on_target",
+                     "grounded"):  # fmt: skip
             self.add_state(name, default=torch.tensor(0.0, dtype=torch.float64),
                            dist_reduce_fx="sum")  # fmt: skip
 
@@ -55,14 +56,20 @@ class RolloutMetrics(Metric):
         self.final_distance += sum(r.final_distance for r in results)
         self.min_distance += sum(r.min_distance for r in results)
         self.episodes += len(results)
+        grounded = [r.grounding for r in results if r.grounding is not None]
+        self.on_target += sum(g["on_target_share"] for g in grounded)
+        self.grounded += len(grounded)
 
     def compute(self) -> dict[str, torch.Tensor]:
         count = self.episodes.clamp(min=1)
-        return {
+        figures = {
             "success_rate": self.successes / count,
             "final_distance": self.final_distance / count,
             "min_distance": self.min_distance / count,
         }
+        if self.grounded > 0:  # the share of steps the policy looked at the target
+            figures["on_target_share"] = self.on_target / self.grounded
+        return figures
 
 
 class RolloutEvaluation(L.Callback):
@@ -78,6 +85,8 @@ class RolloutEvaluation(L.Callback):
         log_media: also log the threshold figure and an animated rollout.
         episode_timeout: seconds an episode may take in a worker before the fit stops.
         data_root: dataset the episodes are drawn for; the CLI sets the DataModule's root.
+        grounding: also measure where the policy looked against the target's mask
+            (``val_rollout/on_target_share``; :mod:`lit_attention.eval.grounding`).
     """
 
     def __init__(
@@ -89,6 +98,7 @@ class RolloutEvaluation(L.Callback):
         log_media: bool = True,
         episode_timeout: float = EPISODE_TIMEOUT_S,
         data_root: str | None = None,
+        grounding: bool = True,
     ):
         if every_n_epochs < 1:
             raise ValueError(f"every_n_epochs must be at least 1, got {every_n_epochs}")
@@ -101,6 +111,7 @@ class RolloutEvaluation(L.Callback):
         self.log_media = log_media
         self.episode_timeout = episode_timeout
         self.data_root = data_root
+        self.grounding = grounding
         self.metrics = RolloutMetrics()
         self.runner: RolloutRunner | None = None
         self.specs = None
@@ -118,7 +129,9 @@ class RolloutEvaluation(L.Callback):
             )
         self.specs = validation_episodes(dataset, self.episodes, self.seed)
         if trainer.is_global_zero and self.runner is None:
-            self.runner = RolloutRunner(dataset.task, self.workers, self.episode_timeout)
+            self.runner = RolloutRunner(
+                dataset.task, self.workers, self.episode_timeout, grounding=self.grounding
+            )
 
     def teardown(self, trainer: L.Trainer, pl_module: L.LightningModule, stage: str) -> None:
         if self.runner is not None:

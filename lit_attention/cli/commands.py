@@ -105,7 +105,7 @@ def evaluate(args: argparse.Namespace) -> int:
         open_dataset(args.data, verify=False)
     check_writable(args.out, "--out")
     from lit_attention.eval.progress import episode_bar
-    from lit_attention.report.summaries import test_line
+    from lit_attention.report.summaries import grounding_line, test_line
     from lit_attention.runs.evaluation import evaluate_checkpoint
 
     summary = evaluate_checkpoint(
@@ -113,8 +113,11 @@ def evaluate(args: argparse.Namespace) -> int:
         test_distractors=args.test_distractors, test_seed=args.test_seed,
         workers=args.workers, steps=args.steps, out=args.out,
         progress=episode_bar("evaluate", disable=args.quiet), films=args.films,
+        grounding=not args.no_grounding,
     )  # fmt: skip
     print(test_line(summary, wrote=args.out))
+    if summary["grounding"]:
+        print(grounding_line(summary["grounding"]))
     if args.films:
         stem = Path(args.out).with_suffix("")
         count = min(args.films, summary["episodes_count"])  # one per episode at most

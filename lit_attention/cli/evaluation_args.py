@@ -29,6 +29,9 @@ def add_evaluate(subcommands, seed: Callable[[str], int]) -> None:
         help="also record the first K episodes as OUT-STEM_film_NN.gif and .png filmstrips, "
         "with the policy's window or attention drawn",
     )  # fmt: skip
+    ev.add_argument("--no-grounding", action="store_true",
+                    help="skip the grounding metrics (where the policy looked against the "
+                    "target's mask, per step)")  # fmt: skip
     ev.add_argument("--quiet", action="store_true", help="no progress bar")
     ev.set_defaults(func=commands.evaluate)
 

@@ -20,9 +20,14 @@ COLOUR_CHANNELS = 3  # the network input's first channels; CoordConv's maps foll
 
 def input_gradient_saliency(policy, observation: dict[str, Any]) -> np.ndarray:
     """``(h, w)`` saliency of one observation at the network input's resolution."""
-    batch = policy._observation_batch(observation)
-    image = batch[keys.INPUT].detach().clone().requires_grad_(True)
-    with torch.enable_grad(), torch.autocast(policy.device.type, enabled=False):
+    # inference_mode(False): a rollout inside Lightning's validation loop runs in inference mode
+    with (
+        torch.inference_mode(False),
+        torch.enable_grad(),
+        torch.autocast(policy.device.type, enabled=False),
+    ):
+        batch = policy._observation_batch(observation)
+        image = batch[keys.INPUT].detach().clone().requires_grad_(True)
         action = policy({**batch, keys.INPUT: image})[0]
         (gradient,) = torch.autograd.grad(action.float().norm(), image)
     return gradient[0, :COLOUR_CHANNELS].abs().amax(dim=0).cpu().numpy()

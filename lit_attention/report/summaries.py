@@ -21,6 +21,21 @@ def test_line(summary: dict, checkpoint: object | None = None, wrote: object | N
     )
 
 
+def grounding_line(grounding: dict) -> str:
+    """An evaluation's grounding (``eval.grounding.grounding_summary``) in one line."""
+    kept, lost = grounding["kept_target"], grounding["lost_target"]
+
+    def rate(group: dict) -> str:
+        share = group["successes"] / group["episodes"] if group["episodes"] else float("nan")
+        return f"{share:.2f} of {group['episodes']}"
+
+    return (
+        f"grounding ({grounding['kind']}): on target at {grounding['on_target_share']:.2f} of "
+        f"the steps; success {rate(kept)} episodes that kept the target, {rate(lost)} that "
+        "lost it"
+    )
+
+
 def figures_line(summary: dict, wrote: object | None = None) -> str:
     """A run without a closed-loop test (a DSAE) in one line: its best checkpoint and the
     validation figures it recorded (``summary``: ``runs.evaluation.checkpoint_result``'s)."""

@@ -60,7 +60,7 @@ def evaluate_checkpoint(
     progress: StartBar | None = None,
     films: int = 0,
     perturbation: Perturbation | None = None,
-    grounding: bool = False,
+    grounding: bool = True,
 ) -> dict:
     """Closed-loop evaluation of a checkpoint on its dataset's test trajectories (or fresh
     ones from ``test_seed``); writes (to ``out``, unless ``None``) and returns the
