@@ -46,7 +46,11 @@ from datamodules.samplers import batch_loader
 from lit_attention.common.precision import BF16_MIXED, default_precision
 from lit_attention.data.cache import DatasetError, open_dataset
 from lit_attention.models.base import BasePolicy
-from lit_attention.models.baselines import FullImagePolicy, RelativeBaseline
+from lit_attention.models.baselines import (
+    FullImagePolicy,
+    RelativeBaseline,
+    ResNetSpatialSoftmaxPolicy,
+)
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.runs.training import measuring_trainer
 
@@ -77,6 +81,9 @@ FAMILIES = {
         lambda cl: FullImagePolicy(128, 96, channels_last=cl),
         batches=20,
         speedup_budget=TRAIN_SPEEDUP_FULL_128X96,
+    ),
+    "resnet18_spatial_softmax": Family(
+        lambda cl: ResNetSpatialSoftmaxPolicy(128, 96, channels_last=cl), batches=10
     ),
     "full_128x96_coord": Family(
         lambda cl: FullImagePolicy(128, 96, coord=True, channels_last=cl), batches=20

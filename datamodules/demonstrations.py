@@ -20,6 +20,7 @@ from torch.utils.data import (
     DataLoader,
 )
 
+from datamodules.augment import AUGMENTATIONS, DRQ_PAD, AugmentedLoader
 from datamodules.samplers import (
     ConsecutiveFrames,
     DemoBatchSampler,
@@ -85,6 +86,9 @@ class DemonstrationDataModule(L.LightningDataModule):
         run_length: with ``batch_by_demo``, cut demonstrations into runs of this many frames
             (plus a neighbour frame on each side) and mix runs of many demonstrations in each
             batch; ``None``: whole demonstrations, about one per batch of 32-64 frames.
+        augment: training-time augmentation of the input frames: ``none`` or ``shift``
+            (DrQ's random shift, :mod:`datamodules.augment`); never at validation or test.
+        shift_pad: the largest shift in pixels (DrQ: 4).
     """
 
     carries_target_pixel = False
@@ -112,8 +116,14 @@ class DemonstrationDataModule(L.LightningDataModule):
         workers: int = 2,
         batch_by_demo: bool = False,
         run_length: int | None = None,
+        augment: str = "none",
+        shift_pad: int = DRQ_PAD,
     ):
         super().__init__()
+        if augment not in AUGMENTATIONS:
+            raise ValueError(f"augment {augment!r} is not one of {', '.join(AUGMENTATIONS)}")
+        if shift_pad < 1:
+            raise ValueError(f"shift_pad must be at least 1, got {shift_pad}")
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         if not 0.05 <= train_fraction <= TRAIN_BLOCK:
@@ -143,6 +153,7 @@ class DemonstrationDataModule(L.LightningDataModule):
         self.workers = workers
         self.batch_by_demo = batch_by_demo
         self.run_length = run_length
+        self.augment, self.shift_pad = augment, shift_pad
         self.request: DataRequest | None = None
         self.dataset: CacheDataset | None = None
         self._splits: dict[str, TensorDictDataset] = {}
@@ -293,8 +304,13 @@ class DemonstrationDataModule(L.LightningDataModule):
         sampler = DemoBatchSampler(demo_index, self.batch_size, shuffle, self.run_length)
         return DataLoader(split, sampler=sampler, batch_size=None)
 
-    def train_dataloader(self) -> DataLoader:
-        return self.split_loader("train", shuffle=True)
+    def train_dataloader(self) -> DataLoader | AugmentedLoader:
+        loader = self.split_loader("train", shuffle=True)
+        if self.augment == "none":
+            return loader
+        if self.request is not None and self.request.frozen_features is not None:
+            raise ValueError("augment: shift needs a policy that reads images, not features")
+        return AugmentedLoader(loader, self.shift_pad, seed=torch.initial_seed())
 
     def val_dataloader(self) -> DataLoader:
         return self.split_loader("val", shuffle=False)

@@ -7,6 +7,7 @@ import torch
 from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE, BasePolicy
 from lit_attention.nn.backbone import ConvPolicyNet, MLPHead
+from lit_attention.nn.resnet import SPATIAL_KEYPOINTS, ResNetSpatialSoftmaxNet
 from lit_attention.preprocess import FULL_SIZES, InputSpec
 
 
@@ -59,6 +60,41 @@ class FullImagePolicy(BasePolicy):
         self.net = ConvPolicyNet(
             self.input_spec.channels, width, height, channels_last=channels_last
         )
+
+    def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
+        return self.net(batch[keys.INPUT])
+
+
+class ResNetSpatialSoftmaxPolicy(BasePolicy):
+    """Today's default visual BC encoder on the whole image: a ResNet-18 trunk (from
+    scratch) with a spatial softmax of ``keypoints`` maps and the MLP (robomimic, LeRobot).
+
+    Args:
+        width: input width (128, 64 or 32). height: input height (96, 48 or 24).
+        coord: append CoordConv maps (5 input channels).
+        keypoints: spatial-softmax keypoints (robomimic: 32).
+        lr: learning rate. weight_decay: AdamW weight decay. align_weight: alignment loss.
+        channels_last: channels-last memory format for the convolutions (the same numbers).
+    """
+
+    def __init__(
+        self,
+        width: int = 128,
+        height: int = 96,
+        coord: bool = False,
+        keypoints: int = SPATIAL_KEYPOINTS,
+        lr: float = LEARNING_RATE,
+        weight_decay: float = 0.0,
+        align_weight: float = 0.0,
+        channels_last: bool = True,
+    ):
+        super().__init__(lr, weight_decay, align_weight)
+        if (width, height) not in FULL_SIZES:
+            sizes = ", ".join(f"{w}x{h}" for w, h in FULL_SIZES)
+            raise ValueError(f"full-image size {width}x{height} is not one of {sizes}")
+        self.save_hyperparameters()
+        self.input_spec = InputSpec(kind="full", width=width, height=height, coord=coord)
+        self.net = ResNetSpatialSoftmaxNet(self.input_spec.channels, keypoints, channels_last)
 
     def forward(self, batch: dict[str, torch.Tensor]) -> torch.Tensor:
         return self.net(batch[keys.INPUT])
