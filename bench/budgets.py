@@ -26,15 +26,30 @@ ROLLOUT_TWO_WORKERS = 1.6  # two workers (processes) / one worker
 # (act, with its preprocessing and conversions, costs at most 2.5x the forward pass itself).
 INFERENCE_ACT = 0.4
 
+# What the CPU computes bf16 with decides what the precision policy can gain, so the budgets
+# that depend on it are keyed by it (cpu_tier(): printed by the benchmarks that use it).
+AMX, AVX512_BF16, NO_NATIVE_BF16 = "amx", "avx512_bf16", "no native bf16"
+
 # bench/train.py: training samples/s, Lightning / a bare fp32 loop ("speed-up") for two
 # families, and Lightning / the project's own bare loop ("overhead") for every CNN family.
-TRAIN_SPEEDUP_ATTENTION_COORD_32X24 = 1.5
-TRAIN_SPEEDUP_FULL_128X96 = 3.0
+# AMX: as first measured; AVX-512 BF16 without AMX: measured 1.47x (CoordConv 32x24) and 2.6x
+# (full image) on one such CPU, 2.10x for the crop on another, so a margin below both; no
+# native bf16: fp32 on both sides, the speed-up is only channels-last and fused Adam.
+TRAIN_SPEEDUP = {
+    "attention_coord_32x24": {AMX: 1.5, AVX512_BF16: 1.3, NO_NATIVE_BF16: 0.9},
+    "full_128x96": {AMX: 3.0, AVX512_BF16: 2.2, NO_NATIVE_BF16: 0.9},
+}
 TRAIN_OVERHEAD = 0.9
+# bench/train.py on a CPU with native bf16: the project's loop in the family's default
+# precision / the same loop in the other one; below 0.95 the default precision is the slower.
+TRAIN_PRECISION_CHOICE = 0.95
 
 # bench/stacked_seeds.py: samples/s of three CoordConv 32x24 seeds trained in one stacked
-# (vmapped) step / trained one after another (the seeds-trained-together target).
+# (vmapped) step / trained one after another. Stacking saves only what is not convolution, so
+# the target is 2x or, where the convolutions' share caps it lower (fp32 on a CPU without
+# AMX: measured unreachable), 80% of that cap: the benchmark fails only when stacking is slow.
 TRAIN_STACKED_SEEDS = 2.0
+TRAIN_STACKED_SHARE_OF_CAP = 0.8
 
 # bench/sequences.py: Soft Context training, Lightning / a bare loop over the same padded
 # whole-demonstration batches (the sequence DataModule and the LSTM step add no cost).
@@ -59,6 +74,16 @@ ROBUSTNESS_OVERHEAD = 1.2
 
 MISSED_EXIT = 1  # a budget was missed
 NO_DATA_EXIT = 2  # the benchmark's dataset is missing or unreadable
+
+
+def cpu_tier() -> str:
+    """``amx``, ``avx512_bf16`` or ``no native bf16``: what this CPU computes bf16 with."""
+    from lit_attention.common.precision import native_bf16_features
+
+    features = native_bf16_features()
+    if "amx_bf16" in features:
+        return AMX
+    return AVX512_BF16 if features else NO_NATIVE_BF16
 
 
 def check(name: str, ratio: float, budget: float) -> bool:

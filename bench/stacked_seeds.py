@@ -13,9 +13,9 @@ own seed and on its own batches (synthetic crops of the network's input shape, b
 
 The stacked step's first losses are checked against the members' own before timing. Budget
 (bench/budgets.py, ``TRAIN_STACKED_SEEDS``): stacked at least 2x the samples/s of one after
-another. The script also prints the share of a member's step spent in convolution kernels,
-which bounds what stacking can save: only the rest of the step is paid once instead of N
-times. Exits 1 when the budget is missed.
+another, or 80% of the cap where that is lower. The script prints the share of a member's
+step spent in convolution kernels, which bounds what stacking can save: only the rest of the
+step is paid once instead of N times (the cap). Exits 1 when the budget is missed.
 
     python bench/stacked_seeds.py [--members 3] [--steps 40] [--repeats 2]
 """
@@ -29,7 +29,7 @@ import time
 
 import torch
 import torch.nn.functional as F
-from budgets import TRAIN_STACKED_SEEDS, check, exit_code
+from budgets import TRAIN_STACKED_SEEDS, TRAIN_STACKED_SHARE_OF_CAP, check, exit_code
 from torch.func import functional_call, stack_module_state, vmap
 
 from lit_attention import keys
@@ -147,8 +147,12 @@ def main() -> int:
     print(f"stacked          : {max(together):8.0f} samples/s")
     print(f"convolution kernels: {100 * share:.0f}% of a member's step, so stacking saves at "
           f"most the other {100 * (1 - share):.0f}% (at most {1 / share:.2f}x)")  # fmt: skip
+    cap = 1 / share
+    budget = min(TRAIN_STACKED_SEEDS, TRAIN_STACKED_SHARE_OF_CAP * cap)
+    print(f"budget: {budget:.2f} (the lower of {TRAIN_STACKED_SEEDS:g}x and "
+          f"{TRAIN_STACKED_SHARE_OF_CAP:g} of the {cap:.2f}x cap)")  # fmt: skip
     return exit_code([check("stacked / one after another", max(together) / max(alone),
-                            TRAIN_STACKED_SEEDS)])  # fmt: skip
+                            budget)])  # fmt: skip
 
 
 if __name__ == "__main__":

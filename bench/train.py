@@ -11,12 +11,14 @@ DataModule's training split, batch 32), alternating for ``--repeats`` rounds, be
 - ``lightning``: ``Trainer.fit`` with the default precision of ``lit_attention.common.precision``
   (its epochs timed, not the trainer's set-up).
 
-Budgets (bench/budgets.py, assigned to families in ``FAMILIES``): Lightning at least 3x the
-fp32 loop for the full 128x96 image and 1.5x for CoordConv 32x24 hard attention, and at least
-0.9x the project's bare loop for every CNN family (the Lightning loop adds no cost of its own).
-Prints an ``ok`` / ``MISSED`` line per budget and exits 1 when one is missed; exits 2 with a
-one-line error when the dataset is missing; skips with one line (exit 0) on a CPU without
-native bf16, where bf16 is emulated and fp32 is the default.
+Budgets (bench/budgets.py, keyed by what the CPU computes bf16 with, which the benchmark
+prints): Lightning at least 3x / 2.2x / 0.9x the fp32 loop for the full 128x96 image and 1.5x /
+1.3x / 0.9x for CoordConv 32x24 hard attention (AMX / AVX-512 BF16 / no native bf16); at
+least 0.9x the project's bare loop for every CNN family (the Lightning loop adds no cost of
+its own); and, on a CPU with native bf16, each family's default precision at least 0.95x the
+other one in the project's loop (else the policy chose the slower). Prints an ``ok`` /
+``MISSED`` line per budget and exits 1 when one is missed; exits 2 with a one-line error when
+the dataset is missing.
 
     python bench/train.py [--data data/scene1] [--repeats 3] [--families full_128x96 ...]
 """
@@ -32,10 +34,12 @@ from dataclasses import dataclass
 
 import torch
 from budgets import (
+    NO_NATIVE_BF16,
     TRAIN_OVERHEAD,
-    TRAIN_SPEEDUP_ATTENTION_COORD_32X24,
-    TRAIN_SPEEDUP_FULL_128X96,
+    TRAIN_PRECISION_CHOICE,
+    TRAIN_SPEEDUP,
     check,
+    cpu_tier,
     exit_code,
     no_dataset,
 )
@@ -59,7 +63,7 @@ from lit_attention.runs.training import measuring_trainer
 class Family:
     make: Callable[[bool], BasePolicy]  # channels_last -> a fresh policy
     batches: int  # timed batches per loop: a few seconds each
-    speedup_budget: float | None = None  # Lightning / bare fp32
+    speedup_budget: bool = False  # Lightning / bare fp32, by the CPU (budgets.TRAIN_SPEEDUP)
     # Lightning / bare bf16 loop. Not for the relative baseline: its whole step is about a
     # millisecond, so Lightning's fixed per-step cost dominates (its training takes seconds).
     overhead_budget: float | None = TRAIN_OVERHEAD
@@ -72,7 +76,7 @@ FAMILIES = {
     "attention_coord_32x24": Family(
         lambda cl: HardAttentionPolicy(32, 24, "coord", channels_last=cl),
         batches=130,
-        speedup_budget=TRAIN_SPEEDUP_ATTENTION_COORD_32X24,
+        speedup_budget=True,
     ),
     "attention_coord_64x48": Family(
         lambda cl: HardAttentionPolicy(64, 48, "coord", channels_last=cl), batches=60
@@ -80,7 +84,7 @@ FAMILIES = {
     "full_128x96": Family(
         lambda cl: FullImagePolicy(128, 96, channels_last=cl),
         batches=20,
-        speedup_budget=TRAIN_SPEEDUP_FULL_128X96,
+        speedup_budget=True,
     ),
     "resnet18_spatial_softmax": Family(
         lambda cl: ResNetSpatialSoftmaxPolicy(128, 96, channels_last=cl), batches=10
@@ -126,7 +130,8 @@ def measure(name: str, family: Family, data: str, repeats: int) -> list[bool]:
     datamodule.setup("fit")
     loader = batch_loader(datamodule.split("train"), datamodule.batch_size, shuffle=True)
     precision, _ = default_precision("cpu", type(family.make(True)))
-    fp32, project, lit = [], [], []
+    fp32, project, other, lit = [], [], [], []
+    native_bf16 = cpu_tier() != NO_NATIVE_BF16
     for _ in range(repeats):  # alternate so drifts in machine speed hit all three alike
         torch.manual_seed(0)
         plain = family.make(False)  # contiguous, the default (unfused) Adam
@@ -136,18 +141,27 @@ def measure(name: str, family: Family, data: str, repeats: int) -> list[bool]:
         bf16_loop = precision == BF16_MIXED  # the project's own path, in its own precision
         optimiser = model.configure_optimizers()
         project.append(bare_loop(model, optimiser, loader, family.batches, bf16_loop))
+        if native_bf16:  # the same loop in the precision the policy did not choose
+            model = family.make(True)
+            optimiser = model.configure_optimizers()
+            other.append(bare_loop(model, optimiser, loader, family.batches, not bf16_loop))
         lit.append(lightning_loop(family.make(True), datamodule, family.batches, precision))
     fp32_rate, project_rate, lit_rate = max(fp32), max(project), max(lit)
     speedup, overhead = lit_rate / fp32_rate, lit_rate / project_rate
-    budgets = f"{family.speedup_budget or '-'}/{family.overhead_budget or '-'}"
+    speedup_budget = TRAIN_SPEEDUP[name][cpu_tier()] if family.speedup_budget else None
+    budgets = f"{speedup_budget or '-'}/{family.overhead_budget or '-'}"
     print(
         f"{name:22s} {precision:>10s} {fp32_rate:8.0f} {project_rate:8.0f} {lit_rate:10.0f} "
         f"{speedup:7.2f}x {overhead:9.2f} {budgets:>8s}",
         flush=True,
     )
     results = []
-    if family.speedup_budget is not None:
-        results.append(check(f"train {name} speed-up", speedup, family.speedup_budget))
+    if speedup_budget is not None:
+        results.append(check(f"train {name} speed-up", speedup, speedup_budget))
+    if other:  # the default precision must be the faster one for this family
+        choice = project_rate / max(other)
+        results.append(check(f"train {name} {precision} / the other precision", choice,
+                             TRAIN_PRECISION_CHOICE))  # fmt: skip
     if family.overhead_budget is not None:
         results.append(check(f"train {name} overhead", overhead, family.overhead_budget))
     return results
@@ -164,10 +178,8 @@ def main() -> int:
     except DatasetError as error:
         return no_dataset(args.data, error)
     precision, reason = default_precision("cpu")
-    if precision != BF16_MIXED:
-        print(f"skip: default precision is {precision} because {reason}; the budgets are for bf16")
-        return 0
-    print(f"precision {precision}: {reason}; {torch.get_num_threads()} threads, batch 32")
+    print(f"precision {precision}: {reason}; {torch.get_num_threads()} threads, batch 32; "
+          f"budgets for a CPU with {cpu_tier()}")  # fmt: skip
     print(
         f"{'family':22s} {'precision':>10s} {'fp32':>8s} {'project':>8s} {'lightning':>10s} "
         f"{'speedup':>8s} {'overhead':>9s} {'budgets':>8s}   (samples/s; speedup = lightning / "

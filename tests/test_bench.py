@@ -37,3 +37,18 @@ def test_a_benchmark_without_its_dataset_is_one_error_line(script, tmp_path):
     assert result.returncode == budgets.NO_DATA_EXIT == 2, result.stderr
     (line,) = result.stderr.strip().splitlines()
     assert line.startswith(f"error: no dataset at {missing}; create it with: lit-attention")
+
+
+@pytest.mark.parametrize(
+    ("features", "tier"),
+    [(("amx_bf16", "avx512_bf16"), "amx"), (("avx512_bf16",), "avx512_bf16"),
+     ((), "no native bf16")],
+)  # fmt: skip
+def test_the_training_budgets_follow_what_the_cpu_computes_bf16_with(features, tier, monkeypatch):
+    import lit_attention.common.precision as precision
+
+    monkeypatch.setattr(precision, "native_bf16_features", lambda: features)
+    assert budgets.cpu_tier() == tier
+    for family in budgets.TRAIN_SPEEDUP.values():
+        assert set(family) == {budgets.AMX, budgets.AVX512_BF16, budgets.NO_NATIVE_BF16}
+        assert family[budgets.AMX] >= family[budgets.AVX512_BF16] >= family[budgets.NO_NATIVE_BF16]
