@@ -124,6 +124,11 @@ class DemonstrationDataModule(L.LightningDataModule):
             raise ValueError(f"augment {augment!r} is not one of {', '.join(AUGMENTATIONS)}")
         if shift_pad < 1:
             raise ValueError(f"shift_pad must be at least 1, got {shift_pad}")
+        if augment != "none" and batch_by_demo:  # its loss compares neighbouring frames
+            raise ValueError(
+                "augment: shift moves each frame its own way, which batch_by_demo batches "
+                "(a DSAE's g_slow) cannot take; use augment: none"
+            )
         if batch_size < 1:
             raise ValueError(f"batch_size must be at least 1, got {batch_size}")
         if not 0.05 <= train_fraction <= TRAIN_BLOCK:

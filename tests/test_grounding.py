@@ -93,3 +93,14 @@ def test_every_family_says_where_it_looked_for_grounding(tiny_dsae):
     assert points[0].kind == "keypoints" and points[-1] is None
     assert points[0].keypoints.shape[1] == 2
     assert ((points[0].keypoints >= 0) & (points[0].keypoints <= 128)).all()
+
+
+def test_an_episode_that_never_saw_the_target_says_nothing_and_a_close_target_can_be_attended():
+    empty = np.zeros((96, 128), bool)
+    unseen = [{**_observation(_mask(40, 40, 50, 50)), keys.TARGET_MASK: empty}] * 2
+    assert episode_grounding([Gaze(box=np.array([0, 0, 32, 24]))] * 2, unseen) is None
+    close = _mask(0, 0, 128, 72)  # three quarters of the view: twice chance is out of reach
+    focused = np.zeros((8, 12))
+    focused[:6] = 1.0
+    figures = step_grounding(Gaze(attention=focused), close, np.zeros(2))
+    assert figures["mass_in_mask"] > 0.95 and figures["on_target"] == 1.0

@@ -22,6 +22,8 @@ def test_the_resnet_baseline_is_resnet18_with_a_spatial_softmax():
     assert points.shape == (2, 32, 2) and points.abs().max() <= 1.0
     trunk = count_parameters(policy.net.trunk)
     assert 11.1e6 < trunk < 11.3e6  # ResNet-18 without its classifier: 11.2M
+    with pytest.raises(ValueError, match="reads 128x96 images .* got 32x24"):
+        ResNetSpatialSoftmaxPolicy(32, 24)  # its last map would be 1x1: no keypoint moves
 
 
 def test_a_shift_moves_the_colour_channels_only_by_at_most_the_pad():
@@ -41,7 +43,7 @@ def test_a_shift_moves_the_colour_channels_only_by_at_most_the_pad():
 
 def test_augmentation_shifts_training_batches_only(tiny_dataset):
     datamodule = DemonstrationDataModule(root=str(tiny_dataset), augment="shift")
-    datamodule.use(ResNetSpatialSoftmaxPolicy(64, 48).data_request())
+    datamodule.use(ResNetSpatialSoftmaxPolicy().data_request())
     datamodule.setup("fit")
     assert isinstance(datamodule.train_dataloader(), AugmentedLoader)
     shifted = next(iter(AugmentedLoader(datamodule.split_loader("train", False), 4, seed=0)))

@@ -35,7 +35,8 @@ def test_the_suite_measures_each_cell_once_with_grounding(crop_ckpt, tmp_path, m
     (folder,) = [p for p in out.iterdir() if p.is_dir()]
     base = json.loads((folder / "result_unperturbed.json").read_text())
     strong = json.loads((folder / "result_light_direction_s3.json").read_text())
-    assert "perturbation" not in base and strong["perturbation"]["strength"] == 3
+    assert base["perturbation"]["factor"] == "unperturbed"  # never taken for the run's test
+    assert strong["perturbation"]["strength"] == 3 and folder.name.endswith(crop_ckpt.stem)
     assert [e["success"] is not None for e in strong["episodes"]] == [True, True]
     assert base["grounding"]["kind"] == "window"  # the crop's window against the target mask
     assert all("on_target_share" in e["grounding"] for e in base["episodes"])
@@ -46,13 +47,11 @@ def test_the_suite_measures_each_cell_once_with_grounding(crop_ckpt, tmp_path, m
     from lit_attention.report.tables import write_report
 
     records = [read_record(p) for p in find_results([out])]
-    assert {r.perturbation for r in records} == {None, "light_direction 1", "light_direction 3",
-                                                 "occlusion 1", "occlusion 3"}  # fmt: skip
-    assert all(
-        r.test_distractors.endswith(f"perturbed: {r.perturbation}")
-        for r in records
-        if r.perturbation
-    )  # a condition of its own, in no thesis cell
+    assert {r.perturbation for r in records} == {"unperturbed 0", "light_direction 1",
+                                                 "light_direction 3", "occlusion 1",
+                                                 "occlusion 3"}  # fmt: skip
+    conditions = {r.test_distractors.split(", perturbed: ")[1] for r in records}
+    assert conditions == {r.perturbation for r in records}  # each its own, in no thesis cell
     write_report([out], tmp_path / "report", log=lines.append)
     page = (tmp_path / "report" / "robustness.md").read_text()
     assert "| light_direction | 3 |" in page and (tmp_path / "report" / "robustness.png").is_file()
@@ -66,6 +65,9 @@ def test_the_suite_measures_each_cell_once_with_grounding(crop_ckpt, tmp_path, m
                            strengths=[1, 3], trajectories=2, workers=1, log=lines.append,
                            quiet=True)  # fmt: skip
     assert again == rows and "0 to run" in lines[-2]
+    with pytest.raises(ValueError, match="measured with 2 trajectories, seed 0 .* asks for 3"):
+        run_robustness([crop_ckpt], out, factors=["occlusion"], strengths=[1], trajectories=3,
+                       workers=1, log=lines.append, quiet=True)  # fmt: skip
 
 
 def test_each_perturbed_cell_pairs_with_its_runs_unperturbed_one():

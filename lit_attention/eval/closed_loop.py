@@ -43,7 +43,10 @@ def run_episode(
     )
     if not grounding:
         return result
-    return replace(result, grounding=episode_grounding(_gazes(policy, [*seen, obs]), [*seen, obs]))
+    # the gazes of the whole episode (a history-keeping policy aligns them so), then those of
+    # the observations it acted on: the last one, after the final action, has no gaze
+    gazes = _gazes(policy, [*seen, obs])[: len(seen)]
+    return replace(result, grounding=episode_grounding(gazes, seen))
 
 
 def _gazes(policy: Policy, observations: list[dict]) -> list[Gaze | None]:

@@ -55,26 +55,28 @@ def step_grounding(gaze: Gaze, mask: np.ndarray, target_pixel: np.ndarray) -> di
     total = weights.sum()
     mass = float((weights * mask).sum() / total) if total > 0 else 0.0
     chance = float(mask.mean())
-    return {"mass_in_mask": mass, "mask_share": chance,
-            "on_target": float(mass >= MASS_OVER_CHANCE * chance)}  # fmt: skip
+    # twice chance, or half-way to all of it where the target fills most of the view
+    needed = min(MASS_OVER_CHANCE * chance, (1.0 + chance) / 2.0)
+    return {"mass_in_mask": mass, "mask_share": chance, "on_target": float(mass >= needed)}
 
 
 def episode_grounding(gazes: Sequence[Gaze | None], observations: Sequence[dict]) -> dict | None:
     """Each figure of :func:`step_grounding` averaged over the episode's steps with a gaze and
     the target in view, the kind of gaze, those steps' count and whether the target was lost;
-    ``None`` when the policy says nothing of where it looked (the relative baseline)."""
+    ``None`` when the policy says nothing of where it looked (the relative baseline) or the
+    target was never in view at a step with a gaze."""
     steps = [
         step_grounding(gaze, obs[keys.TARGET_MASK], obs[keys.TARGET_PIXEL])
         for gaze, obs in zip(gazes, observations, strict=True)
         if gaze is not None and obs[keys.TARGET_MASK].any()
     ]
     kinds = {g.kind for g in gazes if g is not None}
-    if not kinds:
+    if not kinds or not steps:
         return None
     summary: dict = {"kind": kinds.pop(), "steps": len(steps)}
-    for name in steps[0] if steps else ():
+    for name in steps[0]:
         summary[name] = float(np.mean([s[name] for s in steps]))
-    on_target = summary.pop("on_target", 0.0)  # no step in view: the target was not found
+    on_target = summary.pop("on_target")
     summary["on_target_share"] = on_target
     summary["lost_target"] = on_target < LOST_BELOW
     return summary

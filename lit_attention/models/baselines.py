@@ -10,6 +10,8 @@ from lit_attention.nn.backbone import ConvPolicyNet, MLPHead
 from lit_attention.nn.resnet import SPATIAL_KEYPOINTS, ResNetSpatialSoftmaxNet
 from lit_attention.preprocess import FULL_SIZES, InputSpec
 
+RESNET_SIZE = (128, 96)  # the ResNet baseline's input: 32x downsampled to a 4x3 keypoint map
+
 
 class RelativeBaseline(BasePolicy):
     """MLP ``6 -> 64 -> 64 -> 6`` on the target pose in the camera frame (privileged; about
@@ -70,7 +72,7 @@ class ResNetSpatialSoftmaxPolicy(BasePolicy):
     scratch) with a spatial softmax of ``keypoints`` maps and the MLP (robomimic, LeRobot).
 
     Args:
-        width: input width (128, 64 or 32). height: input height (96, 48 or 24).
+        width: input width, 128. height: input height, 96 (its trunk's last map: 4x3).
         coord: append CoordConv maps (5 input channels).
         keypoints: spatial-softmax keypoints (robomimic: 32).
         lr: learning rate. weight_decay: AdamW weight decay. align_weight: alignment loss.
@@ -89,9 +91,9 @@ class ResNetSpatialSoftmaxPolicy(BasePolicy):
         channels_last: bool = True,
     ):
         super().__init__(lr, weight_decay, align_weight)
-        if (width, height) not in FULL_SIZES:
-            sizes = ", ".join(f"{w}x{h}" for w, h in FULL_SIZES)
-            raise ValueError(f"full-image size {width}x{height} is not one of {sizes}")
+        if (width, height) != RESNET_SIZE:  # smaller inputs leave the trunk a 1x1 or 2x2 map
+            raise ValueError(f"the ResNet-18 baseline reads {RESNET_SIZE[0]}x{RESNET_SIZE[1]} "
+                             f"images (its last map is 4x3), got {width}x{height}")  # fmt: skip
         self.save_hyperparameters()
         self.input_spec = InputSpec(kind="full", width=width, height=height, coord=coord)
         self.net = ResNetSpatialSoftmaxNet(self.input_spec.channels, keypoints, channels_last)

@@ -31,7 +31,7 @@ def render_costs(records: list[Record]) -> str:
     for model in models:
         first: dict[tuple, Record] = {}  # one per run: its first record, as the other tables
         for r in records:
-            if r.model == model:
+            if r.model == model and r.perturbation is None:  # a robustness cell is no run
                 first.setdefault((r.path.parent, r.seed, r.training_protocol), r)
         runs = list(first.values())
         label, *thesis = COSTS.get(model, (_label(model), None, None, None))

@@ -10,7 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from lit_attention.report.statistics import mcnemar_p, wilson_interval
+from lit_attention.report.statistics import mcnemar_p, outcomes, wilson_interval
 
 UNPERTURBED = "unperturbed"
 SIGNIFICANT = 0.05  # a drop marked on the heatmap: exact McNemar p below 5%
@@ -20,23 +20,19 @@ Measured = tuple[str, str, int, dict]
 it (or a record's outcomes and grounding as ``{"episodes": [...], "grounding": ...}``)."""
 
 
-def _outcomes(result: dict) -> list[bool]:
-    return [bool(e["success"]) for e in result["episodes"]]
-
-
 def robustness_rows(measured: Sequence[Measured]) -> list[dict]:
     """One row per cell, each perturbed cell paired with its run's unperturbed one."""
-    base = {run: _outcomes(r) for run, factor, _, r in measured if factor == UNPERTURBED}
+    base = {run: outcomes([r]) for run, factor, _, r in measured if factor == UNPERTURBED}
     rows = []
     for run, factor, strength, result in measured:
-        outcomes, reference = _outcomes(result), base.get(run)
+        paired, reference = outcomes([result]), base.get(run)
         described = (result.get("perturbation") or {}).get("description", "")
         row = {"run": run, "factor": factor, "strength": strength,
-               "successes": sum(outcomes), "episodes": len(outcomes),
+               "successes": sum(paired), "episodes": len(paired),
                "grounding": result.get("grounding"), "description": described}  # fmt: skip
-        if factor != UNPERTURBED and reference is not None and len(reference) == len(outcomes):
-            row["drop_points"] = 100.0 * (sum(reference) - sum(outcomes)) / len(outcomes)
-            row["p"] = mcnemar_p(reference, outcomes)
+        if factor != UNPERTURBED and reference is not None and len(reference) == len(paired):
+            row["drop_points"] = 100.0 * (sum(reference) - sum(paired)) / len(paired)
+            row["p"] = mcnemar_p(reference, paired)
         rows.append(row)
     return rows
 
@@ -115,12 +111,6 @@ ROBUSTNESS_PAGE = "robustness.md"
 ROBUSTNESS_FIGURE = "robustness.png"
 
 
-def _run_name(record) -> str:
-    data = f"DART {record.expert_noise:g}" if record.expert_noise else "thesis data"
-    protocol = "" if record.protocol == "bc" else f", {record.protocol}"
-    return f"{record.model} seed {record.seed} ({record.scene}, {data}{protocol})"
-
-
 def records_measured(records: Sequence) -> list[Measured]:
     """The robustness cells among ``records``: every record in a folder that holds a
     perturbed one (``robustness`` writes a checkpoint's cells into one folder)."""
@@ -132,7 +122,7 @@ def records_measured(records: Sequence) -> list[Measured]:
         factor, _, strength = (record.perturbation or f"{UNPERTURBED} 0").rpartition(" ")
         result = {"episodes": [{"success": o} for o in record.outcomes],
                   "grounding": record.grounding}  # fmt: skip
-        measured.append((_run_name(record), factor, int(strength), result))
+        measured.append((record.path.parent.name, factor, int(strength), result))  # the RUN
     return measured
 
 

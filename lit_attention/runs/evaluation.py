@@ -115,10 +115,12 @@ def evaluate_on_validation(
     """A checkpoint on ``episodes`` validation episodes (seed 7, never a test trajectory):
     what DAgger's rounds and the plan's choices between runs (a family's DART level) are
     judged on. The same episodes as the rollout callback's, through :func:`evaluate_checkpoint`
-    (``out``: where its ``result.json`` payload goes; ``None`` writes nothing)."""
+    (``out``: where its ``result.json`` payload goes; ``None`` writes nothing). A choice needs
+    no grounding, so it is not measured here."""
+    check_seed_apart(open_dataset(data, verify=False), VALIDATION_SEED, "validation")
     return evaluate_checkpoint(
         ckpt, data=data, trajectories=episodes, test_seed=VALIDATION_SEED, workers=workers,
-        out=out, progress=episode_bar("validation episodes", leave=False),
+        out=out, progress=episode_bar("validation episodes", leave=False), grounding=False,
     )  # fmt: skip
 
 

@@ -102,7 +102,7 @@ def run_grid(
         run_dir = _train(experiment, seed, out, extra, label, log)
         for setting in settings:
             _evaluate_setting(run_dir, setting, _result_name(setting))
-        return json.loads((run_dir / RESULT).read_text())["success_rate"]
+        return float(json.loads((run_dir / RESULT).read_text()).get("success_rate", 0.0))
 
     if storage is None:
         for index in range(len(cells)):

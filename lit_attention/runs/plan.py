@@ -249,6 +249,7 @@ def _matches(record: Record, cell: Cell, setting: str) -> bool:
     )
     return (
         tested
+        and record.perturbation is None  # a robustness cell fills no plan cell
         and named
         and record.seed == cell.seed
         and record.scene == scene
