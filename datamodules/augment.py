@@ -14,10 +14,10 @@ import torch.nn.functional as F
 from torch.utils.data import DataLoader
 
 from lit_attention import keys
+from lit_attention.preprocess import COLOUR_CHANNELS
 
 AUGMENTATIONS = ("none", "shift")
 DRQ_PAD = 4  # DrQ's pad for its 84x84 frames (Kostrikov et al. 2020): up to 4 px each way
-COLOUR_CHANNELS = 3  # the network input's first channels; CoordConv's maps follow them
 
 
 def random_shift(images: torch.Tensor, pad: int, generator: torch.Generator) -> torch.Tensor:

@@ -28,6 +28,7 @@ from lit_attention import keys
 InputKind = Literal["relative", "full", "crop"]
 FULL_SIZES = ((128, 96), (64, 48), (32, 24))
 """Full-image resolutions of the thesis baselines (table 5.1)."""
+COLOUR_CHANNELS = 3  # a network input's first channels; CoordConv's (or PE) maps follow them
 BASE_SIZE = (128, 96)
 """Resolution crops are taken from: windows keep the full image's pixel density (original)."""
 

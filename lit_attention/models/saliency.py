@@ -14,8 +14,7 @@ import torch
 
 from lit_attention import keys
 from lit_attention.policy import Gaze
-
-COLOUR_CHANNELS = 3  # the network input's first channels; CoordConv's maps follow them
+from lit_attention.preprocess import COLOUR_CHANNELS
 
 
 def input_gradient_saliency(policy, observation: dict[str, Any]) -> np.ndarray:

@@ -269,10 +269,12 @@ def _index(keys: list[str], records: list[Record], skipped: list[Path]) -> str:
         lines.append("- [Table 9.6: training time, inference time and parameters](table_9_6.md)")
     lines.append(f"- [The DART level of each family, chosen on validation]({DART_CHOICE})")
     lines.append(f"- [The thesis's central claims, decided from the records]({CLAIMS})")
+    lines.append(f"- [Robustness: each run under every perturbation]({ROBUSTNESS_PAGE})")
     if skipped:
         lines += ["", "Not read (no run description or training dataset found):", ""]
         lines += [f"- `{path}`" for path in skipped]
-    unplaced = _in_no_cell([TABLES[k] for k in keys if k in TABLES], records)
+    suite = [r for r in records if r.perturbation is None]  # robustness cells: their own page
+    unplaced = _in_no_cell([TABLES[k] for k in keys if k in TABLES], suite)
     if unplaced:
         lines += ["", "Read but in no table's cell (no row of their model in these tables, or "
                   "another result of the same cell and seed came first):", ""]  # fmt: skip
