@@ -181,7 +181,14 @@ def tiny_config_args(dataset, tmp_path) -> list[str]:
 
 @pytest.mark.slow
 def test_the_wheel_ships_the_configs_and_finds_them_by_name(tmp_path):
+    import importlib.util
     import zipfile
+
+    import setuptools
+
+    built_in = tuple(int(p) for p in setuptools.__version__.split(".")[:2]) >= (70, 1)
+    if not built_in and importlib.util.find_spec("wheel") is None:  # no offline wheel build
+        pytest.skip(f"setuptools {setuptools.__version__} needs the wheel package to build")
 
     wheels = tmp_path / "wheels"
     subprocess.run(
