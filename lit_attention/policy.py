@@ -48,6 +48,13 @@ class Gaze:
         return "saliency" if self.saliency else "attention"
 
 
+def acted_gazes(gazes: Sequence[Gaze], observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
+    """The gazes a policy kept at each ``act`` of its episode, one per observation in order,
+    ``None`` for the observations it did not act on (the last, after the final action)."""
+    shown: list[Gaze | None] = list(gazes[: len(observations)])
+    return [*shown, *[None] * (len(observations) - len(shown))]
+
+
 @runtime_checkable
 class ShowsGaze(Protocol):
     """A policy that can say where it looked: the rollout frames, the films and the

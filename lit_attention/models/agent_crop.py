@@ -21,7 +21,7 @@ from lit_attention.models.base import LEARNING_RATE
 from lit_attention.models.hard_attention import HardAttentionPolicy
 from lit_attention.nn.frozen import dsae_latents, frozen_dsae
 from lit_attention.nn.stn import grid_to_pixels
-from lit_attention.policy import Gaze
+from lit_attention.policy import Gaze, acted_gazes
 from lit_attention.preprocess import BASE_SIZE, resize_images, window_boxes
 from lit_attention.rl.crop_env import agent_observation, move_centre, walk
 
@@ -178,5 +178,4 @@ class AgentCropPolicy(HardAttentionPolicy):
 
     def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
         """The box of every ``act`` of the episode, in order (none after the last)."""
-        boxes = [Gaze(box=box) for box in self.window_history[: len(observations)]]
-        return [*boxes, *[None] * (len(observations) - len(boxes))]
+        return acted_gazes([Gaze(box=box) for box in self.window_history], observations)

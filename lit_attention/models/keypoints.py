@@ -22,7 +22,7 @@ from lit_attention import keys
 from lit_attention.models.base import BasePolicy
 from lit_attention.nn.dsae import ActionHead, keypoint_pixels
 from lit_attention.nn.frozen import DSAE_INPUT, frozen_dsae, weights_key
-from lit_attention.policy import Gaze
+from lit_attention.policy import Gaze, acted_gazes
 from lit_attention.preprocess import BASE_SIZE, DataRequest
 
 KEYPOINT_LEARNING_RATE = 1e-3  # keypoint controller: Adam 1e-3 (original code section 4)
@@ -98,8 +98,7 @@ class KeypointPolicy(BasePolicy):
 
     def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
         """The keypoints of every ``act`` of the episode, in order (none after the last)."""
-        shown = [Gaze(keypoints=k) for k in self.keypoint_history[: len(observations)]]
-        return [*shown, *[None] * (len(observations) - len(shown))]
+        return acted_gazes([Gaze(keypoints=k) for k in self.keypoint_history], observations)
 
     def configure_optimizers(self) -> torch.optim.Optimizer:
         parameters = list(self.head.parameters())

@@ -21,7 +21,7 @@ from lit_attention import keys
 from lit_attention.models.base import LEARNING_RATE, RecurrentState, SequencePolicy
 from lit_attention.nn.recurrent import AttentionMode
 from lit_attention.nn.soft_attention import SOFT_CONTEXT_HIDDEN, SOFT_MASK_HIDDEN, SoftAttentionNet
-from lit_attention.policy import Gaze
+from lit_attention.policy import Gaze, acted_gazes
 from lit_attention.preprocess import BASE_SIZE, InputSpec
 
 DEFAULT_HIDDEN = {"context": SOFT_CONTEXT_HIDDEN, "mask": SOFT_MASK_HIDDEN}
@@ -87,9 +87,8 @@ class SoftAttentionPolicy(SequencePolicy):
 
     def gazes(self, observations: Sequence[dict[str, Any]]) -> list[Gaze | None]:
         """The attention map of every ``act`` of the episode, in order (none after the last)."""
-        maps = self.attention_maps[: len(observations)]
-        shown = [Gaze(attention=m, threshold=self.attention_threshold) for m in maps]
-        return [*shown, *[None] * (len(observations) - len(shown))]
+        shown = [Gaze(attention=m, threshold=self.attention_threshold) for m in self.attention_maps]
+        return acted_gazes(shown, observations)
 
     def act(self, observation: dict[str, Any]) -> np.ndarray:
         """One step; the step's attention map is kept for the rollout overlays."""
